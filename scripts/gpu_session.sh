@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # One device call's worth of measurements (see BENCHMARKS.md). Usage, on the GPU machine:
 #   bash scripts/gpu_session.sh bench     # CARE check, physics vs C MuJoCo (5 and 8 segments), gradient
+#   bash scripts/gpu_session.sh profile   # per-stage step cost, gradient, PPO / TRPO throughput
 #   bash scripts/gpu_session.sh train     # PPO / TRPO throughput and short R12 / R14 training runs + eval
 # Needs the py3.12 wheels in .whl (mujoco, mjx, brax and their missing deps). Every stage has its own
 # timeout so that a slow compile costs that stage only; logs and JSON land in $OUT.
@@ -12,7 +13,7 @@ python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upg
 export PYTHONPATH=/tmp/site:$PWD
 export JAX_COMPILATION_CACHE_DIR=/tmp/jaxcache
 nvidia-smi -L
-fj() { python3 -m flexjax.cli "$@"; }
+FJ="python3 -m flexjax.cli"
 stage() {  # stage NAME SECONDS CMD...: run with a timeout, log to $OUT/NAME.log
   local name=$1 limit=$2; shift 2
   echo "=== $name (limit ${limit}s) $(date +%T)"
@@ -25,21 +26,29 @@ stage() {  # stage NAME SECONDS CMD...: run with a timeout, log to $OUT/NAME.log
 case "${1:-bench}" in
 bench)
   stage care 60 python3 scripts/gpu_care_check.py
-  stage bench5 230 fj bench --sections mujoco,physics --segments 5 --batch-sizes 4096,16384,65536 \
+  stage bench5 230 $FJ bench --sections mujoco,physics --segments 5 --batch-sizes 4096,16384,65536 \
     --mujoco-batch-sizes 1024,4096 --steps 50 --repeats 3 --compare-batch 4096 --time-budget 170 --out "$OUT/bench5.json"
-  stage grad5 120 fj bench --sections grad --segments 5 --grad-batch-sizes 1024 --grad-steps 1000 \
+  stage grad5 120 $FJ bench --sections grad --segments 5 --grad-batch-sizes 1024 --grad-steps 1000 \
     --repeats 2 --out "$OUT/grad5.json"
-  stage bench8 100 fj bench --sections mujoco,physics --segments 8 --batch-sizes 4096,16384 \
+  stage bench8 100 $FJ bench --sections mujoco,physics --segments 8 --batch-sizes 4096,16384 \
     --mujoco-batch-sizes 1024 --steps 20 --repeats 2 --compare-batch 0 --time-budget 60 --out "$OUT/bench8.json"
   ;;
-train)
-  stage rlbench 150 fj bench --sections ppo,trpo --segments 5 --rl-num-envs 4096 --rl-iterations 2 \
+profile)
+  SEG=5 BATCH=16384 STAGES=kinematics,crb,factor_m,rne,acceleration stage profile 170 python3 scripts/gpu_stage_profile.py
+  stage grad5 180 $FJ bench --sections grad --segments 5 --grad-batch-sizes 1024 --grad-steps 1000 \
+    --repeats 1 --out "$OUT/grad5.json"
+  stage rlbench 170 $FJ bench --sections ppo,trpo --segments 5 --rl-num-envs 4096 --rl-iterations 2 \
     --out "$OUT/rlbench.json"
+  ;;
+train)
   for r in r12 r14; do
-    stage "ppo_$r" 130 fj train --algo ppo --reward "$r" --num-envs 4096 --timesteps "${PPO_STEPS:-6000000}" \
+    stage "ppo_$r" 130 $FJ train --algo ppo --reward "$r" --num-envs 4096 --timesteps "${PPO_STEPS:-6000000}" \
       --segments "${SEG:-5}" --out "/tmp/train_ppo_$r"
-    stage "eval_ppo_$r" 60 fj eval --policy "/tmp/train_ppo_$r" --episodes 64 --out "$OUT/eval_ppo_$r"
+    stage "eval_ppo_$r" 60 $FJ eval --policy "/tmp/train_ppo_$r" --episodes 64 --out "$OUT/eval_ppo_$r"
   done
+  stage trpo_r14 110 $FJ train --algo trpo --reward r14 --num-envs 256 --timesteps 1536000 \
+    --agent '{"value_batch_size": 4096}' --segments "${SEG:-5}" --out /tmp/train_trpo_r14
+  for d in /tmp/train_*; do cp "$d/progress.csv" "$OUT/$(basename "$d").csv"; done
   ;;
 *) echo "unknown stage set $1"; exit 2 ;;
 esac

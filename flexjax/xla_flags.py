@@ -1,0 +1,65 @@
+"""XLA options flexjax needs on the CPU backend, applied before JAX starts it.
+
+XLA's CPU instruction fusion (the HLO pass named ``fusion``) fuses a producer
+into each of its consumers, recomputing it. Along the body chain of a segment
+arm (MJX kinematics is a chain of ``2 * segments + 3`` quaternion/frame
+products) the recomputation grows exponentially with the chain's depth.
+Measured on the 2-core CI-class CPU, jax 0.10.2, ``sasaki_two_link``:
+
+  * one ``mjx.kinematics`` of the 5-segment arm (13 bodies): 3.2 s fused,
+    2.8 ms with the pass disabled; compile 16 s vs 8 s;
+  * one 2 ms control step (22 substeps) of the 5-segment arm: seconds per
+    substep fused, 18 ms for all 22 unfused (3 segments: 5.5 s vs 26 ms).
+
+The GPU backends fuse with a cost model (priority fusion) and are not touched.
+``apply()`` runs on ``import flexjax``; it sets the flag only when JAX will run
+on the CPU (``JAX_PLATFORMS=cpu``, or no GPU/TPU plugin installed) and its
+backend has not been initialised yet. Set ``FLEXJAX_XLA_CPU_FUSION=1`` to keep
+XLA's default.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import os
+
+CPU_DISABLED_PASSES = ("fusion",)
+_ACCELERATOR_PLUGINS = ("jax-cuda", "jax_cuda", "jax-rocm", "jax_rocm", "libtpu")
+
+
+def _accelerator_plugin_installed() -> bool:
+    for dist in importlib.metadata.distributions():
+        name = (dist.metadata["Name"] or "").lower()
+        if name.startswith(_ACCELERATOR_PLUGINS):
+            return True
+    return False
+
+
+def will_run_on_cpu() -> bool:
+    """True when JAX's default backend will be the CPU."""
+    platforms = os.environ.get("JAX_PLATFORMS", "").strip().lower()
+    if platforms:
+        return platforms.split(",")[0] == "cpu"
+    return not _accelerator_plugin_installed()
+
+
+def cpu_flags() -> str:
+    return "--xla_disable_hlo_passes=" + ",".join(CPU_DISABLED_PASSES)
+
+
+def apply() -> bool:
+    """Add :func:`cpu_flags` to ``XLA_FLAGS`` if JAX will start on the CPU. Returns True if set."""
+    if os.environ.get("FLEXJAX_XLA_CPU_FUSION") == "1" or not will_run_on_cpu():
+        return False
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "--xla_disable_hlo_passes" in flags:  # the user chose passes; theirs win
+        return False
+    try:
+        from jax._src import xla_bridge  # private, but the only way to know
+
+        if xla_bridge.backends_are_initialized():
+            return False  # too late: XLA parsed XLA_FLAGS already
+    except (ImportError, AttributeError):
+        pass
+    os.environ["XLA_FLAGS"] = f"{flags} {cpu_flags()}".strip()
+    return True

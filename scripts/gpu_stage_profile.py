@@ -1,0 +1,116 @@
+"""Where one MJX substep of the arm spends its time: cumulative pipeline prefixes, batched.
+
+    SEG=5 BATCH=16384 python3 scripts/gpu_stage_profile.py     # prints a table, writes $OUT/stages.json
+
+Each row times ``REPS`` passes of a prefix of mjx.step's pipeline (kinematics, com_pos, crb,
+factor_m, com_vel, passive, rne, actuation, acceleration/solve_m, euler) inside one scan, so a
+row minus the row above is that stage's cost. Also: the full step with dense vs sparse mass
+matrix, and a lone batched Cholesky of the mass matrix.
+"""
+import json
+import os
+import time
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+from mujoco.mjx._src import forward as F
+from mujoco.mjx._src import passive as PS
+from mujoco.mjx._src import smooth as S
+
+from flexjax import params as P
+from flexjax.plants.mjx_arm import ArmPlant
+
+seg = int(os.environ.get("SEG", "5"))
+B = int(os.environ.get("BATCH", "16384"))
+REPS = int(os.environ.get("REPS", "22"))
+spec, prm = P.sasaki_two_link(segments=seg)
+plant = ArmPlant(spec, prm, action_mode="torque")
+
+
+def stages(m, d):
+    d = S.kinematics(m, d); yield "kinematics", d
+    d = S.com_pos(m, d); yield "com_pos", d
+    d = S.crb(m, d); yield "crb", d
+    d = S.factor_m(m, d); yield "factor_m", d
+    d = S.transmission(m, d); yield "transmission", d
+    d = S.com_vel(m, d); yield "com_vel", d
+    d = PS.passive(m, d); yield "passive", d
+    d = S.rne(m, d); yield "rne", d
+    d = F.fwd_actuation(m, d); yield "actuation", d
+    d = F.fwd_acceleration(m, d); yield "acceleration", d
+    yield "(end)", None
+
+
+def prefix(n):
+    def f(m, d):
+        for i, (_, out) in enumerate(stages(m, d)):
+            if i == n:
+                return out
+    return f
+
+
+def timed(fn, m, d):
+    def body(d, _):
+        out = fn(m, d)
+        # feed a little back so nothing is loop-invariant
+        # (every stage's outputs reach the carry, so none is dead code)
+        leaves = [x for x in jax.tree_util.tree_leaves(out) if jnp.issubdtype(x.dtype, jnp.floating)]
+        total = sum(jnp.sum(x) for x in leaves)
+        return d.replace(qpos=d.qpos + 1e-9 * jnp.tanh(total), qvel=out.qvel), None
+    run = jax.jit(jax.vmap(lambda d: jax.lax.scan(body, d, None, length=REPS)[0]))
+    t = time.perf_counter(); c = run.lower(d).compile(); tc = time.perf_counter() - t
+    jax.block_until_ready(c(d))
+    t = time.perf_counter(); jax.block_until_ready(c(d)); tr = time.perf_counter() - t
+    return tc, tr / REPS
+
+
+def main():
+    print("device", jax.devices()[0].device_kind, "jax", jax.__version__, "seg", seg, "batch", B,
+          "nv", plant.mj_model.nv, flush=True)
+    m = plant.model(prm)
+    d0 = plant.init(prm).data
+    d = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (B,) + x.shape), d0)
+    d = d.replace(qvel=d.qvel + 0.01, ctrl=d.ctrl + 0.1)
+    rows = []
+    names = [n for n, _ in stages(m, d0)]
+    wanted = os.environ.get("STAGES")
+    for i, name in enumerate(names[:-1]):
+        if wanted and name not in wanted.split(","):
+            continue
+        tc, per = timed(prefix(i), m, d)
+        rows.append(dict(stage=name, compile_s=tc, cumulative_ms=per * 1e3))
+        print(f"  {name:14s} cumulative {per*1e3:8.3f} ms/pass (compile {tc:.1f} s)", flush=True)
+    for label, jac in (("step dense", mujoco.mjtJacobian.mjJAC_DENSE), ("step sparse", mujoco.mjtJacobian.mjJAC_SPARSE)):
+        mj = plant.mj_model
+        old = mj.opt.jacobian
+        mj.opt.jacobian = jac
+        try:
+            mm = mjx.put_model(mj)
+            mm = mm.replace(opt=mm.opt.replace(disableflags=mm.opt.disableflags | mujoco.mjtDisableBit.mjDSBL_SENSOR))
+            dd = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (B,) + x.shape), mjx.make_data(mm))
+            dd = dd.replace(qvel=dd.qvel + 0.01)
+            tc, per = timed(mjx.step, mm, dd)
+            rows.append(dict(stage=label, compile_s=tc, cumulative_ms=per * 1e3))
+            print(f"  {label:14s} {per*1e3:8.3f} ms/pass (compile {tc:.1f} s)", flush=True)
+        except Exception as e:  # noqa: BLE001 - report and go on
+            print(f"  {label}: {type(e).__name__}: {str(e)[:300]}", flush=True)
+        finally:
+            mj.opt.jacobian = old
+    nv = plant.mj_model.nv
+    a = jax.random.normal(jax.random.PRNGKey(0), (B, nv, nv))
+    spd = a @ jnp.swapaxes(a, -1, -2) + nv * jnp.eye(nv)
+    chol = jax.jit(lambda x: jnp.linalg.cholesky(x))
+    jax.block_until_ready(chol(spd)); t = time.perf_counter(); jax.block_until_ready(chol(spd))
+    tchol = time.perf_counter() - t
+    rows.append(dict(stage="lone cholesky", cumulative_ms=tchol * 1e3))
+    print(f"  lone batched cholesky {nv}x{nv}: {tchol*1e3:.3f} ms", flush=True)
+    out = dict(device=jax.devices()[0].device_kind, jax=jax.__version__, segments=seg, batch=B, nv=nv, rows=rows)
+    with open(os.path.join(os.environ.get("OUT", "/tmp"), f"stages_seg{seg}.json"), "w") as f:
+        json.dump(out, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
