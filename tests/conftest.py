@@ -9,6 +9,7 @@ import pathlib
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
+import flexjax  # noqa: E402,F401  (sets the CPU XLA flags before JAX starts: flexjax/xla_flags.py)
 import jax  # noqa: E402
 
 _CACHE = pathlib.Path(__file__).resolve().parent.parent / ".jax_cache"

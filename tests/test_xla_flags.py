@@ -1,0 +1,54 @@
+"""flexjax.xla_flags: the CPU fusion flag is set on import, only when it is safe and wanted."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from flexjax import xla_flags
+
+
+def _fresh(code: str, **env) -> str:
+    full = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "FLEXJAX_XLA_CPU_FUSION")}
+    full.update(env)
+    return subprocess.run([sys.executable, "-c", code], env=full, capture_output=True, text=True,
+                          check=True).stdout.strip()
+
+
+def test_import_sets_the_flag_and_jax_compiles_with_it():
+    out = _fresh("import flexjax, os, jax, jax.numpy as jnp; print(os.environ['XLA_FLAGS']); "
+                 "print(float(jax.jit(lambda x: jnp.sin(x) * 2)(1.0)))", JAX_PLATFORMS="cpu")
+    flags, value = out.splitlines()
+    assert flags == xla_flags.cpu_flags()
+    assert float(value) == pytest.approx(2 * 0.8414709848)
+
+
+def test_user_choices_win():
+    out = _fresh("import flexjax, os; print(os.environ['XLA_FLAGS'])", JAX_PLATFORMS="cpu",
+                 XLA_FLAGS="--xla_disable_hlo_passes=foo")
+    assert out == "--xla_disable_hlo_passes=foo"
+    out = _fresh("import flexjax, os; print(os.environ.get('XLA_FLAGS', ''))", JAX_PLATFORMS="cpu",
+                 FLEXJAX_XLA_CPU_FUSION="1")
+    assert out == ""
+
+
+def test_other_flags_are_kept():
+    out = _fresh("import flexjax, os; print(os.environ['XLA_FLAGS'])", JAX_PLATFORMS="cpu",
+                 XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    assert out == "--xla_force_host_platform_device_count=2 " + xla_flags.cpu_flags()
+
+
+def test_not_set_for_an_accelerator_or_after_the_backend_started():
+    out = _fresh("import flexjax, os; print(os.environ.get('XLA_FLAGS', ''))", JAX_PLATFORMS="cuda")
+    assert out == ""
+    out = _fresh("import jax; jax.devices(); import flexjax, os; print(os.environ.get('XLA_FLAGS', ''))",
+                 JAX_PLATFORMS="cpu")
+    assert out == ""
+
+
+def test_will_run_on_cpu_reads_jax_platforms(monkeypatch):
+    monkeypatch.setenv("JAX_PLATFORMS", "cpu")
+    assert xla_flags.will_run_on_cpu()
+    monkeypatch.setenv("JAX_PLATFORMS", "cuda,cpu")
+    assert not xla_flags.will_run_on_cpu()
