@@ -26,6 +26,7 @@ EXPERIMENTS: dict[str, str] = {
     "modal_lqr": "SPEC §4 modal beam: uncontrolled vs LQR, LQ tracking of r1(t), observer-based LQR",
     "flexjoint_compare": "SPEC §5 flexible-joint link: PID vs pole placement vs LQR for kc = 0, 1, 5",
     "dsfb_two_link": "SPEC §2 MJX two-link arm: PI servo with no / fixed / adaptive direct strain feedback",
+    "dsfb_tune_two_link": "SPEC §2 MJX arm: adaptive DSFB alpha, beta, k0 tuned by gradient, scored on held-out tip masses",
     "shaping_feedforward": "Point-to-point moves: step vs trapezoid vs ZV/ZVD shaping vs feed-forward, ± DSFB, tip mass ±50%",
 }
 

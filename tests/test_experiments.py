@@ -191,3 +191,27 @@ def test_dsfb_quick(tmp_path):
     # under a sensor offset the pure integral law ends above the leaky one
     assert np.all(np.asarray(d["integral_final_gain"]) > np.asarray(d["leaky_final_gain"]))
     assert (tmp_path / "strains.png").stat().st_size > 0
+
+
+@pytest.mark.slow
+def test_dsfb_tune_loss_gradient_matches_finite_differences(monkeypatch):
+    """The tuning loss of experiments/dsfb_tune_two_link: d/d(alpha, beta, k0) vs central FD (float64)."""
+    import jax
+    import jax.numpy as jnp
+
+    from experiments import dsfb_tune_two_link as E
+    from flexjax import params as P
+    from flexjax.plants.mjx_arm import ArmPlant
+
+    monkeypatch.setattr(E, "TUNE_HOLD_S", 0.4)  # short horizon: compile time
+    spec, prm = P.sasaki_two_link(segments=1, calibrated=True)
+    loss = jax.jit(E.make_loss(ArmPlant(spec, prm, action_mode="torque"), prm, (0.05, 0.25)))
+    g0 = E._untuned()
+    grad = jax.grad(loss)(g0)
+    for key, index in (("alpha", 1), ("beta", None), ("k0", None)):
+        h = 1e-5 * (float(g0[key][index]) if index is not None else float(g0[key]))
+        bump = lambda s: {**g0, key: (g0[key].at[index].add(s) if index is not None else g0[key] + s)}  # noqa: E731
+        fd = (float(loss(bump(h))) - float(loss(bump(-h)))) / (2 * h)
+        ad = float(grad[key][index]) if index is not None else float(grad[key])
+        assert ad == pytest.approx(fd, rel=1e-4), key
+    assert float(jnp.abs(grad["k0"])) > 0
