@@ -4,14 +4,16 @@ Two plants, the same comparison on each:
 
 * **modal arm** (SPEC §4, :class:`flexjax.plants.modal.ModalBeamPlant`, 3 modes,
   analytic and cheap): hub angle 0 -> 20°;
-* **MJX two-link arm** (SPEC §1, ``sasaki_two_link``, torque mode; quick: 1
-  segment per link, full: 3): joints 2 and 3 by 20° each.
+* **MJX two-link arm** (SPEC §1, ``sasaki_two_link(calibrated=True)``, the drive
+  springs experiments/dsfb_two_link validated its DSFB gain on; torque mode;
+  quick: 1 segment per link, full: 3): joints 2 and 3 by 20° each.
 
 Feedback is a PI servo with velocity feedback (``control.servo.pid_servo``) on
 the hub / motor angles, gains from a bandwidth ``w`` on the rigid inertia
 (MJX: kp = J w², kd = 1.4 J w, ki = kp w / 10 on the
 reflected motor inertia; modal arm: fixed gains, see MODAL_KP), optionally plus direct strain feedback
-(``control.dsfb``, fixed gain). Commands (all reach the same goal):
+(``control.dsfb``, fixed gain; MJX: 0.45 N m per N m of measured root moment
+ε·Z·E on joints 2 / 3, sign and units of experiments/dsfb_two_link). Commands (all reach the same goal):
 
 * ``step``: the goal as a step at ``T_START``;
 * ``trapezoid``: a linear ramp over ``T_MOVE``;
@@ -43,8 +45,12 @@ with the tip mass at 50 %, 100 % and 150 % of nominal.
 Metrics per (plant, command, feedback, load): residual vibration = RMS of the
 root strain about its mean after every command has ended (from
 ``T_START + ZVD duration + SETTLE_MARGIN`` to the end; µε), move time = 2 % settling
-time of the tip angle (modal: tip / L; MJX: the moved joints' angles) after
-``T_START`` [s], peak |torque| [N m]. Writes ``modal_strain.png``,
+time of the tip angle (modal: tip / L, about the goal; MJX: the moved joints'
+link angles, about their resting angle, the mean over the residual window: the
+servo holds the motor angles at the goal and gravity sags the links on the
+drive springs, reported as ``static_error_deg``) after ``T_START`` [s], inf
+unless the band then holds for one design period before the end of the run;
+peak |torque| [N m] (MJX: applied, after the torque limit). Writes ``modal_strain.png``,
 ``mjx_strain.png``, ``robustness.png``, ``metrics.json``, ``timeseries.npz``.
 """
 
@@ -62,6 +68,7 @@ from flexjax.control.base import compose
 from flexjax.control.dsfb import DSFBConfig, DSFBParams, dsfb
 from flexjax.control.servo import ServoConfig, pid_servo, servo_params
 from flexjax.experiments_registry import format_table
+from flexjax.params import section_moduli
 from flexjax.plants import modal
 from flexjax.references import min_jerk_derivs, step as step_ref, trapezoid
 
@@ -82,7 +89,9 @@ MODAL_DSFB_GRID = (-300.0, -100.0, -30.0, -10.0, 10.0, 30.0, 100.0)
 
 MJX_GOAL = (0.0, float(np.deg2rad(20.0)), float(np.deg2rad(20.0)))  # joints 1..3 [rad]
 MJX_SERVO_W = 40.0  # rad/s
-MJX_DSFB_K = 0.45  # N m / µε (the paper's fixed gain, as experiments/dsfb_two_link)
+# the paper's fixed gain in experiments/dsfb_two_link's units: N m of torque per N m of
+# measured root moment ε·Z·E (dimensionless), on joints 2 / 3 from links 1 / 2
+MJX_DSFB_K = 0.45
 
 
 def _f(x):
@@ -233,13 +242,19 @@ def residual_rms(strain, t, t_from):
     return jnp.sqrt(jnp.sum(jnp.where(sel, (strain - mean) ** 2, 0.0)) / n)
 
 
-def settling_time(t, x, goal, t_start, frac=SETTLE_FRAC):
-    """First time after ``t_start`` from which |x - goal| <= frac |goal| holds to the end (inf if never)."""
+def settling_time(t, x, goal, t_start, frac=SETTLE_FRAC, center=None, hold=0.0):
+    """First time after ``t_start`` from which |x - center| <= frac |goal| holds to the end (inf if never).
+
+    ``center`` defaults to ``goal``; the MJX arm passes its resting angle (see :func:`run_mjx`).
+    The band must hold for at least ``hold`` seconds before the end of the run, else inf
+    (an oscillation that just passes through the band at the end has not settled).
+    """
     t, x = np.asarray(t), np.asarray(x)
-    bad = np.nonzero(np.abs(x - goal) > frac * abs(goal))[0]
+    center = goal if center is None else center
+    bad = np.nonzero(np.abs(x - center) > frac * abs(goal))[0]
     if len(bad) == 0:
         return 0.0
-    if bad[-1] + 1 >= len(t):
+    if bad[-1] + 1 >= len(t) or t[-1] - t[bad[-1] + 1] < hold:
         return float("inf")
     return float(t[bad[-1] + 1] - t_start)
 
@@ -275,7 +290,7 @@ def run_modal(quick: bool):
                 angle = ys["tip"] / float(prm.length)
                 results[f"{cmd}/{fb}/{load}"] = dict(
                     residual_strain_rms_ue=float(residual_rms(ys["strain"], t, t_res)) * 1e6,
-                    move_time_s=settling_time(t, angle, MODAL_GOAL, T_START),
+                    move_time_s=settling_time(t, angle, MODAL_GOAL, T_START, hold=t_d),
                     peak_torque_nm=float(np.max(np.abs(ys["u"]))),
                 )
                 if load == "nominal":
@@ -323,7 +338,7 @@ def run_mjx(quick: bool):
     from flexjax.plants.mjx_arm import ArmPlant
 
     segments = 1 if quick else 3
-    spec, prm0 = P.sasaki_two_link(segments=segments)
+    spec, prm0 = P.sasaki_two_link(segments=segments, calibrated=True)
     plant = ArmPlant(spec, prm0, action_mode="torque")
     dt = plant.control_dt
     w_d, z_d = mjx_design_mode(plant, prm0)
@@ -339,10 +354,11 @@ def run_mjx(quick: bool):
     md = jnp.array(plant.layout.motor_dofs())
     servo = pid_servo(ServoConfig(dt=dt, n_joints=3, antiwindup="backcalc", q_key="q_motor", qd_key="qd_motor"))
     strain_fb = dsfb(DSFBConfig(dt=dt, law="fixed", strain_index=(-1, 0, 1), strain_sign=(0.0, 1.0, 1.0),
-                                strain_key="strain_ue"))
+                                strain_key="strain_moment"))
     base = compose(servo, strain_fb)
 
     def one(prm, k, ref, u_ff):
+        ze = prm.youngs_modulus * section_moduli(spec, prm)[:, 0]  # [2] N m per unit strain
         ctrl = ff.with_feedforward(base, u_ff)
         cp = (sp, _dsfb_p(k))
         carry = (plant.init(prm), ctrl.init(cp))
@@ -351,7 +367,7 @@ def run_mjx(quick: bool):
             ps, cs = c
             y = plant.observe(prm, ps)
             y["qd_motor"] = ps.data.qvel[md]
-            y["strain_ue"] = y["strain"][:, 0] * 1e6
+            y["strain_moment"] = y["strain"][:, 0] * ze  # root moment [N m]
             u, cs = ctrl.apply(cp, cs, y, r)
             return (plant.step(prm, ps, u), cs), dict(q=y["q"], strain=y["strain"][:, 0], u=u)
 
@@ -375,19 +391,26 @@ def run_mjx(quick: bool):
         raise FloatingPointError("MJX arm: simulation diverged")
     results, series = {}, {"mjx_t": t}
     goal = np.asarray(MJX_GOAL)
+    u_lim = np.asarray(prm0.torque_limit)
     for b, (load, cmd, fb) in enumerate(cases):
         eps = ys["strain"][b]
         res = [float(residual_rms(eps[:, i], t, t_res)) * 1e6 for i in range(2)]
-        move = max(settling_time(t, ys["q"][b][:, j], goal[j], T_START) for j in (1, 2))
+        # The servo holds the motor angles at the goal; gravity sags the links on the drive
+        # springs, so the links come to rest off the goal (static_error). Move time: settling
+        # about that resting angle (mean over the residual window), band 2 % of the move.
+        rest = ys["q"][b][t >= t_res].mean(axis=0)
+        move = max(settling_time(t, ys["q"][b][:, j], goal[j], T_START, center=rest[j], hold=t_d) for j in (1, 2))
+        u = np.clip(ys["u"][b], -u_lim, u_lim)  # the torque the plant applies
         results[f"{cmd}/{fb}/{load}"] = dict(
-            residual_strain_rms_ue=res, move_time_s=move, peak_torque_nm=np.max(np.abs(ys["u"][b]), axis=0).tolist(),
+            residual_strain_rms_ue=res, move_time_s=move, peak_torque_nm=np.max(np.abs(u), axis=0).tolist(),
+            static_error_deg=np.rad2deg(rest - goal).tolist(),
         )
         if load == "nominal":
             series[f"mjx_{cmd}_{fb}_strain"] = eps
             series[f"mjx_{cmd}_{fb}_q"] = ys["q"][b]
     design = dict(omega_design_rad_s=w_d, f_design_hz=w_d / (2 * np.pi), zeta_design=z_d, t_move_s=t_move,
                   residual_window_from_s=t_res, horizon_s=horizon, segments=segments, substeps=plant.substeps,
-                  dsfb_gain_nm_per_ue=MJX_DSFB_K, batch_wall_s_with_compile=wall)
+                  dsfb_gain_nm_per_nm=MJX_DSFB_K, batch_wall_s_with_compile=wall)
     return dict(design=design, cases=results), series
 
 
@@ -400,6 +423,8 @@ def _rows(res, scalarize):
         cmd, fb, load = key.split("/")
         rows.append([cmd, fb, load, scalarize(m["residual_strain_rms_ue"]), m["move_time_s"],
                      scalarize(m["peak_torque_nm"])])
+        if "static_error_deg" in m:
+            rows[-1].append(float(np.max(np.abs(m["static_error_deg"]))))
     return rows
 
 
@@ -423,9 +448,10 @@ def run(out_dir, quick: bool = False, include_mjx: bool = True) -> dict:
         metrics["mjx"] = mjx_res
         series.update(mjx_series)
         d = mjx_res["design"]
-        print(f"\nMJX arm ({d['segments']} segment(s)/link): design mode {d['f_design_hz']:.3f} Hz, "
-              f"zeta {d['zeta_design']:.3f}, move {d['t_move_s']:.2f} s; residual = max over links, peak = max over joints")
-        print(format_table(headers, _rows(mjx_res, lambda v: float(np.max(v)))))
+        print(f"\nMJX arm (calibrated drives, {d['segments']} segment(s)/link): design mode {d['f_design_hz']:.3f} Hz, "
+              f"zeta {d['zeta_design']:.3f}, move {d['t_move_s']:.2f} s; residual = max over links, "
+              f"peak and static error = max over joints")
+        print(format_table(headers + ["static error [°]"], _rows(mjx_res, lambda v: float(np.max(v)))))
     _plots(out, series, metrics)
     io.write_npz(out / "timeseries.npz", **series)
     metrics["wall_s"] = time.perf_counter() - t0

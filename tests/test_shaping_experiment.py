@@ -113,4 +113,6 @@ def test_full_quick_experiment_with_mjx(tmp_path):
     cases = m["mjx"]["cases"]
     plain = max(cases["step/PI/nominal"]["residual_strain_rms_ue"])
     assert max(cases["zvd/PI/nominal"]["residual_strain_rms_ue"]) < plain
+    for key, c in cases.items():  # every loop, DSFB included, brings the links to the goal (less gravity sag)
+        assert max(np.abs(c["static_error_deg"])) < 5.0, key
     assert (tmp_path / "mjx_strain.png").stat().st_size > 0
