@@ -431,6 +431,8 @@ def run_training(config: TrainJobConfig, progress_fn: Callable[[dict], None] | N
         out.mkdir(parents=True, exist_ok=True)
         io.write_json(out / "config.json", resolved)
     log = ProgressLog(out / "progress.csv", out / "tb" if config.tensorboard else None) if writer else None
+    if not config.quiet and writer:
+        print(_start_line(config, env, agent_cfg), flush=True)
     t_start = time.time()
 
     def report(row):
@@ -463,6 +465,24 @@ def run_training(config: TrainJobConfig, progress_fn: Callable[[dict], None] | N
                   f"checkpoints/, policy.npz, policy/, summary.json", flush=True)
     summary["snapshot"] = snapshot
     return summary
+
+
+def _start_line(config, env, agent_cfg) -> str:
+    # Compiling the first iteration (PPO: the first evaluation) of a many-substep arm takes
+    # minutes; say so before going quiet.
+    substeps = getattr(getattr(env, "plant", None), "substeps", None)
+    arm = f", {substeps} physics substeps per step" if substeps else ""
+    first = "iteration" if config.algo == "trpo" else f"evaluation (of {getattr(agent_cfg, 'num_evals', '?')})"
+    reward = f" (reward {config.reward}, beta {config.beta:.3g})" if config.env == "reach" else ""
+    return (f"{config.algo.upper()} on {config.env}{reward}: {agent_cfg.num_envs} envs, "
+            f"{config.timesteps:.3g} steps, obs {env.observation_size}, actions {env.action_size}{arm}; "
+            f"on {jax_device_kind()}; compiling - the first progress line follows the first {first}")
+
+
+def jax_device_kind() -> str:
+    import jax
+
+    return f"{jax.devices()[0].device_kind} x{jax.local_device_count()}"
 
 
 def _run_trpo(config, env, agent_cfg, ckpt_dir, report):
