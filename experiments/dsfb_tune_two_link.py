@@ -46,7 +46,7 @@ from flexjax.plants.mjx_arm import ArmPlant
 TRAIN_TIP = (0.05, 0.15, 0.25)  # kg
 HELD_OUT_TIP = (0.1, 0.2, 0.075, 0.175)  # kg: nominal, +100 g, two more; none in TRAIN_TIP
 TUNE_HOLD_S = 2.0  # tuning horizon after the first move
-W_TRACK = 0.1
+W_TRACK = 1.0
 STRAIN_SCALE = 100e-6
 SETTLE_S = 0.2
 
@@ -110,7 +110,7 @@ def run(out_dir, quick: bool = False, steps: int | None = None) -> dict:
     """Tune on ``TRAIN_TIP``, score on ``HELD_OUT_TIP``; see the module docstring."""
     t0 = time.perf_counter()
     out = pathlib.Path(out_dir)
-    steps = steps or (12 if quick else 30)
+    steps = steps or (12 if quick else 25)
     spec, prm = P.sasaki_two_link(segments=1, calibrated=True)
     tune_plant = ArmPlant(spec, prm, action_mode="torque")
     print(f"tuning on 1 segment/link ({tune_plant.substeps} substeps), tip masses {TRAIN_TIP} kg, "
