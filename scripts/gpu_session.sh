@@ -1,8 +1,12 @@
 #!/usr/bin/env bash
 # One device call's worth of measurements (see BENCHMARKS.md). Usage, on the GPU machine:
 #   bash scripts/gpu_session.sh bench     # CARE check, physics vs C MuJoCo (5 and 8 segments), gradient
-#   bash scripts/gpu_session.sh train     # step profile; PPO R12 / R14 and TRPO R14 training runs + eval
+#   REWARD=r14 bash scripts/gpu_session.sh ppo   # PPO training run + eval (one reward per call)
+#   bash scripts/gpu_session.sh trpo      # TRPO R14 training run + eval
 #   bash scripts/gpu_session.sh grad      # 2 s gradient x 1024, CUDA-graph loops, largest batch
+#   SEG=5 BATCH=16384 python3 scripts/gpu_stage_profile.py   # per-stage cost of one substep
+# Measured on 2026-12-13 (H100): training jobs and the 1024 x 2 s gradient did not finish compiling within
+# 80-120 s; the limits below allow for minutes of compile.
 # Needs the py3.12 wheels in .whl (mujoco, mjx, brax and their missing deps). Every stage has its own
 # timeout so that a slow compile costs that stage only; logs and JSON land in $OUT.
 set -u -o pipefail
@@ -33,19 +37,21 @@ bench)
   stage bench8 100 $FJ bench --sections mujoco,physics --segments 8 --batch-sizes 4096,16384 \
     --mujoco-batch-sizes 1024 --steps 20 --repeats 2 --compare-batch 0 --time-budget 60 --out "$OUT/bench8.json"
   ;;
-train)  # step profile, then PPO R12 / R14 and TRPO R14 runs (their progress lines give env steps/s)
-  SEG=5 BATCH=16384 STAGES=kinematics,factor_m,acceleration stage profile 90 python3 scripts/gpu_stage_profile.py
-  for r in r12 r14; do
-    stage "ppo_$r" 125 $FJ train --algo ppo --reward "$r" --num-envs 4096 --timesteps "${PPO_STEPS:-4000000}" \
-      --segments "${SEG:-5}" --out "/tmp/train_ppo_$r"
-    stage "eval_ppo_$r" 55 $FJ eval --policy "/tmp/train_ppo_$r" --episodes 64 --held-out 8 --out "$OUT/eval_ppo_$r"
-  done
-  stage trpo_r14 100 $FJ train --algo trpo --reward r14 --num-envs 256 --timesteps 1024000 \
+ppo)  # PPO on the reach task, one reward per call (REWARD=r12|r14); compile + first eval take minutes
+  r=${REWARD:-r14}
+  stage "ppo_$r" 420 $FJ train --algo ppo --reward "$r" --num-envs 4096 --timesteps "${PPO_STEPS:-20000000}" \
+    --segments "${SEG:-5}" --out "/tmp/train_ppo_$r"
+  stage "eval_ppo_$r" 120 $FJ eval --policy "/tmp/train_ppo_$r" --episodes 64 --held-out 8 --out "$OUT/eval_ppo_$r"
+  cp "/tmp/train_ppo_$r/progress.csv" "$OUT/train_ppo_$r.csv"
+  ;;
+trpo)  # TRPO R14 (256 envs x 500 steps per update; value minibatches of 4096)
+  stage trpo_r14 420 $FJ train --algo trpo --reward r14 --num-envs 256 --timesteps "${TRPO_STEPS:-5120000}" \
     --agent '{"value_batch_size": 4096}' --segments "${SEG:-5}" --out /tmp/train_trpo_r14
-  for d in /tmp/train_*; do cp "$d/progress.csv" "$OUT/$(basename "$d").csv"; done
+  stage eval_trpo_r14 120 $FJ eval --policy /tmp/train_trpo_r14 --episodes 64 --held-out 8 --out "$OUT/eval_trpo_r14"
+  cp /tmp/train_trpo_r14/progress.csv "$OUT/train_trpo_r14.csv"
   ;;
 grad)  # gradient of a 2 s closed-loop rollout x 1024; physics with CUDA-graph while loops; the largest batch
-  stage grad5 200 $FJ bench --sections grad --segments 5 --grad-batch-sizes 1024 --grad-steps 1000 \
+  stage grad5 330 $FJ bench --sections grad --segments 5 --grad-batch-sizes 1024 --grad-steps 1000 \
     --repeats 1 --out "$OUT/grad5.json"
   XLA_FLAGS=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL \
     stage cmdbuf 90 $FJ bench --sections physics --segments 5 --batch-sizes 4096,65536 --steps 50 --repeats 2 \
