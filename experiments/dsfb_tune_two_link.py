@@ -68,6 +68,8 @@ def make_loss(plant, prm, tip_masses):
     t, targets = _targets(int(round((base.T_MOVE + TUNE_HOLD_S) / dt)), dt, None)
     after = jnp.asarray(t >= base.T_MOVE + SETTLE_S)
     hold = jnp.asarray(t >= base.T_MOVE + 0.5)
+    if not bool(hold.any()):
+        raise ValueError(f"TUNE_HOLD_S: must exceed 0.5 s (the tracking window starts then), got {TUNE_HOLD_S}")
     tj, sign = jnp.asarray(targets), jnp.asarray(base.STRAIN_SIGN)
     masses = jnp.asarray(tip_masses, float)
 

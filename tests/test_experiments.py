@@ -203,7 +203,7 @@ def test_dsfb_tune_loss_gradient_matches_finite_differences(monkeypatch):
     from flexjax import params as P
     from flexjax.plants.mjx_arm import ArmPlant
 
-    monkeypatch.setattr(E, "TUNE_HOLD_S", 0.4)  # short horizon: compile time
+    monkeypatch.setattr(E, "TUNE_HOLD_S", 0.7)  # short (run time); the tracking window starts at 0.5 s
     spec, prm = P.sasaki_two_link(segments=1, calibrated=True)
     loss = jax.jit(E.make_loss(ArmPlant(spec, prm, action_mode="torque"), prm, (0.05, 0.25)))
     g0 = E._untuned()
