@@ -233,3 +233,20 @@ def test_data_parallel_over_two_host_devices_keeps_params_replicated():
                          timeout=300)
     assert out.returncode == 0, out.stderr[-3000:]
     assert out.stdout.strip().endswith("ok")
+
+
+@pytest.mark.slow
+def test_reach_iteration_compiles_once(caplog):
+    """The MJX reach env's state mixes committed and uncommitted arrays; train() must commit it,
+    or call 2 recompiles the whole iteration (measured: 133 s -> 81 s for 3 tiny iterations)."""
+    import logging
+
+    from flexjax.envs.reach import ReachConfig, ReachEnv
+
+    env = ReachEnv(ReachConfig(segments=1))
+    cfg = trpo.TRPOConfig(num_envs=2, unroll_length=3, value_batch_size=6, cg_iters=2, value_epochs=1)
+    with jax.log_compiles(True), caplog.at_level(logging.WARNING):
+        _, m = trpo.train(env, cfg, num_timesteps=3 * cfg.batch_size, seed=0)
+    compiles = [r for r in caplog.records if "Compiling jit(iteration)" in r.getMessage()]
+    assert len(compiles) == 1
+    assert len(m["history"]) == 3

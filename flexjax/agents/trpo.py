@@ -573,6 +573,10 @@ def train(
             ts, m = ckpt.load_checkpoint(latest, ts)
             start = int(m["iteration"])
 
+    if n_dev == 1:
+        # Commit the state to the device: the iteration's outputs are committed, so an uncommitted
+        # first input would make jit compile the (large) iteration a second time on call 2.
+        ts = jax.device_put(ts, jax.local_devices()[0])
     history = []
     wall0 = time.time()
     it = start
