@@ -55,17 +55,11 @@ def _untuned() -> dict:
     return dict(alpha=jnp.asarray(base.ALPHA, float), beta=jnp.asarray(base.BETA, float), k0=jnp.asarray(base.K0, float))
 
 
-def _targets(T_steps: int, dt: float, t_back: float | None):
-    t = np.arange(T_steps) * dt
-    on = (t >= base.T_MOVE) & ((t < t_back) if t_back is not None else True)
-    return t, on[:, None] * np.asarray(base.MOVES)[None, :]
-
-
 def make_loss(plant, prm, tip_masses):
     """loss(gains) -> mean scenario cost over ``tip_masses`` (one vmapped closed-loop rollout)."""
     go = base.make_rollout(plant)
     dt = plant.control_dt
-    t, targets = _targets(int(round((base.T_MOVE + TUNE_HOLD_S) / dt)), dt, None)
+    t, targets = base.move_targets(int(round((base.T_MOVE + TUNE_HOLD_S) / dt)), dt, None)
     after = jnp.asarray(t >= base.T_MOVE + SETTLE_S)
     hold = jnp.asarray(t >= base.T_MOVE + 0.5)
     if not bool(hold.any()):
@@ -94,7 +88,7 @@ def evaluate(plant, prm, gains_by_case: dict, tip_masses, hold: float, back: flo
     go = base.make_rollout(plant)
     dt = plant.control_dt
     t_back = base.T_MOVE + hold
-    t, targets = _targets(int(round((base.T_MOVE + hold + back) / dt)), dt, t_back)
+    t, targets = base.move_targets(int(round((base.T_MOVE + hold + back) / dt)), dt, t_back)
     tj, sign = jnp.asarray(targets), jnp.asarray(base.STRAIN_SIGN)
     results, strain = {}, {}
     for case, (k0, alpha, beta) in gains_by_case.items():
@@ -124,13 +118,13 @@ def run(out_dir, quick: bool = False, steps: int | None = None) -> dict:
     t_tune = time.perf_counter() - t0
 
     segments = 1 if quick else 3
-    hold, back = (3.0, 2.0) if quick else (4.0, 4.0)
+    hold, back = base.HOLD_BACK_S[quick]
     spec_e, prm_e = P.sasaki_two_link(segments=segments, calibrated=True)
     eval_plant = tune_plant if segments == 1 else ArmPlant(spec_e, prm_e, action_mode="torque")
     cases = {
-        "none": (0.0, 0.0, 0.0),
-        "fixed 0.45": (base.K_FIXED, 0.0, 0.0),
-        "adaptive (SPEC)": (base.K0, base.ALPHA, base.BETA),
+        "none": base.CASES["none"],
+        "fixed 0.45": base.CASES["fixed"],
+        "adaptive (SPEC)": base.CASES["adaptive"],
         "adaptive (tuned)": (float(tuned["k0"]), tuned["alpha"], float(tuned["beta"])),
     }
     print(f"scoring on {segments} segment(s)/link, held-out tip masses {HELD_OUT_TIP} kg ...", flush=True)

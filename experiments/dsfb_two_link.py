@@ -92,6 +92,7 @@ HIGHPASS_HZ = None  # raw strain (SPEC law); e.g. 0.5 feeds back the high-passed
 OFFSET_UE = 50.0  # strain-sensor offset for the drift demo [µε]
 SERVO_W = 40.0  # servo design bandwidth [rad/s]
 EXTRA_TIP = 0.1  # kg
+HOLD_BACK_S = {True: (3.0, 2.0), False: (4.0, 4.0)}  # quick / full: hold the move, then back to vertical [s]
 
 
 class _Sensors:
@@ -151,6 +152,13 @@ def make_rollout(plant, highpass_hz=HIGHPASS_HZ):
     return go
 
 
+def move_targets(T: int, dt: float, t_back: float | None):
+    """Time grid t [T] and joint targets [T, 3]: ``MOVES`` from ``T_MOVE`` until ``t_back`` (None: the end)."""
+    t = np.arange(T) * dt
+    on = (t >= T_MOVE) & ((t < t_back) if t_back is not None else True)
+    return t, on[:, None] * np.asarray(MOVES)[None, :]
+
+
 def _dp(k0, alpha, beta):
     # Built directly (not dsfb_params) so that k0 = 0 (no feedback) is allowed.
     f = lambda v: jnp.asarray(v, jnp.result_type(float))  # noqa: E731
@@ -192,15 +200,13 @@ def run(out_dir, quick: bool = False) -> dict:
     t0 = time.perf_counter()
     out = pathlib.Path(out_dir)
     segments = 1 if quick else 3
-    hold, back = (3.0, 2.0) if quick else (4.0, 4.0)
+    hold, back = HOLD_BACK_S[quick]
     spec, prm = P.sasaki_two_link(segments=segments, calibrated=True)
     plant = ArmPlant(spec, prm, action_mode="torque")
     dt = plant.control_dt
     T = int(round((T_MOVE + hold + back) / dt))
-    t = np.arange(T) * dt
     t_back = T_MOVE + hold
-    on = (t >= T_MOVE) & (t < t_back)
-    targets = on[:, None] * np.asarray(MOVES)[None, :]
+    t, targets = move_targets(T, dt, t_back)
     tj = jnp.asarray(targets)
     sign = jnp.asarray(STRAIN_SIGN)
     print(f"MJX arm (calibrated drives): {segments} segment(s)/link, {plant.substeps} physics substeps per 2 ms, "

@@ -259,17 +259,22 @@ def settling_time(t, x, goal, t_start, frac=SETTLE_FRAC, center=None, hold=0.0):
     return float(t[bad[-1] + 1] - t_start)
 
 
+def _timing(w_d: float, z_d: float, dt: float, tail: float):
+    """Run timing from the design mode: (damped period t_d, ramp time t_move = t_d / 2, start of the
+    residual window t_res, horizon = t_res + tail, control steps T, time grid t [T])."""
+    t_d = 2 * np.pi / (w_d * np.sqrt(1 - z_d**2))
+    t_res = T_START + t_d + SETTLE_MARGIN
+    horizon = t_res + tail
+    T = int(round(horizon / dt))
+    return t_d, t_d / 2, t_res, horizon, T, np.arange(T) * dt
+
+
 def run_modal(quick: bool):
     setup = modal_setup()
     plant, prm0 = setup["plant"], setup["params"]
     dt = plant.control_dt
     w_d, z_d = setup["omega_design"], setup["zeta_design"]
-    t_d = 2 * np.pi / (w_d * np.sqrt(1 - z_d**2))
-    t_move = t_d / 2
-    t_res = T_START + t_d + SETTLE_MARGIN
-    horizon = t_res + (2.0 if quick else 4.0)
-    T = int(round(horizon / dt))
-    t = np.arange(T) * dt
+    t_d, t_move, t_res, horizon, T, t = _timing(w_d, z_d, dt, 2.0 if quick else 4.0)
     k_fb = _modal_dsfb_gain(setup)
     w_fb, z_fb = closed_loop_mode(setup, k_fb)
     # Shapers are designed per loop (DSFB moves the mode); the ramp timing stays.
@@ -342,12 +347,7 @@ def run_mjx(quick: bool):
     plant = ArmPlant(spec, prm0, action_mode="torque")
     dt = plant.control_dt
     w_d, z_d = mjx_design_mode(plant, prm0)
-    t_d = 2 * np.pi / (w_d * np.sqrt(1 - z_d**2))
-    t_move = t_d / 2
-    t_res = T_START + t_d + SETTLE_MARGIN
-    horizon = t_res + (0.6 if quick else 1.5)
-    T = int(round(horizon / dt))
-    t = np.arange(T) * dt
+    t_d, t_move, t_res, horizon, T, t = _timing(w_d, z_d, dt, 0.6 if quick else 1.5)
     refs, plan = commands(MJX_GOAL, dt, T, w_d, z_d, t_move)
     tau_ff = jnp.asarray(ff.arm_feedforward(plant, prm0, plan, T))
     sp = _mjx_servo(prm0)

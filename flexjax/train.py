@@ -470,19 +470,16 @@ def run_training(config: TrainJobConfig, progress_fn: Callable[[dict], None] | N
 def _start_line(config, env, agent_cfg) -> str:
     # Compiling the first iteration (PPO: the first evaluation) of a many-substep arm takes
     # minutes; say so before going quiet.
+    import jax
+
     substeps = getattr(getattr(env, "plant", None), "substeps", None)
     arm = f", {substeps} physics substeps per step" if substeps else ""
-    first = "iteration" if config.algo == "trpo" else f"evaluation (of {getattr(agent_cfg, 'num_evals', '?')})"
+    first = "iteration" if config.algo == "trpo" else f"evaluation (of {agent_cfg.num_evals})"
     reward = f" (reward {config.reward}, beta {config.beta:.3g})" if config.env == "reach" else ""
     return (f"{config.algo.upper()} on {config.env}{reward}: {agent_cfg.num_envs} envs, "
             f"{config.timesteps:.3g} steps, obs {env.observation_size}, actions {env.action_size}{arm}; "
-            f"on {jax_device_kind()}; compiling - the first progress line follows the first {first}")
-
-
-def jax_device_kind() -> str:
-    import jax
-
-    return f"{jax.devices()[0].device_kind} x{jax.local_device_count()}"
+            f"on {jax.devices()[0].device_kind} x{jax.local_device_count()}; "
+            f"compiling - the first progress line follows the first {first}")
 
 
 def _run_trpo(config, env, agent_cfg, ckpt_dir, report):

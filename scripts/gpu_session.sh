@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # One device call's worth of measurements (see BENCHMARKS.md). Usage, on the GPU machine:
-#   bash scripts/gpu_session.sh bench     # CARE check, physics vs C MuJoCo (5 and 8 segments), gradient
+#   bash scripts/gpu_session.sh bench     # CARE check, physics vs C MuJoCo (5 and 8 segments)
 #   REWARD=r14 bash scripts/gpu_session.sh ppo   # PPO training run + eval (one reward per call)
 #   bash scripts/gpu_session.sh trpo      # TRPO R14 training run + eval
 #   bash scripts/gpu_session.sh grad      # 2 s gradient x 1024, CUDA-graph loops, largest batch
@@ -32,8 +32,6 @@ bench)
   stage care 60 python3 scripts/gpu_care_check.py
   stage bench5 230 $FJ bench --sections mujoco,physics --segments 5 --batch-sizes 4096,16384,65536 \
     --mujoco-batch-sizes 1024,4096 --steps 50 --repeats 3 --compare-batch 4096 --time-budget 170 --out "$OUT/bench5.json"
-  stage grad5 120 $FJ bench --sections grad --segments 5 --grad-batch-sizes 1024 --grad-steps 1000 \
-    --repeats 2 --out "$OUT/grad5.json"
   stage bench8 100 $FJ bench --sections mujoco,physics --segments 8 --batch-sizes 4096,16384 \
     --mujoco-batch-sizes 1024 --steps 20 --repeats 2 --compare-batch 0 --time-budget 60 --out "$OUT/bench8.json"
   ;;

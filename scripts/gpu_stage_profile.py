@@ -30,25 +30,20 @@ spec, prm = P.sasaki_two_link(segments=seg)
 plant = ArmPlant(spec, prm, action_mode="torque")
 
 
-def stages(m, d):
-    d = S.kinematics(m, d); yield "kinematics", d
-    d = S.com_pos(m, d); yield "com_pos", d
-    d = S.crb(m, d); yield "crb", d
-    d = S.factor_m(m, d); yield "factor_m", d
-    d = S.transmission(m, d); yield "transmission", d
-    d = S.com_vel(m, d); yield "com_vel", d
-    d = PS.passive(m, d); yield "passive", d
-    d = S.rne(m, d); yield "rne", d
-    d = F.fwd_actuation(m, d); yield "actuation", d
-    d = F.fwd_acceleration(m, d); yield "acceleration", d
-    yield "(end)", None
+# mjx.forward's pipeline for this model (no constraints, sensors off), in order
+STAGES = (
+    ("kinematics", S.kinematics), ("com_pos", S.com_pos), ("crb", S.crb), ("factor_m", S.factor_m),
+    ("transmission", S.transmission), ("com_vel", S.com_vel), ("passive", PS.passive), ("rne", S.rne),
+    ("actuation", F.fwd_actuation), ("acceleration", F.fwd_acceleration),
+)
 
 
 def prefix(n):
+    """The first ``n + 1`` stages as one function."""
     def f(m, d):
-        for i, (_, out) in enumerate(stages(m, d)):
-            if i == n:
-                return out
+        for _, stage in STAGES[: n + 1]:
+            d = stage(m, d)
+        return d
     return f
 
 
@@ -75,9 +70,8 @@ def main():
     d = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (B,) + x.shape), d0)
     d = d.replace(qvel=d.qvel + 0.01, ctrl=d.ctrl + 0.1)
     rows = []
-    names = [n for n, _ in stages(m, d0)]
     wanted = os.environ.get("STAGES")
-    for i, name in enumerate(names[:-1]):
+    for i, (name, _) in enumerate(STAGES):
         if wanted and name not in wanted.split(","):
             continue
         tc, per = timed(prefix(i), m, d)

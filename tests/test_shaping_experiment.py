@@ -50,17 +50,20 @@ def _central_fd(f, x, h):
     return g
 
 
+def _assert_grad_matches_fd(j, x):
+    g = np.asarray(jax.jit(jax.grad(j))(x))
+    g_fd = _central_fd(jax.jit(j), x, 1e-7)
+    assert np.all(np.abs(g) > 1e-3)
+    np.testing.assert_allclose(g, g_fd, rtol=1e-4)
+
+
 def test_residual_vibration_gradient_wrt_trapezoid_timing(setup):
     cost, t = _cost_fn(setup)
 
     def j(theta):  # (rise, delay) of the ramp, s; off the sample grid so no corner crosses a sample
         return cost(trapezoid(t, jnp.array([GOAL]), theta[0], 1e6, 1.0, delay=theta[1]))
 
-    x = jnp.array([0.7311, 0.1007])  # ramp end 0.8318 s: between samples
-    g = np.asarray(jax.jit(jax.grad(j))(x))
-    g_fd = _central_fd(jax.jit(j), x, 1e-7)
-    assert np.all(np.abs(g) > 1e-3)
-    np.testing.assert_allclose(g, g_fd, rtol=1e-4)
+    _assert_grad_matches_fd(j, jnp.array([0.7311, 0.1007]))  # ramp end 0.8318 s: between samples
 
 
 def test_residual_vibration_gradient_wrt_shaper_params(setup):
@@ -70,11 +73,7 @@ def test_residual_vibration_gradient_wrt_shaper_params(setup):
     def j(theta):  # ZV design frequency [rad/s] and damping ratio of a shaped step
         return cost(shaping.shape_sampled(shaping.zv(theta[0], theta[1]), step_r, DT))
 
-    x = jnp.array([0.93 * setup["omega_design"], 0.03])
-    g = np.asarray(jax.jit(jax.grad(j))(x))
-    g_fd = _central_fd(jax.jit(j), x, 1e-7)
-    assert np.all(np.abs(g) > 1e-3)
-    np.testing.assert_allclose(g, g_fd, rtol=1e-4)
+    _assert_grad_matches_fd(j, jnp.array([0.93 * setup["omega_design"], 0.03]))
 
 
 def test_design_mode_is_the_ringing_mode(setup):
