@@ -59,6 +59,7 @@ class BenchConfig:
       sections: which sections to run (subset of :data:`SECTIONS`).
       segments: segments per link of the ``sasaki_two_link`` preset.
       joint_type: elastic joint type (``hinge2``, ``hinge3``, ``ball``).
+      spring_layout: ``uniform`` or ``fitted`` (:mod:`flexjax.spring_layout`).
       batch_sizes: MJX physics sweep, ascending; stops at the first OOM.
       steps: control steps (2 ms each) per timed rollout.
       repeats: timed runs after the warm-up (the median is reported).
@@ -79,8 +80,9 @@ class BenchConfig:
       rl_segments: segments of the RL env (None: ``segments``).
       trpo_value_batch: TRPO value minibatch (the published 64 makes the value
         fit thousands of sequential Adam steps at 4096 envs; see BENCHMARKS.md).
-      modal_segments, modal_joint_types: modal table rows (joint types None:
-        ``(joint_type,)``).
+      modal_segments, modal_joint_types, modal_spring_layouts: modal table rows
+        (joint types None: ``(joint_type,)``; a fitted row exists only where
+        the fitted table has that segment count).
       modal_reference_segments: the "converged" segment model.
       compile_segments: segments of the compile-cache probe (None: ``segments``).
       float64: run JAX in float64.
@@ -91,6 +93,7 @@ class BenchConfig:
     sections: tuple[str, ...] = ("modal", "mujoco", "mjwarp", "physics", "grad", "trpo", "ppo")
     segments: int = 5
     joint_type: str = "hinge2"
+    spring_layout: str = "uniform"
     batch_sizes: tuple[int, ...] = (1, 64, 1024, 4096, 16384, 65536)
     steps: int = 100
     repeats: int = 3
@@ -110,6 +113,7 @@ class BenchConfig:
     trpo_value_batch: int = 4096
     modal_segments: tuple[int, ...] = (2, 3, 5, 8, 11)
     modal_joint_types: tuple[str, ...] | None = None
+    modal_spring_layouts: tuple[str, ...] = ("uniform", "fitted")
     modal_reference_segments: int = 24
     compile_segments: int | None = None
     float64: bool = False
@@ -122,6 +126,12 @@ class BenchConfig:
             validate.choice("sections", s, SECTIONS)
         validate.integer("segments", self.segments, 1, 64)
         validate.choice("joint_type", self.joint_type, ("hinge2", "hinge3", "ball"))
+        from flexjax.spring_layout import SPRING_LAYOUTS, spring_layout
+
+        validate.choice("spring_layout", self.spring_layout, SPRING_LAYOUTS)
+        spring_layout(self.spring_layout, self.segments)
+        for layout in self.modal_spring_layouts:
+            validate.choice("modal_spring_layouts", layout, SPRING_LAYOUTS)
         for name in ("batch_sizes", "grad_batch_sizes", "modal_segments"):
             values = getattr(self, name)
             if not values:
@@ -280,10 +290,10 @@ def environment() -> dict:
     }
 
 
-def _arm(segments: int, joint_type: str):
+def _arm(segments: int, joint_type: str, spring_layout: str = "uniform"):
     from flexjax.params import sasaki_two_link
 
-    return sasaki_two_link(segments=segments, joint_type=joint_type)
+    return sasaki_two_link(segments=segments, joint_type=joint_type, spring_layout=spring_layout)
 
 
 # ------------------------------------------------------------------ physics (MJX)
@@ -360,10 +370,11 @@ def _physics_case(plant, params, batch: int, steps: int, repeats: int, observe: 
 def bench_physics(cfg: BenchConfig, log: Callable[[str], None], deadline: float | None) -> dict:
     from flexjax.plants.mjx_arm import ArmPlant
 
-    spec, prm = _arm(cfg.segments, cfg.joint_type)
+    spec, prm = _arm(cfg.segments, cfg.joint_type, cfg.spring_layout)
     plant = ArmPlant(spec, prm, action_mode="target")
     res: dict[str, Any] = {
-        "segments": cfg.segments, "joint_type": cfg.joint_type, "action_mode": "target",
+        "segments": cfg.segments, "joint_type": cfg.joint_type, "spring_layout": cfg.spring_layout,
+        "action_mode": "target",
         "substeps": plant.substeps, "physics_dt": plant.physics_dt, "control_dt": plant.control_dt,
         "nq": int(plant.mj_model.nq), "nv": int(plant.mj_model.nv), "per_env_params": cfg.per_env_params,
         "rows": [], "oom": None, "skipped": [],
@@ -410,7 +421,7 @@ def bench_physics(cfg: BenchConfig, log: Callable[[str], None], deadline: float 
 
 # ------------------------------------------------------------------ C MuJoCo
 
-def c_model(segments: int, joint_type: str, control: str = "torque"):
+def c_model(segments: int, joint_type: str, control: str = "torque", spring_layout: str = "uniform"):
     """The MJX arm's MjModel (same physics step), sensors off as in the MJX substeps.
 
     ``control='pd'`` turns each motor into a MuJoCo position servo with the
@@ -422,7 +433,7 @@ def c_model(segments: int, joint_type: str, control: str = "torque"):
     from flexjax.mjcf import build_model
     from flexjax.timestep import choose_timestep
 
-    spec, prm = _arm(segments, joint_type)
+    spec, prm = _arm(segments, joint_type, spring_layout)
     choice = choose_timestep(spec, prm, include_servo=True)
     m = build_model(spec, prm, timestep=choice.physics_dt)
     m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
@@ -441,7 +452,7 @@ def bench_mujoco(cfg: BenchConfig, log: Callable[[str], None], deadline: float |
     import mujoco
     from mujoco import rollout as mj_rollout
 
-    spec, prm, choice, m = c_model(cfg.segments, cfg.joint_type, cfg.mujoco_control)
+    spec, prm, choice, m = c_model(cfg.segments, cfg.joint_type, cfg.mujoco_control, cfg.spring_layout)
     substeps = choice.substeps
     nthread = cfg.mujoco_threads or os.cpu_count() or 1
     nu = m.nu
@@ -566,7 +577,7 @@ def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
     from flexjax.plants.mjx_arm import ArmPlant
     from flexjax.rollout import rollout
 
-    spec, prm = _arm(cfg.segments, cfg.joint_type)
+    spec, prm = _arm(cfg.segments, cfg.joint_type, cfg.spring_layout)
     plant = ArmPlant(spec, prm, action_mode="target")
     dtype = jnp.result_type(float)
     params_j = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), prm)
@@ -707,63 +718,50 @@ def bench_ppo(cfg: BenchConfig, log: Callable[[str], None], deadline: float | No
 
 # ------------------------------------------------------------------ modal accuracy
 
-def clamped_link(spec, params, link: int, segments: int, joint_type: str):
-    """A single link of ``params`` clamped at its root, with the arm's tip mass on it."""
-    from flexjax.params import make_params
-    from flexjax.spec import ArmSpec
-
-    cspec = ArmSpec(name="clamped", segments=(segments,), joint_axes=(), clamped=True, drive_compliance=False,
-                    joint_type=joint_type, sections=(spec.sections[link],))
-    z = np.zeros(0)
-    g = lambda f: np.asarray(getattr(params, f))[link]  # noqa: E731
-    cprm = make_params(
-        link_length=[g("link_length")], section_size=[g("section_size")], youngs_modulus=[g("youngs_modulus")],
-        shear_modulus=[g("shear_modulus")], link_mass=[g("link_mass")], structural_damping=[0.0],
-        tip_mass=np.asarray(params.tip_mass) if link == spec.n_links - 1 else 0.0, tip_size=1e-4,
-        elbow_mass=z, armature=z, joint_damping=z, drive_stiffness=z, drive_damping=z, torque_limit=z,
-        servo_kp=z, servo_ki=z, servo_kd=z, gravity=[0, 0, 0], strain_lever=0.0,
-    )
-    return cspec, cprm
-
-
 def bench_modal(cfg: BenchConfig, log: Callable[[str], None], deadline: float | None) -> dict:
     import mujoco
 
+    from flexjax.convergence import clamped_link
     from flexjax.params import second_moments
+    from flexjax.spring_layout import FITTED
     from flexjax.timestep import bending_frequencies, cantilever_frequencies
 
     res: dict[str, Any] = {"link": 1, "reference_segments": cfg.modal_reference_segments, "rows": []}
     for jt in cfg.modal_joint_types or (cfg.joint_type,):
         spec, prm = _arm(2, jt)
+        tip_mass = float(prm.tip_mass)
         ei = float(np.asarray(prm.youngs_modulus)[1] * np.asarray(second_moments(spec, prm))[1, 0])
         mpl = float(np.asarray(prm.link_mass)[1] / np.asarray(prm.link_length)[1])
-        eb = cantilever_frequencies(float(np.asarray(prm.link_length)[1]), ei, mpl, float(prm.tip_mass))
-        conv = bending_frequencies(*clamped_link(spec, prm, 1, cfg.modal_reference_segments, jt))
+        eb = cantilever_frequencies(float(np.asarray(prm.link_length)[1]), ei, mpl, tip_mass)
+        conv = bending_frequencies(*clamped_link(spec, prm, 1, cfg.modal_reference_segments, tip_mass, jt, "uniform"))
         res.setdefault("euler_bernoulli_hz", {})[jt] = eb.tolist()
         res.setdefault("converged_hz", {})[jt] = conv.tolist()
-        for n in sorted(cfg.modal_segments):
-            f = bending_frequencies(*clamped_link(spec, prm, 1, n, jt))
-            _, _, choice, m = c_model(n, jt)
-            d = mujoco.MjData(m)
-            k = max(200, 20 * choice.substeps)
-            t0 = time.perf_counter()
-            for _ in range(k):
-                mujoco.mj_step(m, d)
-            step_s = (time.perf_counter() - t0) / k
-            row = {
-                "segments": n, "joint_type": jt, "bending_hz": f.tolist(),
-                "error_vs_euler_bernoulli": (f / eb[: len(f)] - 1).tolist(),
-                "error_vs_converged": (f / conv[: len(f)] - 1).tolist(),
-                "arm_highest_mode_hz": choice.f_max_hz, "substeps": choice.substeps,
-                "physics_dt": choice.physics_dt, "nv": int(m.nv),
-                "c_mj_step_s": step_s, "c_control_step_s": step_s * choice.substeps,
-                "c_realtime_factor_one_core": 0.002 / (step_s * choice.substeps),
-            }
-            res["rows"].append(row)
-            log(f"  modal {jt} n={n:>2}: {', '.join(f'{x:.2f}' for x in f)} Hz, err vs EB "
-                f"{', '.join(f'{100 * e:+.1f}%' for e in row['error_vs_euler_bernoulli'])}; "
-                f"arm f_max {choice.f_max_hz:.0f} Hz, {choice.substeps} substeps, "
-                f"C {row['c_control_step_s'] * 1e6:.0f} us / control step")
+        for layout in cfg.modal_spring_layouts:
+            for n in sorted(cfg.modal_segments):
+                if layout == "fitted" and n not in FITTED:
+                    continue
+                f = bending_frequencies(*clamped_link(spec, prm, 1, n, tip_mass, jt, layout))
+                _, _, choice, m = c_model(n, jt, spring_layout=layout)
+                d = mujoco.MjData(m)
+                k = max(200, 20 * choice.substeps)
+                t0 = time.perf_counter()
+                for _ in range(k):
+                    mujoco.mj_step(m, d)
+                step_s = (time.perf_counter() - t0) / k
+                row = {
+                    "segments": n, "joint_type": jt, "spring_layout": layout, "bending_hz": f.tolist(),
+                    "error_vs_euler_bernoulli": (f / eb[: len(f)] - 1).tolist(),
+                    "error_vs_converged": (f / conv[: len(f)] - 1).tolist(),
+                    "arm_highest_mode_hz": choice.f_max_hz, "substeps": choice.substeps,
+                    "physics_dt": choice.physics_dt, "nv": int(m.nv),
+                    "c_mj_step_s": step_s, "c_control_step_s": step_s * choice.substeps,
+                    "c_realtime_factor_one_core": 0.002 / (step_s * choice.substeps),
+                }
+                res["rows"].append(row)
+                log(f"  modal {jt} {layout:>7} n={n:>2}: {', '.join(f'{x:.2f}' for x in f)} Hz, err vs EB "
+                    f"{', '.join(f'{100 * e:+.1f}%' for e in row['error_vs_euler_bernoulli'])}; "
+                    f"arm f_max {choice.f_max_hz:.0f} Hz, {choice.substeps} substeps, "
+                    f"C {row['c_control_step_s'] * 1e6:.0f} us / control step")
     return res
 
 
@@ -943,7 +941,7 @@ def format_table(result: dict) -> str:
     if "modal" in sec:
         lines.append("\nmodal (clamped link 2, error vs Euler-Bernoulli):")
         for r in sec["modal"]["rows"]:
-            lines.append(f"{r['joint_type']:>7} n={r['segments']:>2} "
+            lines.append(f"{r['joint_type']:>7} {r.get('spring_layout', 'uniform'):>7} n={r['segments']:>2} "
                          f"{' '.join(f'{e * 100:+6.1f}%' for e in r['error_vs_euler_bernoulli'])}  "
                          f"f_max {r['arm_highest_mode_hz']:7.0f} Hz  substeps {r['substeps']:>4}  "
                          f"C {r['c_control_step_s'] * 1e6:7.0f} us/ctrl")

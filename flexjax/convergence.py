@@ -16,12 +16,14 @@ from flexjax import timestep as T
 from flexjax.spec import ArmSpec
 
 
-def clamped_link(spec: ArmSpec, params: P.ArmParams, link: int, segments: int, tip_mass: float, joint_type=None):
+def clamped_link(spec: ArmSpec, params: P.ArmParams, link: int, segments: int, tip_mass: float, joint_type=None,
+                 spring_layout=None):
     """(spec, params) of link ``link`` of an arm, clamped at its root, with a tip point mass."""
     z = np.zeros(0)
     s = ArmSpec(
         name=f"{spec.name}_link{link}_clamped", segments=(segments,), joint_axes=(), clamped=True,
         drive_compliance=False, joint_type=joint_type or spec.joint_type, sections=(spec.sections[link],),
+        spring_layout=spring_layout or spec.spring_layout,
     )
     p = P.make_params(
         link_length=[float(params.link_length[link])], section_size=[np.asarray(params.section_size[link])],
@@ -34,7 +36,7 @@ def clamped_link(spec: ArmSpec, params: P.ArmParams, link: int, segments: int, t
 
 
 def convergence_table(spec, params, link: int = -1, segment_counts=(2, 3, 4, 5, 6, 8, 11, 16, 24), tip_mass=None,
-                      n_modes: int = 3, joint_type=None):
+                      n_modes: int = 3, joint_type=None, spring_layout=None):
     """Rows of (segments, freqs [n_modes] Hz, rel. errors vs Euler-Bernoulli, f_max Hz, substeps).
 
     ``tip_mass`` defaults to the preset's payload when ``link`` is the last link.
@@ -48,7 +50,7 @@ def convergence_table(spec, params, link: int = -1, segment_counts=(2, 3, 4, 5, 
     ref = T.cantilever_frequencies(length, ei, float(params.link_mass[link]) / length, tip_mass, n_modes)
     rows = []
     for n in segment_counts:
-        s, p = clamped_link(spec, params, link, n, tip_mass, joint_type)
+        s, p = clamped_link(spec, params, link, n, tip_mass, joint_type, spring_layout)
         f = T.bending_frequencies(s, p, n_modes)
         f = np.concatenate([f, np.full(n_modes - len(f), np.nan)])  # n segments carry only n modes
         choice = T.choose_timestep(s, p, include_servo=False)

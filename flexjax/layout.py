@@ -10,10 +10,11 @@ Two halves:
   ``mjx.Model`` per env, so both always agree and every field is
   differentiable.
 
-Body chain of link ``i`` with ``n`` segments of length l = L/n: a root stub
-(length l/2) carrying the link's drive joints, ``n - 1`` full segments, a tip
-stub (l/2); segment body ``k >= 1`` starts at an elastic joint at
-x = (k - 1/2) l. Extra masses: elbow motor at the tip of every link but the
+Body chain of link ``i`` with ``n`` segments of pitch l = L/n: a root stub
+carrying the link's drive joints, ``n - 1`` pieces, a tip stub; segment body
+``k >= 1`` starts at elastic joint ``k``. With the default uniform spring
+layout the stubs are l/2 long, the pieces l, and joint ``k`` sits at
+x = (k - 1/2) l; ``spec.spring_layout`` moves them (:mod:`flexjax.spring_layout`). Extra masses: elbow motor at the tip of every link but the
 last, cube payload on the last tip.
 """
 
@@ -25,6 +26,7 @@ import jax.numpy as jnp
 
 from flexjax.params import ArmParams, polar_moment, second_moments
 from flexjax.spec import ArmSpec
+from flexjax.spring_layout import body_lengths, spring_layout
 
 _SPRING_AXES = {"hinge2": ("x", "y"), "hinge3": ("x", "y", "z"), "ball": ("ball",)}
 
@@ -136,10 +138,11 @@ def model_arrays(spec: ArmSpec, params: ArmParams, layout: Layout | None = None)
     inertia_area = second_moments(spec, params)
     polar = polar_moment(spec, params)
     masses, inertias, iposes, poses = [jnp.zeros(())], [jnp.zeros(3)], [jnp.zeros(3)], [jnp.zeros(3)]
+    lengths = [body_lengths(spec.spring_layout, n) for n in spec.segments]  # units of the pitch L / n
     for b, (i, k) in enumerate(zip(layout.body_link, layout.body_seg)):
         n = spec.segments[i]
         seg_len = params.link_length[i] / n
-        body_len = seg_len / 2 if k in (0, n) else seg_len
+        body_len = seg_len * lengths[i][k]
         body_mass = params.link_mass[i] * body_len / params.link_length[i]
         parts = [(body_mass, body_len / 2, _segment_inertia(spec.sections[i], params.section_size[i], body_mass, body_len))]
         if k == n and i < spec.n_links - 1:
@@ -151,10 +154,10 @@ def model_arrays(spec: ArmSpec, params: ArmParams, layout: Layout | None = None)
         masses.append(mass)
         inertias.append(inertia)
         iposes.append(jnp.stack([0.0 * z, 0.0 * z, z]))
-        if k == 0:
-            z_pos = 0.0 * seg_len if i == 0 else params.link_length[i - 1] / (2 * spec.segments[i - 1])
-        else:
-            z_pos = seg_len / 2 if k == 1 else seg_len
+        if k == 0:  # at the end of the previous link's tip stub
+            z_pos = 0.0 * seg_len if i == 0 else params.link_length[i - 1] / spec.segments[i - 1] * lengths[i - 1][-1]
+        else:  # at the end of the parent body
+            z_pos = seg_len * lengths[i][k - 1]
         poses.append(jnp.stack([0.0 * z_pos, 0.0 * z_pos, z_pos + 0.0 * seg_len]))
 
     stiffness, damping, armature = [], [], []
@@ -164,7 +167,8 @@ def model_arrays(spec: ArmSpec, params: ArmParams, layout: Layout | None = None)
             i = j.link
             seg_len = params.link_length[i] / spec.segments[i]
             ei = params.youngs_modulus[i] * inertia_area[i]
-            k_spring = {
+            factor = float(spring_layout(spec.spring_layout, spec.segments[i])[1][j.index - 1])
+            k_spring = factor * {
                 "x": ei[0] / seg_len, "y": ei[1] / seg_len, "ball": ei[0] / seg_len,
                 "z": params.shear_modulus[i] * polar[i] / seg_len,
             }[j.axis]
@@ -180,7 +184,7 @@ def model_arrays(spec: ArmSpec, params: ArmParams, layout: Layout | None = None)
             damping.append(params.drive_damping[j.index])
             armature.append(0.0 * params.armature[j.index])
 
-    tip_len = params.link_length[-1] / (2 * spec.segments[-1])
+    tip_len = params.link_length[-1] / spec.segments[-1] * lengths[-1][-1]
     return dict(
         body_mass=jnp.stack(masses),
         body_inertia=jnp.stack(inertias),

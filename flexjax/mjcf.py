@@ -17,6 +17,7 @@ import numpy as np
 from flexjax.layout import Layout, model_arrays
 from flexjax.params import ArmParams, validate_params
 from flexjax.spec import ArmSpec
+from flexjax.spring_layout import body_lengths
 
 _AXIS_VEC = {"x": "1 0 0", "y": "0 1 0", "z": "0 0 1"}
 SENSORS_PER_LINK = 6
@@ -80,8 +81,7 @@ def build_xml(spec: ArmSpec, params: ArmParams, timestep: float | None = None) -
             f'diaginertia="{_f(arr["body_inertia"][b])}"/>'
         )
         lines += [f"{ind}  {j}" for j in joint_xml.get(b, [])]
-        seg_len = float(params.link_length[i]) / n
-        body_len = seg_len / 2 if k in (0, n) else seg_len
+        body_len = float(params.link_length[i]) / n * float(body_lengths(spec.spring_layout, n)[k])
         size = np.asarray(params.section_size[i])
         rgba = "0.55 0.6 0.7 1" if i == 0 else "0.8 0.8 0.85 1"
         if spec.sections[i] == "round":

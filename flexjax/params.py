@@ -210,6 +210,7 @@ def sasaki_two_link(
     link1_mass: str = "solid",
     drive_compliance: bool = True,
     calibrated: bool = False,
+    spring_layout: str = "uniform",
 ) -> tuple[ArmSpec, ArmParams]:
     """SPEC §1: two-link, three-joint flexible arm (steel link 1, aluminium link 2).
 
@@ -224,7 +225,7 @@ def sasaki_two_link(
     seg = (segments, segments) if isinstance(segments, int) else tuple(segments)
     spec = ArmSpec(
         name="sasaki_two_link", segments=seg, joint_axes=(("z", "x"), ("x",)), joint_type=joint_type,
-        drive_compliance=drive_compliance, control_dt=0.002,
+        drive_compliance=drive_compliance, control_dt=0.002, spring_layout=spring_layout,
     )
     gear2 = 100.0**2
     m1 = solid_rod_mass(STEEL_DENSITY, 0.010, 0.44) if link1_mass == "solid" else 0.027

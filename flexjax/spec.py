@@ -11,6 +11,9 @@ of length l = L/n, i.e. at x = (k + 1/2) l. Between them sit ``n - 1`` rigid
 bodies of length l, plus a half-length rigid stub at the root (which carries the
 link's drive joints) and one at the tip. Each elastic joint gets the bending
 stiffness E·I/l. This lumped-spring layout converges to second order in 1/n.
+``spring_layout="fitted"`` moves the springs and scales their stiffness by a
+fitted table (:mod:`flexjax.spring_layout`): same bodies and joints, so the
+same cost per step, but 4-5 segments match three bending modes within 0.6 %.
 """
 
 from __future__ import annotations
@@ -44,6 +47,10 @@ class ArmSpec:
         highest modal frequency (see :mod:`flexjax.timestep`).
       clamped: build one link rigidly clamped at its root (no actuated
         joints); used to validate the segment model against beam theory.
+      spring_layout: where the elastic joints sit and how stiff each is:
+        ``'uniform'`` (midpoints of equal pieces, E I / l) or ``'fitted'``
+        (positions and stiffness factors fitted to three bending modes;
+        1-8 segments per link). See :mod:`flexjax.spring_layout`.
       sections: cross-section shape per link, ``'round'`` (size = diameter)
         or ``'rect'`` (size = [width along x, width along y]).
     """
@@ -57,6 +64,7 @@ class ArmSpec:
     physics_dt: float | None = None
     clamped: bool = False
     sections: tuple[str, ...] | None = None
+    spring_layout: str = "uniform"
 
     def __post_init__(self):
         if self.sections is None:
@@ -66,6 +74,10 @@ class ArmSpec:
         for i, n in enumerate(self.segments):
             validate.integer(f"segments[{i}]", n, 1, 64)
         validate.choice("joint_type", self.joint_type, JOINT_TYPES)
+        from flexjax.spring_layout import spring_layout
+
+        for n in self.segments:
+            spring_layout(self.spring_layout, n)  # raises a ValueError naming the field and range
         if len(self.sections) != len(self.segments):
             raise ValueError(f"sections: need one per link ({len(self.segments)}), got {self.sections!r}")
         for i, s in enumerate(self.sections):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import pathlib
 
 
@@ -9,6 +10,8 @@ def add_parser(p):
     p.add_argument("--preset", default="sasaki_two_link")
     p.add_argument("--segments", type=int, default=None, help="segments per link (default: the preset's)")
     p.add_argument("--joint-type", default=None, choices=["hinge2", "hinge3", "ball"])
+    p.add_argument("--spring-layout", default=None, choices=["uniform", "fitted"],
+                   help="where the elastic joints sit (default: the preset's, uniform); see flexjax.spring_layout")
     p.add_argument("--convergence", type=int, nargs="*", default=[2, 3, 4, 5, 6, 8, 11, 16, 24],
                    help="segment counts for the clamped-link convergence table")
     p.add_argument("--out", default=None, help="write modes.json here")
@@ -25,10 +28,12 @@ def run(args) -> int:
     if args.joint_type is not None:
         kwargs["joint_type"] = args.joint_type
     spec, prm = params.preset(args.preset, **kwargs)
+    if args.spring_layout is not None:
+        spec = dataclasses.replace(spec, spring_layout=args.spring_layout)
     freqs, _ = timestep.modal_frequencies(spec, prm, include_servo=True)
     choice = timestep.choose_timestep(spec, prm)
     nonzero = freqs[freqs > 1e-6]
-    print(f"{spec.name}: segments {spec.segments}, {spec.joint_type}; lowest modes (servo locked, Hz): "
+    print(f"{spec.name}: segments {spec.segments}, {spec.joint_type}, {spec.spring_layout} springs; lowest modes (servo locked, Hz): "
           + ", ".join(f"{f:.2f}" for f in nonzero[:8]))
     print(f"highest mode {choice.f_max_hz:.0f} Hz -> physics dt {choice.physics_dt * 1e6:.1f} us, "
           f"{choice.substeps} substeps per control step")
@@ -40,7 +45,8 @@ def run(args) -> int:
         tables.append(table)
     if args.out:
         path = io.write_json(pathlib.Path(args.out) / "modes.json", dict(
-            preset=args.preset, segments=spec.segments, joint_type=spec.joint_type, freqs_hz=np.asarray(freqs),
+            preset=args.preset, segments=spec.segments, joint_type=spec.joint_type,
+            spring_layout=spec.spring_layout, freqs_hz=np.asarray(freqs),
             physics_dt=choice.physics_dt, substeps=choice.substeps, convergence=tables))
         print(f"wrote {path}")
     return 0

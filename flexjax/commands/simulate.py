@@ -5,6 +5,7 @@ Example (CPU, a few minutes): ``flexjax simulate --out out/simulate``
 
 from __future__ import annotations
 
+import dataclasses
 import pathlib
 
 
@@ -12,6 +13,8 @@ def add_parser(p):
     p.add_argument("--preset", default="sasaki_two_link", help="arm preset (default: sasaki_two_link)")
     p.add_argument("--segments", type=int, default=None, help="segments per link (default: the preset's)")
     p.add_argument("--joint-type", default=None, choices=["hinge2", "hinge3", "ball"])
+    p.add_argument("--spring-layout", default=None, choices=["uniform", "fitted"],
+                   help="where the elastic joints sit (default: the preset's, uniform); see flexjax.spring_layout")
     p.add_argument("--moves", type=float, nargs="+", default=None,
                    help="target angle per joint in degrees (default sasaki: 0 20 30)")
     p.add_argument("--hold", type=float, default=3.0, help="seconds to hold the move (paper: 10)")
@@ -38,6 +41,8 @@ def run(args) -> int:
             raise ValueError("--joint-type: only the sasaki_two_link preset takes a joint type")
         kwargs["joint_type"] = args.joint_type
     spec, prm = params.preset(args.preset, **kwargs)
+    if args.spring_layout is not None:
+        spec = dataclasses.replace(spec, spring_layout=args.spring_layout)
     if args.tip_mass is not None:
         prm = prm.replace(tip_mass=np.asarray(args.tip_mass))
     moves = args.moves if args.moves is not None else ([0.0, 20.0, 30.0] if spec.n_joints == 3 else [20.0] * spec.n_joints)
@@ -56,6 +61,7 @@ def run(args) -> int:
     hold = (result["t"] >= experiment.t_move) & (result["t"] < experiment.t_move + experiment.hold)
     plots.spectrum(out / "spectrum.png", result["strain"][hold, 0, 0], spec.control_dt)
     summary = dict(preset=args.preset, segments=spec.segments, joint_type=spec.joint_type,
+                   spring_layout=spec.spring_layout,
                    moves_deg=moves, hold_s=args.hold, back_s=args.back, **summarize(result, experiment, spec.control_dt),
                    timing=result["timing"])
     io.write_json(out / "summary.json", summary)

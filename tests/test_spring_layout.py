@@ -1,0 +1,90 @@
+"""Spring layouts: the fitted table against beam theory (C MuJoCo mass matrix of the built model)."""
+
+import importlib.util
+import math
+import pathlib
+
+import mujoco
+import numpy as np
+import pytest
+
+from flexjax import convergence
+from flexjax import params as P
+from flexjax.layout import Layout
+from flexjax.mjcf import build_model
+from flexjax.spec import ArmSpec
+from flexjax.spring_layout import FITTED, body_lengths, spring_layout
+from flexjax.timestep import bending_frequencies, cantilever_frequencies
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+
+
+def _clamped_errors(link, n, layout, tip_mass):
+    spec, prm = P.sasaki_two_link(segments=n, spring_layout=layout)
+    s, p = convergence.clamped_link(spec, prm, link, n, tip_mass)
+    inertia = float(np.asarray(P.second_moments(spec, prm))[link, 0])
+    length, mass = float(prm.link_length[link]), float(prm.link_mass[link])
+    ref = cantilever_frequencies(length, float(prm.youngs_modulus[link]) * inertia, mass / length, tip_mass, 3)
+    return bending_frequencies(s, p, 3) / ref - 1
+
+
+@pytest.mark.parametrize("n", [4, 5, 6, 8])
+@pytest.mark.parametrize("link,tip_mass", [(1, 0.1), (0, 0.0), (1, 1.2)])  # 1.2 kg: 20x the rod, outside the fit
+def test_fitted_layout_matches_euler_bernoulli_on_three_modes(n, link, tip_mass):
+    err = _clamped_errors(link, n, "fitted", tip_mass)
+    assert np.all(np.abs(err) < 0.01), err
+
+
+def test_fitted_layout_beats_uniform_at_equal_cost():
+    fitted, uniform = _clamped_errors(1, 5, "fitted", 0.1), _clamped_errors(1, 5, "uniform", 0.1)
+    assert np.max(np.abs(uniform)) > 0.04  # uniform 5 segments: +4.4 % on mode 3
+    assert np.max(np.abs(fitted)) < 0.25 * np.max(np.abs(uniform))
+    spec_u, _ = P.sasaki_two_link(segments=5)
+    spec_f, _ = P.sasaki_two_link(segments=5, spring_layout="fitted")
+    assert Layout.of(spec_u).nv == Layout.of(spec_f).nv  # same bodies and joints
+
+
+@pytest.mark.parametrize("layout", ["uniform", "fitted"])
+def test_built_model_places_springs_and_mass_as_the_table_says(layout):
+    n = 5
+    spec, prm = P.sasaki_two_link(segments=n, spring_layout=layout)
+    m = build_model(spec, prm, timestep=1e-4)
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    lay = Layout.of(spec)
+    positions, factors = spring_layout(layout, n)
+    pitch = 0.44 / n
+    for link in range(2):
+        springs = [j for j in lay.joints if j.kind == "spring" and j.link == link and j.axis == "x"]
+        z = [d.xanchor[m.joint(j.name).id][2] - 0.44 * link for j in springs]
+        np.testing.assert_allclose(z, positions * pitch, atol=1e-12)
+        ei = float(prm.youngs_modulus[link]) * math.pi * float(prm.section_size[link][0]) ** 4 / 64
+        np.testing.assert_allclose([m.jnt_stiffness[m.joint(j.name).id] for j in springs], factors * ei / pitch, rtol=1e-9)
+        rod = [m.body(b).id for b, li in zip(lay.bodies, lay.body_link) if li == link]
+        extra = float(prm.elbow_mass[0]) if link == 0 else float(prm.tip_mass)
+        assert math.isclose(m.body_mass[rod].sum(), float(prm.link_mass[link]) + extra, rel_tol=1e-9)
+    np.testing.assert_allclose(d.site("tip").xpos, [0, 0, 0.88], atol=1e-12)
+    np.testing.assert_allclose(body_lengths(layout, n).sum(), n)
+
+
+def test_bad_layouts_are_refused_with_the_field_named():
+    with pytest.raises(ValueError, match="spring_layout: expected one of"):
+        ArmSpec(spring_layout="bent")
+    with pytest.raises(ValueError, match=r"spring_layout='fitted'.*1\.\.8 segments.*got 9"):
+        ArmSpec(segments=(9, 9), spring_layout="fitted")
+
+
+def test_fit_script_model_reproduces_the_table_errors():
+    # The dimensionless chain of scripts/fit_spring_layout.py, evaluated on the
+    # shipped table (no re-fit): its worst errors are the ones the table states.
+    spec_ = importlib.util.spec_from_file_location("fit_spring_layout", ROOT / "scripts" / "fit_spring_layout.py")
+    fit = importlib.util.module_from_spec(spec_)
+    spec_.loader.exec_module(fit)
+    refs = [fit.chain_frequencies(*fit.midpoint_layout(fit.N_REFERENCE), **c) for c in fit.BOUNDARY_CASES]
+    for n, worst in ((4, 0.0058), (5, 0.0025), (8, 0.0017)):
+        pos, factors = FITTED[n]
+        pitch = fit.LENGTH / n
+        err = fit.layout_errors(np.asarray(pos) * pitch, np.asarray(factors) * fit.EI / pitch, n, refs)
+        assert np.max(np.abs(err)) < worst + 1e-4
+        uniform = fit.layout_errors(*fit.midpoint_layout(n), n, refs)
+        assert np.max(np.abs(uniform)) > 5 * worst
