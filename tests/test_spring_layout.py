@@ -88,3 +88,16 @@ def test_fit_script_model_reproduces_the_table_errors():
         assert np.max(np.abs(err)) < worst + 1e-4
         uniform = fit.layout_errors(*fit.midpoint_layout(n), n, refs)
         assert np.max(np.abs(uniform)) > 5 * worst
+
+
+def test_mjx_plant_writes_the_same_fitted_model_as_the_xml():
+    # The MJX plant rebuilds its model arrays from params on every call; with
+    # the fitted layout they must equal what the MJCF (and so C MuJoCo) holds.
+    from flexjax.plants.mjx_arm import ArmPlant
+
+    spec, prm = P.sasaki_two_link(segments=4, spring_layout="fitted")
+    plant = ArmPlant(spec, prm)
+    traced = plant.model(prm)
+    for field in ("body_mass", "body_inertia", "body_ipos", "body_pos", "jnt_stiffness", "dof_damping", "site_pos"):
+        np.testing.assert_allclose(np.asarray(getattr(traced, field)), getattr(plant.mj_model, field),
+                                   rtol=1e-6, atol=1e-9, err_msg=field)
