@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # One device call's worth of measurements (see BENCHMARKS.md). Usage, on the GPU machine:
 #   bash scripts/gpu_session.sh bench     # CARE check, physics vs C MuJoCo (5 and 8 segments)
+#   bash scripts/gpu_session.sh fitted    # physics vs C MuJoCo, fitted spring layout (4 and 5 segments)
 #   REWARD=r14 bash scripts/gpu_session.sh ppo   # PPO training run + eval (one reward per call)
 #   bash scripts/gpu_session.sh trpo      # TRPO R14 training run + eval
 #   bash scripts/gpu_session.sh grad      # 2 s gradient x 1024, CUDA-graph loops, largest batch
@@ -34,6 +35,14 @@ bench)
     --mujoco-batch-sizes 1024,4096 --steps 50 --repeats 3 --compare-batch 4096 --time-budget 170 --out "$OUT/bench5.json"
   stage bench8 100 $FJ bench --sections mujoco,physics --segments 8 --batch-sizes 4096,16384 \
     --mujoco-batch-sizes 1024 --steps 20 --repeats 2 --compare-batch 0 --time-budget 60 --out "$OUT/bench8.json"
+  ;;
+fitted)  # the fitted spring layout: 4 segments within 0.5 % on three modes (5: 0.2 %), PERF_NOTES entry 7
+  stage fitted4 200 $FJ bench --sections mujoco,physics --segments 4 --spring-layout fitted \
+    --batch-sizes 4096,16384,65536 --mujoco-batch-sizes 4096 --steps 50 --repeats 3 --compare-batch 0 \
+    --time-budget 150 --out "$OUT/fitted4.json"
+  stage fitted5 200 $FJ bench --sections mujoco,physics --segments 5 --spring-layout fitted \
+    --batch-sizes 4096,65536 --mujoco-batch-sizes 4096 --steps 50 --repeats 3 --compare-batch 0 \
+    --time-budget 150 --out "$OUT/fitted5.json"
   ;;
 ppo)  # PPO on the reach task, one reward per call (REWARD=r12|r14); compile + first eval take minutes
   r=${REWARD:-r14}
