@@ -79,6 +79,7 @@ class TrainJobConfig:
       timesteps: total env steps to train for (the run ends at the first
         iteration boundary at or past it).
       segments: rigid segments per link of the reach arm.
+      spring_layout: ``'uniform'`` or ``'fitted'`` springs of the reach arm.
       episode_length: control steps per episode; None: the env's (reach 500, toy 50).
       unroll_length: TRPO rollout length per iteration (None: 500, or the toy
         episode length) / PPO unroll length (None: PPOConfig's 20).
@@ -106,6 +107,7 @@ class TrainJobConfig:
     num_envs: int | None = None
     timesteps: int = 1_000_000
     segments: int = 5
+    spring_layout: str = "uniform"
     episode_length: int | None = None
     unroll_length: int | None = None
     seed: int = 0
@@ -133,6 +135,10 @@ class TrainJobConfig:
             validate.integer("num_envs", self.num_envs, 1)
         validate.integer("timesteps", self.timesteps, 1)
         validate.integer("segments", self.segments, 1, 64)
+        if self.env == "reach":
+            from flexjax.spring_layout import spring_layout
+
+            spring_layout(self.spring_layout, self.segments)
         if self.episode_length is not None:
             validate.integer("episode_length", self.episode_length, 1)
         if self.unroll_length is not None:
@@ -191,7 +197,8 @@ def make_env(config: TrainJobConfig):
     from flexjax.envs.reach import ReachConfig, ReachEnv
 
     kw = {} if config.episode_length is None else {"episode_length": config.episode_length}
-    rc = ReachConfig(segments=config.segments, reward=rw.RewardConfig(kind=config.reward, beta=config.beta),
+    rc = ReachConfig(segments=config.segments, spring_layout=config.spring_layout,
+                     reward=rw.RewardConfig(kind=config.reward, beta=config.beta),
                      randomize=config.randomize, action_mode=config.action_mode, **kw)
     return ReachEnv(rc)
 
@@ -375,7 +382,8 @@ def policy_meta(config: TrainJobConfig, env, steps: int) -> dict:
             "reward": config.reward, "beta": config.beta, "randomize": config.randomize,
             "obs_size": int(env.observation_size)}
     if config.env == "reach":
-        meta.update(segments=config.segments, episode_length=env.config.episode_length,
+        meta.update(segments=config.segments, spring_layout=config.spring_layout,
+                    episode_length=env.config.episode_length,
                     action_mode=config.action_mode)
     else:
         meta.update(episode_length=env.config.episode_length)

@@ -2,7 +2,8 @@
 # One device call's worth of measurements (see BENCHMARKS.md). Usage, on the GPU machine:
 #   bash scripts/gpu_session.sh bench     # CARE check, physics vs C MuJoCo (5 and 8 segments)
 #   bash scripts/gpu_session.sh fitted    # physics vs C MuJoCo, fitted spring layout (4 and 5 segments)
-#   REWARD=r14 bash scripts/gpu_session.sh ppo   # PPO training run + eval (one reward per call)
+#   REWARD=r14 bash scripts/gpu_session.sh ppo   # PPO training run + eval (one reward per call;
+#                                                 SEG=4 LAYOUT=fitted for the cheaper accurate arm)
 #   bash scripts/gpu_session.sh trpo      # TRPO R14 training run + eval
 #   bash scripts/gpu_session.sh grad      # 2 s gradient x 1024, CUDA-graph loops, largest batch
 #   SEG=5 BATCH=16384 python3 scripts/gpu_stage_profile.py   # per-stage cost of one substep
@@ -47,13 +48,13 @@ fitted)  # the fitted spring layout: 4 segments within 0.5 % on three modes (5: 
 ppo)  # PPO on the reach task, one reward per call (REWARD=r12|r14); compile + first eval take minutes
   r=${REWARD:-r14}
   stage "ppo_$r" 420 $FJ train --algo ppo --reward "$r" --num-envs 4096 --timesteps "${PPO_STEPS:-20000000}" \
-    --segments "${SEG:-5}" --out "/tmp/train_ppo_$r"
+    --segments "${SEG:-5}" --spring-layout "${LAYOUT:-uniform}" --out "/tmp/train_ppo_$r"
   stage "eval_ppo_$r" 120 $FJ eval --policy "/tmp/train_ppo_$r" --episodes 64 --held-out 8 --out "$OUT/eval_ppo_$r"
   cp "/tmp/train_ppo_$r/progress.csv" "$OUT/train_ppo_$r.csv"
   ;;
 trpo)  # TRPO R14 (256 envs x 500 steps per update; value minibatches of 4096)
   stage trpo_r14 420 $FJ train --algo trpo --reward r14 --num-envs 256 --timesteps "${TRPO_STEPS:-5120000}" \
-    --agent '{"value_batch_size": 4096}' --segments "${SEG:-5}" --out /tmp/train_trpo_r14
+    --agent '{"value_batch_size": 4096}' --segments "${SEG:-5}" --spring-layout "${LAYOUT:-uniform}" --out /tmp/train_trpo_r14
   stage eval_trpo_r14 120 $FJ eval --policy /tmp/train_trpo_r14 --episodes 64 --held-out 8 --out "$OUT/eval_trpo_r14"
   cp /tmp/train_trpo_r14/progress.csv "$OUT/train_trpo_r14.csv"
   ;;

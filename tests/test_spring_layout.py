@@ -101,3 +101,16 @@ def test_mjx_plant_writes_the_same_fitted_model_as_the_xml():
     for field in ("body_mass", "body_inertia", "body_ipos", "body_pos", "jnt_stiffness", "dof_damping", "site_pos"):
         np.testing.assert_allclose(np.asarray(getattr(traced, field)), getattr(plant.mj_model, field),
                                    rtol=1e-6, atol=1e-9, err_msg=field)
+
+
+def test_reach_env_and_its_eval_twin_carry_the_layout():
+    from flexjax.evaluate import make_eval_env
+    from flexjax.train import TrainJobConfig, make_env, policy_meta
+
+    job = TrainJobConfig(segments=2, spring_layout="fitted")
+    env = make_env(job)
+    assert env.plant.spec.spring_layout == "fitted"
+    meta = policy_meta(job, env, steps=0)
+    assert make_eval_env(meta).plant.spec == env.plant.spec
+    with pytest.raises(ValueError, match="spring_layout"):
+        TrainJobConfig(segments=9, spring_layout="fitted")

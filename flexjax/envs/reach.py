@@ -64,6 +64,7 @@ from flexjax.envs.randomize import RandomizationConfig, noise_std
 from flexjax.envs.randomize import randomize as randomize_params
 from flexjax.envs import rewards as rw
 from flexjax.params import ArmParams, sasaki_two_link
+from flexjax.spring_layout import spring_layout
 from flexjax.plants.mjx_arm import ArmPlant, ArmState
 from flexjax.spec import ArmSpec
 
@@ -114,6 +115,8 @@ class ReachConfig:
     Attributes:
       segments: rigid segments per link of the MJX model (5: the accuracy /
         cost choice of DESIGN.md; 1 for fast tests).
+      spring_layout: ``'uniform'`` or ``'fitted'`` (:mod:`flexjax.spring_layout`;
+        fitted: three bending modes within 0.6 % from 4 segments).
       episode_length: control steps per episode (500 x 2 ms, the paper's).
       action_mode: ``'target_increment'`` or ``'torque'``.
       max_increment: rad per step at |a| = 1 (target-increment mode).
@@ -129,6 +132,7 @@ class ReachConfig:
     """
 
     segments: int = 5
+    spring_layout: str = "uniform"
     episode_length: int = 500
     action_mode: str = "target_increment"
     max_increment: float = 0.005
@@ -144,6 +148,7 @@ class ReachConfig:
 
     def __post_init__(self):
         validate.integer("segments", self.segments, 1, 64)
+        spring_layout(self.spring_layout, self.segments)  # ValueError naming the field and range
         validate.integer("episode_length", self.episode_length, 1)
         validate.choice("action_mode", self.action_mode, ACTION_MODES)
         validate.in_range("max_increment", self.max_increment, 0.0, 0.5, lo_open=True)
@@ -214,7 +219,7 @@ class ReachEnv(_EnvBase):
         self.config = config or default_config()
         c = self.config
         if spec is None or params is None:
-            d_spec, d_params = sasaki_two_link(segments=c.segments)
+            d_spec, d_params = sasaki_two_link(segments=c.segments, spring_layout=c.spring_layout)
             spec = spec or d_spec
             params = params if params is not None else d_params
         nj = spec.n_joints
