@@ -325,7 +325,8 @@ def read_progress(path) -> dict[str, list[float]]:
 
 
 def _fmt(v, spec=".4g"):
-    return "nan" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, spec)
+    # Not yet known (e.g. no episode has ended in the first TRPO iterations): say so, not "nan".
+    return "n/a" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, spec)
 
 
 def format_progress(m: Mapping[str, Any], algo: str) -> str:

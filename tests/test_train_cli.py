@@ -169,3 +169,12 @@ def test_eval_reach_nominal_and_held_out_tiny(tmp_path):
     # the held-out arms lie outside the training tip-mass range [0.1, 0.2] kg
     tip = np.asarray(res["held_out_arms"]["tip_mass"])
     assert np.all((tip <= 0.1 + 1e-12) | (tip >= 0.2 - 1e-12))
+
+
+def test_progress_line_says_not_yet_known_instead_of_nan():
+    from flexjax.train import format_progress
+
+    line = format_progress({"iteration": 1, "steps": 500, "steps_per_sec": 1234.0, "episode_return": float("nan"),
+                            "kl": 0.004}, "trpo")
+    assert "ep_reward n/a" in line and "nan" not in line and "kl 4.00e-03" in line
+    assert "ep_reward 12.5" in format_progress({"episode_return": 12.5}, "ppo")
