@@ -37,7 +37,8 @@ def test_bench_tiny_cpu_run_writes_expected_json(tmp_path):
     assert "not installed" in data["sections"]["mjwarp"]["mujoco_warp"] or data["sections"]["mjwarp"]["mujoco_warp"] == "installed"
 
     modal = data["sections"]["modal"]
-    assert [r["segments"] for r in modal["rows"]] == [2, 3]
+    assert [(r["spring_layout"], r["segments"]) for r in modal["rows"]] == [
+        ("uniform", 2), ("uniform", 3), ("fitted", 2), ("fitted", 3)]
     assert all(len(r["bending_hz"]) >= 2 and r["substeps"] >= 1 for r in modal["rows"])
     assert "mjx_best" in data["summary"]
     assert "MJX physics" in bench.format_table(result)
