@@ -83,7 +83,8 @@ def run_step_experiment(
     if verbose:
         tc = plant.timestep_choice
         print(
-            f"model: {spec.name}, segments {spec.segments}, {spec.joint_type}, nv = {plant.mj_model.nv}; "
+            f"model: {spec.name}, segments {spec.segments}, {spec.joint_type}, {spec.spring_layout} springs, "
+            f"nv = {plant.mj_model.nv}; "
             f"highest mode {tc.f_max_hz:.0f} Hz -> physics dt {tc.physics_dt * 1e6:.1f} us, "
             f"{tc.substeps} substeps per {spec.control_dt * 1e3:.1f} ms; {len(targets)} control steps",
             flush=True,
