@@ -14,8 +14,9 @@ Body chain of link ``i`` with ``n`` segments of pitch l = L/n: a root stub
 carrying the link's drive joints, ``n - 1`` pieces, a tip stub; segment body
 ``k >= 1`` starts at elastic joint ``k``. With the default uniform spring
 layout the stubs are l/2 long, the pieces l, and joint ``k`` sits at
-x = (k - 1/2) l; ``spec.spring_layout`` moves them (:mod:`flexjax.spring_layout`). Extra masses: elbow motor at the tip of every link but the
-last, cube payload on the last tip.
+x = (k - 1/2) l; ``spec.spring_layout`` moves them (:mod:`flexjax.spring_layout`).
+Extra masses: elbow motor at the tip of every link but the last, cube payload
+on the last tip.
 """
 
 from __future__ import annotations

@@ -21,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 
 from flexjax import validate
+from flexjax.spring_layout import spring_layout
 
 JOINT_TYPES = ("hinge2", "hinge3", "ball")
 AXES = ("x", "y", "z")
@@ -74,8 +75,6 @@ class ArmSpec:
         for i, n in enumerate(self.segments):
             validate.integer(f"segments[{i}]", n, 1, 64)
         validate.choice("joint_type", self.joint_type, JOINT_TYPES)
-        from flexjax.spring_layout import spring_layout
-
         for n in self.segments:
             spring_layout(self.spring_layout, n)  # raises a ValueError naming the field and range
         if len(self.sections) != len(self.segments):

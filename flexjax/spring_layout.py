@@ -17,7 +17,8 @@ Two layouts of the ``n`` springs of a link of length L (pitch l = L/n):
 
 Positions are in units of l from the link root, stiffness in units of E I / l,
 so one table serves every rod; bodies between the springs are rigid pieces of
-the rod with their share of its mass.
+the rod with their share of its mass. The fit covers bending; torsion springs
+(``hinge3``) take the same factors, which the fit does not check.
 """
 
 from __future__ import annotations
