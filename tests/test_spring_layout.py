@@ -114,3 +114,16 @@ def test_reach_env_and_its_eval_twin_carry_the_layout():
     assert make_eval_env(meta).plant.spec == env.plant.spec
     with pytest.raises(ValueError, match="spring_layout"):
         TrainJobConfig(segments=9, spring_layout="fitted")
+
+
+def test_calibrated_preset_keeps_the_published_modes_with_the_fitted_layout():
+    # The calibration (3 / 10 / 20 Hz, 10 s decay) was identified with the
+    # uniform layout; those modes are set by the drives, so they survive the
+    # change of spring layout.
+    from flexjax import identify as I
+
+    spec, prm = P.sasaki_two_link(segments=4, calibrated=True, spring_layout="fitted")
+    modes = I.arm_modes(spec, prm, I.linearise(spec, prm))
+    idx = np.asarray(I.select_modes(modes))
+    np.testing.assert_allclose(np.asarray(modes["freq_hz"])[idx], [3.0, 10.0, 20.0], rtol=0.01)
+    assert abs(float(np.asarray(modes["decay_s"])[idx[0]]) - 10.0) < 0.5
