@@ -910,7 +910,8 @@ def format_table(result: dict) -> str:
     sec = result["sections"]
     if "physics" in sec:
         p = sec["physics"]
-        lines.append(f"\nMJX physics: {p['segments']} segments/link, {p['joint_type']}, {p['substeps']} substeps "
+        lines.append(f"\nMJX physics: {p['segments']} segments/link, {p['joint_type']}, "
+                     f"{p.get('spring_layout', 'uniform')} springs, {p['substeps']} substeps "
                      f"of {p['physics_dt'] * 1e6:.1f} us per 2 ms control step")
         lines.append(f"{'batch':>7} {'obs':>4} {'pparam':>6} {'compile s':>9} {'run ms':>9} {'ctrl steps/s':>13} "
                      f"{'phys steps/s':>13} {'sim s/s':>9}")
