@@ -128,8 +128,7 @@ class BenchConfig:
         validate.choice("joint_type", self.joint_type, ("hinge2", "hinge3", "ball"))
         from flexjax.spring_layout import SPRING_LAYOUTS, spring_layout
 
-        validate.choice("spring_layout", self.spring_layout, SPRING_LAYOUTS)
-        spring_layout(self.spring_layout, self.segments)
+        spring_layout(self.spring_layout, self.segments)  # ValueError naming the field and range
         for layout in self.modal_spring_layouts:
             validate.choice("modal_spring_layouts", layout, SPRING_LAYOUTS)
         for name in ("batch_sizes", "grad_batch_sizes", "modal_segments"):

@@ -111,7 +111,8 @@ def _run_meta(ckpt_path: pathlib.Path) -> dict:
         cfg = parent / "config.json"
         if cfg.is_file():
             job = json.loads(cfg.read_text()).get("job", {})
-            keys = ("env", "reward", "beta", "segments", "spring_layout", "episode_length", "action_mode", "randomize", "seed")
+            keys = ("env", "reward", "beta", "segments", "spring_layout", "episode_length", "action_mode",
+                    "randomize", "seed")
             return {"trainer": job.get("algo"), **{k: job[k] for k in keys if k in job and job[k] is not None}}
     return {}
 

@@ -140,6 +140,7 @@ def model_arrays(spec: ArmSpec, params: ArmParams, layout: Layout | None = None)
     polar = polar_moment(spec, params)
     masses, inertias, iposes, poses = [jnp.zeros(())], [jnp.zeros(3)], [jnp.zeros(3)], [jnp.zeros(3)]
     lengths = [body_lengths(spec.spring_layout, n) for n in spec.segments]  # units of the pitch L / n
+    spring_factors = [spring_layout(spec.spring_layout, n)[1] for n in spec.segments]  # x E I / l
     for b, (i, k) in enumerate(zip(layout.body_link, layout.body_seg)):
         n = spec.segments[i]
         seg_len = params.link_length[i] / n
@@ -168,8 +169,7 @@ def model_arrays(spec: ArmSpec, params: ArmParams, layout: Layout | None = None)
             i = j.link
             seg_len = params.link_length[i] / spec.segments[i]
             ei = params.youngs_modulus[i] * inertia_area[i]
-            factor = float(spring_layout(spec.spring_layout, spec.segments[i])[1][j.index - 1])
-            k_spring = factor * {
+            k_spring = float(spring_factors[i][j.index - 1]) * {
                 "x": ei[0] / seg_len, "y": ei[1] / seg_len, "ball": ei[0] / seg_len,
                 "z": params.shear_modulus[i] * polar[i] / seg_len,
             }[j.axis]

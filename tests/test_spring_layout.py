@@ -14,18 +14,15 @@ from flexjax.layout import Layout
 from flexjax.mjcf import build_model
 from flexjax.spec import ArmSpec
 from flexjax.spring_layout import FITTED, body_lengths, spring_layout
-from flexjax.timestep import bending_frequencies, cantilever_frequencies
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 
 
 def _clamped_errors(link, n, layout, tip_mass):
+    """Errors [3] of the first bending modes vs the Euler-Bernoulli cantilever."""
     spec, prm = P.sasaki_two_link(segments=n, spring_layout=layout)
-    s, p = convergence.clamped_link(spec, prm, link, n, tip_mass)
-    inertia = float(np.asarray(P.second_moments(spec, prm))[link, 0])
-    length, mass = float(prm.link_length[link]), float(prm.link_mass[link])
-    ref = cantilever_frequencies(length, float(prm.youngs_modulus[link]) * inertia, mass / length, tip_mass, 3)
-    return bending_frequencies(s, p, 3) / ref - 1
+    table = convergence.convergence_table(spec, prm, link, (n,), tip_mass=tip_mass)
+    return np.asarray(table["rows"][0]["rel_error"])
 
 
 @pytest.mark.parametrize("n", [4, 5, 6, 8])

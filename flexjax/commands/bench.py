@@ -10,6 +10,8 @@ Examples:
 
 from __future__ import annotations
 
+from flexjax.spring_layout import SPRING_LAYOUTS
+
 
 def _ints(text: str) -> tuple[int, ...]:
     try:
@@ -31,7 +33,7 @@ def add_parser(p):
                    help=f"comma-separated: modal,mujoco,mjwarp,physics,grad,trpo,ppo,compile (default {d['sections']})")
     p.add_argument("--segments", type=int, default=5, help="segments per link of sasaki_two_link (default 5)")
     p.add_argument("--joint-type", default="hinge2", choices=["hinge2", "hinge3", "ball"])
-    p.add_argument("--spring-layout", default="uniform", choices=["uniform", "fitted"],
+    p.add_argument("--spring-layout", default="uniform", choices=SPRING_LAYOUTS,
                    help="where the elastic joints sit (fitted: three bending modes within 0.6%% from 4 segments)")
     p.add_argument("--batch-sizes", default=d["batch_sizes"], help="MJX physics sweep; stops at the first OOM")
     p.add_argument("--steps", type=int, default=100, help="control steps (2 ms) per timed rollout (default 100)")

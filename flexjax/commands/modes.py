@@ -5,12 +5,14 @@ from __future__ import annotations
 import dataclasses
 import pathlib
 
+from flexjax.spring_layout import SPRING_LAYOUTS
+
 
 def add_parser(p):
     p.add_argument("--preset", default="sasaki_two_link")
     p.add_argument("--segments", type=int, default=None, help="segments per link (default: the preset's)")
     p.add_argument("--joint-type", default=None, choices=["hinge2", "hinge3", "ball"])
-    p.add_argument("--spring-layout", default=None, choices=["uniform", "fitted"],
+    p.add_argument("--spring-layout", default=None, choices=SPRING_LAYOUTS,
                    help="where the elastic joints sit (default: the preset's, uniform); see flexjax.spring_layout")
     p.add_argument("--convergence", type=int, nargs="*", default=[2, 3, 4, 5, 6, 8, 11, 16, 24],
                    help="segment counts for the clamped-link convergence table")
@@ -33,8 +35,8 @@ def run(args) -> int:
     freqs, _ = timestep.modal_frequencies(spec, prm, include_servo=True)
     choice = timestep.choose_timestep(spec, prm)
     nonzero = freqs[freqs > 1e-6]
-    print(f"{spec.name}: segments {spec.segments}, {spec.joint_type}, {spec.spring_layout} springs; lowest modes (servo locked, Hz): "
-          + ", ".join(f"{f:.2f}" for f in nonzero[:8]))
+    print(f"{spec.name}: segments {spec.segments}, {spec.joint_type}, {spec.spring_layout} springs; "
+          "lowest modes (servo locked, Hz): " + ", ".join(f"{f:.2f}" for f in nonzero[:8]))
     print(f"highest mode {choice.f_max_hz:.0f} Hz -> physics dt {choice.physics_dt * 1e6:.1f} us, "
           f"{choice.substeps} substeps per control step")
     tables = []

@@ -8,12 +8,14 @@ from __future__ import annotations
 import dataclasses
 import pathlib
 
+from flexjax.spring_layout import SPRING_LAYOUTS
+
 
 def add_parser(p):
     p.add_argument("--preset", default="sasaki_two_link", help="arm preset (default: sasaki_two_link)")
     p.add_argument("--segments", type=int, default=None, help="segments per link (default: the preset's)")
     p.add_argument("--joint-type", default=None, choices=["hinge2", "hinge3", "ball"])
-    p.add_argument("--spring-layout", default=None, choices=["uniform", "fitted"],
+    p.add_argument("--spring-layout", default=None, choices=SPRING_LAYOUTS,
                    help="where the elastic joints sit (default: the preset's, uniform); see flexjax.spring_layout")
     p.add_argument("--moves", type=float, nargs="+", default=None,
                    help="target angle per joint in degrees (default sasaki: 0 20 30)")

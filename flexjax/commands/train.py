@@ -37,6 +37,8 @@ import argparse
 import json
 import pathlib
 
+from flexjax.spring_layout import SPRING_LAYOUTS
+
 # flag dest -> TrainJobConfig field (same names); used to name the flag in errors
 _FIELDS = ("algo", "env", "reward", "beta", "num_envs", "timesteps", "segments", "spring_layout", "episode_length",
            "unroll_length", "seed", "out", "resume", "checkpoint_every", "randomize", "action_mode", "num_devices",
@@ -62,7 +64,7 @@ def add_parser(p: argparse.ArgumentParser):
     a("--num-envs", type=int, default=None, help="parallel envs (default: TRPO 10, PPO 1024)")
     a("--timesteps", type=int, default=None, help="total env steps (default 1e6)")
     a("--segments", type=int, default=None, help="rigid segments per link of the arm (default 5)")
-    a("--spring-layout", choices=["uniform", "fitted"], default=None,
+    a("--spring-layout", choices=SPRING_LAYOUTS, default=None,
       help="where the arm's elastic joints sit (default uniform; fitted: 3 modes within 0.6%% from 4 segments)")
     a("--episode-length", type=int, default=None, help="control steps per episode (default: reach 500, toy 50)")
     a("--unroll-length", type=int, default=None, help="rollout steps per iteration (TRPO) / per unroll (PPO)")
