@@ -645,17 +645,17 @@ def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
 
 # ------------------------------------------------------------------ RL
 
-def _reach_env(segments: int):
+def _reach_env(segments: int, spring_layout: str):
     from flexjax.envs.reach import ReachConfig, ReachEnv
 
-    return ReachEnv(ReachConfig(segments=segments))
+    return ReachEnv(ReachConfig(segments=segments, spring_layout=spring_layout))
 
 
 def bench_trpo(cfg: BenchConfig, log: Callable[[str], None], deadline: float | None) -> dict:
     from flexjax.agents import trpo
 
     segments = cfg.rl_segments or cfg.segments
-    env = _reach_env(segments)
+    env = _reach_env(segments, cfg.spring_layout)
     config = trpo.TRPOConfig(num_envs=cfg.rl_num_envs, unroll_length=cfg.rl_unroll_length,
                              value_batch_size=min(cfg.trpo_value_batch, cfg.rl_num_envs * cfg.rl_unroll_length),
                              num_devices=1)
@@ -670,7 +670,8 @@ def bench_trpo(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
     sps = len(timed) * config.batch_size / wall
     log(f"  trpo: first iteration (compile + run) {first:.1f} s; {sps:.3g} env steps/s over {len(timed)} iterations")
     return {
-        "segments": segments, "num_envs": config.num_envs, "unroll_length": config.unroll_length,
+        "segments": segments, "spring_layout": cfg.spring_layout, "num_envs": config.num_envs,
+        "unroll_length": config.unroll_length,
         "env_steps_per_iteration": config.batch_size, "value_batch_size": config.value_batch_size,
         "value_epochs": config.value_epochs, "cg_iters": config.cg_iters, "substeps": env.plant.substeps,
         "first_iteration_s": first, "timed_iterations": len(timed), "timed_wall_s": wall,
@@ -683,7 +684,7 @@ def bench_ppo(cfg: BenchConfig, log: Callable[[str], None], deadline: float | No
     from flexjax.agents import ppo
 
     segments = cfg.rl_segments or cfg.segments
-    env = _reach_env(segments)
+    env = _reach_env(segments, cfg.spring_layout)
     n = cfg.rl_num_envs
     # batch_size * num_minibatches = num_envs: one unroll of every env per SGD pass
     minibatches = 16 if n % 16 == 0 else 1
@@ -705,7 +706,8 @@ def bench_ppo(cfg: BenchConfig, log: Callable[[str], None], deadline: float | No
     log(f"  ppo: compile + first epoch {history[1]['t'] - t_start:.1f} s; {sps_wall:.3g} env steps/s "
         f"(incl. eval), brax training/sps {brax_sps}")
     return {
-        "segments": segments, "num_envs": n, "unroll_length": config.unroll_length,
+        "segments": segments, "spring_layout": cfg.spring_layout, "num_envs": n,
+        "unroll_length": config.unroll_length,
         "batch_size": config.batch_size, "num_minibatches": config.num_minibatches,
         "num_updates_per_batch": config.num_updates_per_batch, "num_eval_envs": config.num_eval_envs,
         "env_steps_per_epoch": per_step, "substeps": env.plant.substeps,

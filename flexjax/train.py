@@ -98,6 +98,9 @@ class TrainJobConfig:
       tensorboard: also log to ``out/tb`` with tensorboardX (if installed).
       coordinator, num_processes, process_id: multi-host launch (PPO), see module docstring.
       quiet: no progress lines on stdout.
+      time_budget_s: wall-clock budget in seconds (compile included); training
+        stops after the first progress row (TRPO iteration / PPO evaluation)
+        past it and writes its outputs as if it had finished. None: no budget.
     """
 
     algo: str = "trpo"
@@ -125,6 +128,7 @@ class TrainJobConfig:
     num_processes: int | None = None
     process_id: int | None = None
     quiet: bool = False
+    time_budget_s: float | None = None
 
     def __post_init__(self):
         validate.choice("algo", self.algo, ALGOS)
@@ -152,6 +156,8 @@ class TrainJobConfig:
             validate.integer("num_devices", self.num_devices, 1)
         if not isinstance(self.agent, Mapping):
             raise ValueError(f"agent: expected a mapping of algorithm-config overrides, got {self.agent!r}")
+        if self.time_budget_s is not None:
+            validate.positive("time_budget_s", self.time_budget_s)
         multi = (self.coordinator, self.num_processes, self.process_id)
         if any(v is not None for v in multi):
             if any(v is None for v in multi):
@@ -162,6 +168,10 @@ class TrainJobConfig:
             if self.algo == "trpo" and self.num_processes > 1:
                 raise ValueError("num_processes: TRPO trains on one host's devices; use algo='ppo' for a "
                                  f"multi-host run, got num_processes={self.num_processes}")
+            if self.num_processes > 1 and self.time_budget_s is not None:
+                # only process 0 sees brax's progress rows, so the others could not stop with it
+                raise ValueError("time_budget_s: not supported in a multi-host run (num_processes="
+                                 f"{self.num_processes}); set timesteps instead")
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "TrainJobConfig":
@@ -455,11 +465,14 @@ def run_training(config: TrainJobConfig, progress_fn: Callable[[dict], None] | N
         if progress_fn is not None:
             progress_fn(row)
 
+    def over_budget(_row) -> bool:
+        return config.time_budget_s is not None and time.time() - t_start >= config.time_budget_s
+
     try:
         if config.algo == "trpo":
-            snapshot, metrics, steps = _run_trpo(config, env, agent_cfg, ckpt_dir, report)
+            snapshot, metrics, steps = _run_trpo(config, env, agent_cfg, ckpt_dir, report, over_budget)
         else:
-            snapshot, metrics, steps = _run_ppo(config, env, agent_cfg, ckpt_dir, report, writer)
+            snapshot, metrics, steps = _run_ppo(config, env, agent_cfg, ckpt_dir, report, writer, over_budget)
     finally:
         if log is not None:
             log.close()
@@ -469,6 +482,9 @@ def run_training(config: TrainJobConfig, progress_fn: Callable[[dict], None] | N
     if writer:
         save_policy(out, snapshot, policy_meta(config, env, steps))
         io.write_json(out / "summary.json", summary)
+        if not config.quiet and metrics.get("stopped_early"):
+            print(f"time budget {config.time_budget_s:g} s reached: stopped at {steps} of "
+                  f"{config.timesteps} steps", flush=True)
         if not config.quiet:
             print(f"trained {steps} steps in {wall:.1f} s; wrote {out}/: config.json, progress.csv, "
                   f"checkpoints/, policy.npz, policy/, summary.json", flush=True)
@@ -491,16 +507,17 @@ def _start_line(config, env, agent_cfg) -> str:
             f"compiling - the first progress line follows the first {first}")
 
 
-def _run_trpo(config, env, agent_cfg, ckpt_dir, report):
+def _run_trpo(config, env, agent_cfg, ckpt_dir, report, stop_fn):
     from flexjax.agents import trpo
 
     def progress(m):
         report(_standard_row(m, "trpo"))
 
     snapshot, metrics = trpo.train(env, agent_cfg, num_timesteps=config.timesteps, seed=config.seed,
-                                   progress_fn=progress, checkpoint_dir=ckpt_dir, resume=config.resume)
+                                   progress_fn=progress, stop_fn=stop_fn, checkpoint_dir=ckpt_dir,
+                                   resume=config.resume)
     iterations = -(-config.timesteps // agent_cfg.batch_size)
-    return snapshot, metrics, iterations * agent_cfg.batch_size
+    return snapshot, metrics, int(metrics.get("steps", iterations * agent_cfg.batch_size))
 
 
 def _ppo_template(env, agent_cfg):
@@ -524,7 +541,7 @@ def _ppo_template(env, agent_cfg):
     return (norm, net.policy_network.init(key), net.value_network.init(key))
 
 
-def _run_ppo(config, env, agent_cfg, ckpt_dir, report, writer):
+def _run_ppo(config, env, agent_cfg, ckpt_dir, report, writer, stop_fn):
     from flexjax.agents import checkpoint as ckpt
     from flexjax.agents import ppo
 
@@ -564,7 +581,8 @@ def _run_ppo(config, env, agent_cfg, ckpt_dir, report, writer):
 
     snapshot, metrics, _, params = ppo.train_ppo(env, agent_cfg, num_timesteps=remaining, seed=config.seed,
                                                  progress_fn=progress, return_brax=True,
-                                                 policy_params_fn=policy_params_fn, restore_params=restore)
+                                                 policy_params_fn=policy_params_fn, restore_params=restore,
+                                                 stop_fn=stop_fn)
     steps = steps_done + int(metrics.get("steps", remaining))
     if writer:
         _save_ppo(ckpt_dir, env, agent_cfg, config, params, steps, epochs[0])

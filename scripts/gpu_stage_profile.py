@@ -1,6 +1,6 @@
 """Where one MJX substep of the arm spends its time: cumulative pipeline prefixes, batched.
 
-    SEG=5 BATCH=16384 python3 scripts/gpu_stage_profile.py     # prints a table, writes $OUT/stages.json
+    SEG=5 BATCH=16384 [LAYOUT=fitted] python3 scripts/gpu_stage_profile.py   # table + $OUT/stages_seg5_uniform.json
 
 Each row times ``REPS`` passes of a prefix of mjx.step's pipeline (kinematics, com_pos, crb,
 factor_m, com_vel, passive, rne, actuation, acceleration/solve_m, euler) inside one scan, so a
@@ -26,7 +26,8 @@ from flexjax.plants.mjx_arm import ArmPlant
 seg = int(os.environ.get("SEG", "5"))
 B = int(os.environ.get("BATCH", "16384"))
 REPS = int(os.environ.get("REPS", "22"))
-spec, prm = P.sasaki_two_link(segments=seg)
+layout = os.environ.get("LAYOUT", "uniform")
+spec, prm = P.sasaki_two_link(segments=seg, spring_layout=layout)
 plant = ArmPlant(spec, prm, action_mode="torque")
 
 
@@ -101,8 +102,9 @@ def main():
     tchol = time.perf_counter() - t
     rows.append(dict(stage="lone cholesky", cumulative_ms=tchol * 1e3))
     print(f"  lone batched cholesky {nv}x{nv}: {tchol*1e3:.3f} ms", flush=True)
-    out = dict(device=jax.devices()[0].device_kind, jax=jax.__version__, segments=seg, batch=B, nv=nv, rows=rows)
-    with open(os.path.join(os.environ.get("OUT", "/tmp"), f"stages_seg{seg}.json"), "w") as f:
+    out = dict(device=jax.devices()[0].device_kind, jax=jax.__version__, segments=seg, spring_layout=layout, batch=B,
+               nv=nv, rows=rows)
+    with open(os.path.join(os.environ.get("OUT", "/tmp"), f"stages_seg{seg}_{layout}.json"), "w") as f:
         json.dump(out, f, indent=1)
 
 

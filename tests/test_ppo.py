@@ -42,3 +42,22 @@ def test_ppo_config_checks_and_presets():
     with pytest.raises(ValueError, match="preset"):
         ppo.preset("nope")
     assert ppo.preset("reach").episode_length == 500
+
+
+def test_stop_fn_ends_training_after_that_evaluation_with_its_params():
+    env = PointMassReach()
+    cfg = ppo.PPOConfig(num_envs=8, episode_length=50, unroll_length=10, batch_size=8, num_minibatches=4,
+                        num_updates_per_batch=1, num_evals=4, num_eval_envs=4, policy_hidden=(8, 8),
+                        value_hidden=(8, 8))
+    seen, hooked = [], []
+    snap, metrics = ppo.train_ppo(env, cfg, num_timesteps=3000, seed=0, progress_fn=seen.append,
+                                  policy_params_fn=lambda step, mp, params: hooked.append((step, params)),
+                                  stop_fn=lambda row: True)
+    # brax's initial eval (step 0) never stops; the first training epoch's evaluation does
+    assert [r["steps"] for r in seen][0] == 0 and len(seen) == 2 and 0 < seen[-1]["steps"] < 3000
+    assert metrics["stopped_early"] is True and metrics["steps"] == seen[-1]["steps"]
+    step, params = hooked[-1]
+    assert step == seen[-1]["steps"]
+    want = ppo.brax_params_to_snapshot(params, 2, cfg.activation)
+    for a, b in zip(jax.tree.leaves(snap.params), jax.tree.leaves(want.params)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

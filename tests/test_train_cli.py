@@ -178,3 +178,29 @@ def test_progress_line_says_not_yet_known_instead_of_nan():
                             "kl": 0.004}, "trpo")
     assert "ep_reward n/a" in line and "nan" not in line and "kl 4.00e-03" in line
     assert "ep_reward 12.5" in format_progress({"episode_return": 12.5}, "ppo")
+
+
+def test_time_budget_stops_cleanly_and_resume_finishes_the_run(tmp_path, capsys):
+    out = tmp_path / "budget"
+    base = ["train", "--algo", "trpo", "--env", "toy", "--num-envs", "4", "--unroll-length", "10",
+            "--agent", json.dumps({"policy_hidden": [8, 8], "value_hidden": [8, 8], "value_batch_size": 16}),
+            "--timesteps", "160", "--checkpoint-every", "100", "--out", str(out)]
+    # a budget that is already spent when the first iteration ends: stop there, outputs complete
+    assert cli.main(base + ["--time-budget", "1e-6"]) == 0
+    printed = capsys.readouterr().out
+    assert "time budget 1e-06 s reached: stopped at 40 of 160 steps" in printed
+    assert [int(r["iteration"]) for r in _rows(out / "progress.csv")] == [1]
+    assert ckpt.latest_checkpoint(out / "checkpoints").endswith("ckpt_0000000001")  # saved although every=100
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["steps"] == 40 and summary["final"]["stopped_early"] is True
+    assert NumpyPolicy(out / "policy.npz").meta["steps"] == 40
+    # the budget is per invocation: a resume without one runs to the end
+    assert cli.main(["train", "--resume", "--out", str(out), "--quiet"]) == 0
+    assert [int(r["iteration"]) for r in _rows(out / "progress.csv")] == [1, 2, 3, 4]
+    assert json.loads((out / "summary.json").read_text())["final"]["stopped_early"] is False
+
+
+def test_time_budget_must_be_positive(tmp_path, capsys):
+    rc = cli.main(["train", "--env", "toy", "--time-budget", "0", "--out", str(tmp_path / "x")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--time-budget" in err and "Traceback" not in err, err

@@ -112,6 +112,10 @@ def brax_params_to_snapshot(params: tuple, action_size: int, activation: str) ->
                                activation=activation, action_transform="tanh", obs_clip=math.inf)
 
 
+class _StopTraining(Exception):
+    """Raised from brax's progress callback to end training early (``stop_fn``)."""
+
+
 def train_ppo(
     env,
     config: PPOConfig | None = None,
@@ -122,6 +126,7 @@ def train_ppo(
     return_brax: bool = False,
     policy_params_fn: Callable[[int, Any, tuple], None] | None = None,
     restore_params: tuple | None = None,
+    stop_fn: Callable[[dict], bool] | None = None,
 ):
     """Train with Brax PPO. Returns ``(snapshot, metrics)``.
 
@@ -137,6 +142,10 @@ def train_ppo(
     normaliser, policy and value networks; brax 0.14.2 restores neither the
     optimizer state nor the step counter, so a resumed run is a warm start,
     not a bit-identical continuation.
+
+    ``stop_fn(progress_row)`` returning True ends training after that
+    evaluation (e.g. a wall-clock budget); the result is then the params of
+    that epoch and ``metrics['stopped_early']`` is True.
     """
     from brax.training.agents.ppo import networks as ppo_networks
     from brax.training.agents.ppo import train as ppo_train
@@ -158,6 +167,12 @@ def train_ppo(
         )
 
     history: list[dict] = []
+    latest: dict[str, Any] = {}  # the newest epoch's (make_policy, params), for an early stop
+
+    def _params_hook(step, make_policy, params):
+        latest.update(make_policy=make_policy, params=params)
+        if policy_params_fn is not None:
+            policy_params_fn(step, make_policy, params)
 
     def _progress(step, metrics):
         m = {"steps": int(step)}
@@ -169,6 +184,9 @@ def train_ppo(
         history.append(m)
         if progress_fn is not None:
             progress_fn(m)
+        # brax calls the params hook before this, except for its initial eval at step 0
+        if stop_fn is not None and step > 0 and stop_fn(m):
+            raise _StopTraining
 
     kwargs: dict[str, Any] = dict(
         num_envs=config.num_envs, episode_length=config.episode_length, unroll_length=config.unroll_length,
@@ -179,17 +197,21 @@ def train_ppo(
         normalize_observations=config.normalize_observations, max_grad_norm=config.max_grad_norm,
         action_repeat=config.action_repeat, num_evals=config.num_evals, num_eval_envs=config.num_eval_envs,
         deterministic_eval=config.deterministic_eval, network_factory=network_factory, seed=seed,
-        progress_fn=_progress,
+        progress_fn=_progress, policy_params_fn=_params_hook,
     )
     if eval_env is not None:
         kwargs["eval_env"] = eval_env
-    if policy_params_fn is not None:
-        kwargs["policy_params_fn"] = policy_params_fn
     if restore_params is not None:
         kwargs["restore_params"] = restore_params
-    make_policy, params, _ = ppo_train.train(environment=env, num_timesteps=num_timesteps, **kwargs)
+    stopped = False
+    try:
+        make_policy, params, _ = ppo_train.train(environment=env, num_timesteps=num_timesteps, **kwargs)
+    except _StopTraining:
+        stopped = True
+        make_policy, params = latest["make_policy"], latest["params"]
     snapshot = brax_params_to_snapshot(params, int(env.action_size), config.activation)
     metrics = dict(history[-1]) if history else {}
+    metrics["stopped_early"] = stopped
     metrics["history"] = history
     if return_brax:
         return snapshot, metrics, make_policy, params

@@ -503,6 +503,7 @@ def train(
     num_timesteps: int = 1_000_000,
     seed: int = 0,
     progress_fn: Callable[[dict], None] | None = None,
+    stop_fn: Callable[[dict], bool] | None = None,
     checkpoint_dir: str | os.PathLike | None = None,
     resume: bool = False,
 ):
@@ -515,7 +516,9 @@ def train(
     value_loss, surrogate_improvement, line_search_accepted, step_fraction,
     grad_norm, and for every entry of the env's ``state.metrics`` ``env/<name>``
     (mean over the rollout) and ``env_final/<name>`` (mean at the last step of
-    the episodes finished in this iteration, NaN if none).
+    the episodes finished in this iteration, NaN if none). ``stop_fn(row)``
+    returning True ends training after that iteration (checkpointed), e.g. a
+    wall-clock budget; ``metrics['stopped_early']`` says whether it did.
 
     With ``checkpoint_dir`` the full training state (params, Adam state,
     normaliser, env states, PRNG key, counters; config in the metadata) is
@@ -591,8 +594,11 @@ def train(
         history.append(m)
         if progress_fn is not None:
             progress_fn(m)
-        if checkpoint_dir is not None and (it % config.checkpoint_every == 0 or it == num_iterations):
+        stop = stop_fn is not None and stop_fn(m)
+        if checkpoint_dir is not None and (it % config.checkpoint_every == 0 or it == num_iterations or stop):
             ckpt.save_checkpoint(checkpoint_dir, it, ts, meta(it), keep=config.keep_checkpoints)
+        if stop:
+            break
 
     first = (lambda x: x[0]) if n_dev > 1 else (lambda x: x)
     snapshot = nets.PolicySnapshot(
@@ -604,5 +610,6 @@ def train(
         obs_clip=config.obs_clip,
     )
     metrics = dict(history[-1]) if history else {}
+    metrics["stopped_early"] = bool(history) and it < num_iterations
     metrics["history"] = history
     return snapshot, metrics

@@ -42,10 +42,13 @@ from flexjax.spring_layout import SPRING_LAYOUTS
 # flag dest -> TrainJobConfig field (same names); used to name the flag in errors
 _FIELDS = ("algo", "env", "reward", "beta", "num_envs", "timesteps", "segments", "spring_layout", "episode_length",
            "unroll_length", "seed", "out", "resume", "checkpoint_every", "randomize", "action_mode", "num_devices",
-           "ppo_preset", "agent", "float64", "tensorboard", "coordinator", "num_processes", "process_id", "quiet")
+           "ppo_preset", "agent", "float64", "tensorboard", "coordinator", "num_processes", "process_id", "quiet",
+           "time_budget_s")
 
 
 def _flag(field: str) -> str:
+    if field == "time_budget_s":
+        return "--time-budget"
     return "--" + field.replace("_", "-")
 
 
@@ -84,6 +87,9 @@ def add_parser(p: argparse.ArgumentParser):
     a("--num-processes", type=int, default=None, help="multi-host: number of processes")
     a("--process-id", type=int, default=None, help="multi-host: this process's index")
     a("--quiet", action="store_true", default=None, help="no progress lines")
+    a("--time-budget", dest="time_budget_s", type=float, default=None, metavar="SECONDS",
+      help="stop after the first progress line past this wall-clock time (compile included) and write "
+           "the outputs; --resume continues")
 
 
 def resolve(args) -> "TrainJobConfig":  # noqa: F821
@@ -117,7 +123,8 @@ def resolve(args) -> "TrainJobConfig":  # noqa: F821
         # a resumed run keeps its settings unless overridden (e.g. a larger --timesteps)
         job = json.loads(saved.read_text()).get("job", {})
         settings.update({k: v for k, v in job.items() if k not in ("resume", "coordinator", "num_processes",
-                                                                    "process_id", "quiet")})
+                                                                    "process_id", "quiet",
+                                                                    "time_budget_s")})
     settings.update(file_settings)
     settings.update(given)
     try:
