@@ -1,196 +1,267 @@
-"""Reward-form comparison, beta sweep and TRPO vs PPO on the reach-and-settle task (SPEC §3).
+"""SPEC §3 RL experiments: reward forms R12 / R13 / R14, the β sweep, TRPO vs PPO on one budget.
 
-Three parts, each a set of :func:`flexjax.train.run_training` jobs followed by
-:func:`flexjax.evaluate.evaluate_policy` on the nominal and held-out arms:
+Jobs (full version):
 
-``rewards``  PPO with R12, R13 and R14 (beta = ``--beta``, default 2.5e5).
-``beta``     PPO with R14 for beta in ``--betas`` (default 5e4 ... 3.5e5); plots
-             final tip error and post-settle strain RMS vs beta (the paper saw
-             training diverge above about 2.5e5-3e5: diverged runs show as NaN).
-``algos``    TRPO (the published trainer) and PPO with R14 on the same budget;
-             learning curves (episode return vs wall-clock and vs steps).
+* reward forms with PPO: R12, R13 (β = 2.5e5), R14 (β = 2.5e5);
+* the β sweep of R14 with PPO: β = 5e4, 1.5e5, 2.5e5 (shared with the above), 3.5e5;
+* TRPO with R14, β = 2.5e5, for the TRPO-vs-PPO learning curves.
 
-Everything scales with ``--budget`` (env steps per training job) and
-``--num-envs``, so the same script serves a CPU smoke run and a GPU study::
+Every job is a ``flexjax train`` subprocess with the same wall-clock budget
+(``--time-budget``; compile included), so the learning curves compare on one
+clock. ``parallel`` jobs run side by side: on one GPU they share the card, so
+their env steps/s are shares of it (``flexjax bench --sections ppo,trpo``
+measures a trainer alone). Each trained policy is then scored by ``flexjax
+eval`` (deterministic policy; nominal arm and held-out perturbed arms): final
+tip error, post-settle strain RMS about ε_st, success rate.
 
-    # CPU smoke (pipeline check only; toy env ignores the reward form)
-    python experiments/rl_rewards.py --env toy --budget 20000 --num-envs 16 --out out/rl_smoke
-    # GPU study
-    python experiments/rl_rewards.py --budget 50000000 --num-envs 4096 --out out/rl_rewards
+Writes into ``out_dir``: one folder per job (the training outputs, ``eval/``),
+``metrics.json`` (per job: steps, wall, steps/s, nominal and held-out scores),
+``beta_sweep.png`` (final tip error and post-settle strain vs β),
+``reward_forms.png`` (R12 / R13 / R14 side by side) and ``learning_curves.png``
+(tip error and eval return vs wall-clock, TRPO vs PPO); prints the table.
 
-A job whose ``summary.json`` already exists is not retrained (re-running the
-script after an interruption continues where it stopped). Writes
-``results.json``, ``rewards.png``, ``beta_sweep.png`` and ``learning_curves.png``.
-Note: PPO's logged return is brax's deterministic evaluation; TRPO's is the
-mean return of its (stochastic) training episodes. Both are sums of the same
-per-step reward over an episode; the evaluation numbers compare the two on
-equal terms.
+Options (``flexjax experiment rl_rewards --set KEY=VALUE``): ``budget_s``
+(per job, default 900; quick 60), ``parallel`` (jobs at a time, default 1),
+``segments`` / ``spring_layout`` (default 4 / fitted: 3 modes within 0.6 %),
+``ppo_envs`` (1024), ``trpo_envs`` (512), ``episodes`` / ``held_out`` (eval,
+64 / 8). Quick: two PPO jobs (R12, R14) and TRPO R14 on the 1-segment arm with
+a handful of envs: checks the pipeline, not learning.
+
+Re-running into the same folder continues: a job with a ``summary.json`` is not
+retrained, one with checkpoints only (killed) resumes for another budget. A job
+whose training fails (the paper saw R14 training diverge above β ≈ 2.5e5–3e5)
+shows as NaN with its exit code. PPO's logged return is brax's deterministic
+evaluation, TRPO's the mean return of its stochastic training episodes; the
+``flexjax eval`` scores compare the two on equal terms.
 """
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import json
 import math
+import os
 import pathlib
+import subprocess
 import sys
+import time
 
 import numpy as np
 
-DEFAULT_BETAS = (5e4, 1e5, 1.5e5, 2e5, 2.5e5, 3e5, 3.5e5)
+BETAS = (5e4, 1.5e5, 2.5e5, 3.5e5)
+BETA_REF = 2.5e5
 
 
-def parse_args(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--parts", default="rewards,beta,algos", help="comma-separated: rewards, beta, algos")
-    p.add_argument("--budget", type=float, default=2e6, help="env steps per training job")
-    p.add_argument("--num-envs", type=int, default=None, help="parallel envs (default: PPO 1024, TRPO 10)")
-    p.add_argument("--trpo-num-envs", type=int, default=None, help="TRPO's envs (default: --num-envs)")
-    p.add_argument("--env", choices=["reach", "toy"], default="reach")
-    p.add_argument("--segments", type=int, default=5)
-    p.add_argument("--beta", type=float, default=2.5e5, help="beta of the reward comparison")
-    p.add_argument("--betas", type=float, nargs="+", default=list(DEFAULT_BETAS))
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--ppo-preset", default="reach")
-    p.add_argument("--ppo-agent", default="{}", help="JSON overrides of PPOConfig")
-    p.add_argument("--trpo-agent", default="{}", help="JSON overrides of TRPOConfig")
-    p.add_argument("--randomize", action="store_true")
-    p.add_argument("--eval-episodes", type=int, default=16)
-    p.add_argument("--held-out", type=int, default=8)
-    p.add_argument("--out", default="out/rl_rewards")
-    return p.parse_args(argv)
+@dataclasses.dataclass(frozen=True)
+class Job:
+    algo: str
+    reward: str
+    beta: float = BETA_REF
+
+    @property
+    def name(self) -> str:
+        return f"{self.algo}_{self.reward}" + ("" if self.reward == "r12" else f"_b{self.beta:.3g}")
 
 
-def run_job(args, name: str, algo: str, reward: str, beta: float) -> dict:
-    """Train (unless done before) and evaluate one configuration; returns its result row."""
-    from flexjax import evaluate as ev
-    from flexjax.train import TrainJobConfig, read_progress, run_training
+def job_list(quick: bool) -> list[Job]:
+    if quick:
+        return [Job("ppo", "r12"), Job("ppo", "r14"), Job("trpo", "r14")]
+    jobs = [Job("ppo", "r12"), Job("ppo", "r13")]
+    jobs += [Job("ppo", "r14", b) for b in BETAS]
+    return jobs + [Job("trpo", "r14")]
 
-    out = pathlib.Path(args.out) / name
-    num_envs = args.trpo_num_envs if algo == "trpo" and args.trpo_num_envs else args.num_envs
-    agent = json.loads(args.trpo_agent if algo == "trpo" else args.ppo_agent)
-    job = TrainJobConfig(algo=algo, env=args.env, reward=reward, beta=beta, num_envs=num_envs,
-                         timesteps=int(args.budget), segments=args.segments, seed=args.seed, out=str(out),
-                         randomize=args.randomize, ppo_preset=args.ppo_preset, agent=agent, quiet=True,
-                         resume=(out / "checkpoints").is_dir() and not (out / "summary.json").is_file())
-    row = {"name": name, "algo": algo, "reward": reward, "beta": beta}
-    if not (out / "summary.json").is_file():
-        print(f"[{name}] training {algo} {reward} beta={beta:.3g} for {int(args.budget)} steps", flush=True)
-        try:
-            run_training(job)
-        except (FloatingPointError, RuntimeError) as exc:  # a diverged run is a result, not a crash
-            row.update(diverged=True, error=str(exc)[:200])
-            return row
-    summary = json.loads((out / "summary.json").read_text())
-    row.update(steps=summary["steps"], wall_time_s=summary["wall_time_s"], diverged=False)
-    prog = read_progress(out / "progress.csv")
-    row["curve"] = {k: prog.get(k, []) for k in ("steps", "elapsed_s", "episode_return")}
-    snap, meta = ev.load_policy(out / "policy.npz")
-    env = ev.make_eval_env(meta, args.env, args.segments)
-    held = args.held_out if args.env == "reach" else 0
-    res = ev.evaluate_policy(snap, env, ev.EvalConfig(episodes=args.eval_episodes, held_out=held, seed=args.seed))
-    ev.write_report(res, out / "eval", meta)
+
+def defaults(quick: bool) -> dict:
+    if quick:
+        return dict(budget_s=60.0, parallel=1, segments=1, spring_layout="fitted", ppo_envs=16, trpo_envs=4,
+                    episodes=4, held_out=2)
+    return dict(budget_s=900.0, parallel=1, segments=4, spring_layout="fitted", ppo_envs=1024, trpo_envs=512,
+                episodes=64, held_out=8)
+
+
+def train_command(job: Job, out: pathlib.Path, s: dict, quick: bool) -> list[str]:
+    cmd = [sys.executable, "-m", "flexjax.cli", "train", "--algo", job.algo, "--reward", job.reward,
+           "--beta", repr(job.beta), "--segments", str(s["segments"]), "--spring-layout", s["spring_layout"],
+           "--time-budget", repr(float(s["budget_s"])), "--checkpoint-every", "5", "--out", str(out)]
+    if job.algo == "ppo":
+        n = int(s["ppo_envs"])
+        # many short epochs (one progress row each) so that a budget-limited run has a learning curve;
+        # batch_size * num_minibatches = 2 * num_envs env-rows per SGD pass
+        agent = ({"num_envs": n, "batch_size": n // 4, "num_minibatches": 8, "num_evals": 101}
+                 if not quick else {"num_envs": n, "batch_size": n // 2, "num_minibatches": 4, "num_evals": 3,
+                                    "num_eval_envs": 4, "unroll_length": 5, "policy_hidden": [16, 16],
+                                    "value_hidden": [16, 16]})
+        steps = 150_000_000 if not quick else 2 * n * 5 * 2 * 2
+        cmd += ["--num-envs", str(n), "--timesteps", str(steps), "--agent", json.dumps(agent)]
+    else:
+        n = int(s["trpo_envs"])
+        agent = ({"value_batch_size": 4096} if not quick else
+                 {"value_batch_size": 16, "policy_hidden": [16, 16], "value_hidden": [16, 16]})
+        unroll = 500 if not quick else 10
+        steps = 10**9 if not quick else 2 * n * unroll
+        cmd += ["--num-envs", str(n), "--unroll-length", str(unroll), "--timesteps", str(steps),
+                "--agent", json.dumps(agent)]
+    return cmd
+
+
+def eval_command(out: pathlib.Path, s: dict) -> list[str]:
+    return [sys.executable, "-m", "flexjax.cli", "eval", "--policy", str(out), "--episodes", str(s["episodes"]),
+            "--held-out", str(s["held_out"]), "--out", str(out / "eval")]
+
+
+def run_parallel(commands: dict[str, list[str]], logs: dict[str, pathlib.Path], parallel: int) -> dict[str, int]:
+    """Run the commands, ``parallel`` at a time; stdout+stderr to each log. Returns exit codes."""
+    pending, running, codes = list(commands), {}, {}
+    env = dict(os.environ)
+    if parallel > 1:
+        # side-by-side JAX processes on one accelerator: each takes a share of its memory, not 75 %
+        env.setdefault("XLA_PYTHON_CLIENT_MEM_FRACTION", f"{min(0.75, 0.9 / parallel):.3f}")
+    while pending or running:
+        while pending and len(running) < parallel:
+            name = pending.pop(0)
+            f = open(logs[name], "w")
+            running[name] = (subprocess.Popen(commands[name], stdout=f, stderr=subprocess.STDOUT, env=env), f,
+                             time.time())
+            print(f"  started {name} (log {logs[name]})", flush=True)
+        time.sleep(1.0)
+        for name, (proc, f, t0) in list(running.items()):
+            if proc.poll() is not None:
+                f.close()
+                codes[name] = proc.returncode
+                del running[name]
+                status = "done" if proc.returncode == 0 else f"FAILED rc={proc.returncode}"
+                print(f"  {name}: {status} after {time.time() - t0:.0f} s", flush=True)
+    return codes
+
+
+def _read_csv(path: pathlib.Path) -> dict[str, list[float]]:
+    from flexjax.train import read_progress
+
+    return read_progress(path) if path.is_file() else {}
+
+
+def collect(job: Job, out: pathlib.Path) -> dict:
+    """One job's figures from its training outputs and eval report (NaN where missing)."""
+    row = {"algo": job.algo, "reward": job.reward, "beta": job.beta}
+    summary = json.loads((out / "summary.json").read_text()) if (out / "summary.json").is_file() else {}
+    prog = _read_csv(out / "progress.csv")
+    sps = [v for v in prog.get("steps_per_sec", []) if math.isfinite(v)]
+    row.update(steps=summary.get("steps", math.nan), wall_s=summary.get("wall_time_s", math.nan),
+               steps_per_s_median=float(np.median(sps)) if sps else math.nan,
+               stopped_early=bool(summary.get("final", {}).get("stopped_early", False)))
+    ev = json.loads((out / "eval" / "eval.json").read_text()) if (out / "eval" / "eval.json").is_file() else {}
     for split in ("nominal", "held_out"):
-        r = res[split]
-        if r is None:
-            continue
-        row[split] = {k: r.get(k, math.nan) for k in ("final_tip_error", "strain_rms", "strain_vib_rms",
-                                                     "success_rate", "settled_rate", "episode_return", "diverged")}
-    print(f"[{name}] " + ev.format_summary("nominal", res["nominal"]), flush=True)
+        res = ev.get(split) or {}
+        for k in ("final_tip_error", "strain_rms", "strain_vib_rms", "success_rate", "settled_rate"):
+            row[f"{split}_{k}"] = float(res.get(k, math.nan))
+    row["curve"] = {k: prog.get(k, []) for k in ("elapsed_s", "steps", "episode_return", "tip_error")}
     return row
 
 
-def _metric(row, split, key):
-    v = (row.get(split) or {}).get(key, math.nan)
-    return math.nan if v is None else v
-
-
-def plot_rewards(path, rows):
+def plot(out_dir: pathlib.Path, rows: dict[str, dict]) -> list[pathlib.Path]:
     from flexjax.io import save_figure
     from flexjax.plots import _figure
 
-    fig, axes = _figure(1, 2, size=(10, 3.6))
-    names = [r["reward"].upper() for r in rows]
-    x = np.arange(len(rows))
-    for ax, key, label in ((axes[0, 0], "final_tip_error", "final tip error [m]"),
-                           (axes[0, 1], "strain_rms", "post-settle |ε − ε_st| RMS [-]")):
-        for k, (split, off) in enumerate((("nominal", -0.18), ("held_out", 0.18))):
-            ax.bar(x + off, [_metric(r, split, key) for r in rows], width=0.36, label=split.replace("_", "-"))
-        ax.set_xticks(x, names)
-        ax.set_ylabel(label)
-        ax.grid(alpha=0.3, axis="y")
-        ax.legend(fontsize=8)
-    axes[0, 0].set_title("reward form (PPO)")
-    return save_figure(fig, path)
+    files = []
+    sweep = sorted((r for r in rows.values() if r["algo"] == "ppo" and r["reward"] == "r14"), key=lambda r: r["beta"])
+    if sweep:
+        fig, axes = _figure(2, 1, size=(6, 5))
+        b = [r["beta"] for r in sweep]
+        for split, mark in (("nominal", "o-"), ("held_out", "s--")):
+            axes[0, 0].plot(b, [r[f"{split}_final_tip_error"] * 1e3 for r in sweep], mark, label=split)
+            axes[1, 0].plot(b, [r[f"{split}_strain_rms"] * 1e6 for r in sweep], mark, label=split)
+        axes[0, 0].set_ylabel("final tip error [mm]")
+        axes[1, 0].set_ylabel("post-settle strain RMS [µε]")
+        axes[1, 0].set_xlabel("β of R14 (dotted: the published best, 2.5e5)")
+        for ax in axes[:, 0]:
+            ax.axvline(BETA_REF, ls=":", color="k", lw=0.8)
+        axes[0, 0].set_title("PPO, R14: β sweep")
+        for ax in axes[:, 0]:
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=7)
+        files.append(save_figure(fig, out_dir / "beta_sweep.png"))
+    forms = sorted((r for r in rows.values() if r["algo"] == "ppo" and r["beta"] == BETA_REF), key=lambda r: r["reward"])
+    if forms:
+        fig, axes = _figure(1, 2, size=(9, 3.2))
+        x = np.arange(len(forms))
+        for j, (key, scale, label) in enumerate((("final_tip_error", 1e3, "final tip error [mm]"),
+                                                 ("strain_rms", 1e6, "post-settle strain RMS [µε]"))):
+            ax = axes[0, j]
+            ax.bar(x - 0.2, [r[f"nominal_{key}"] * scale for r in forms], 0.4, label="nominal")
+            ax.bar(x + 0.2, [r[f"held_out_{key}"] * scale for r in forms], 0.4, label="held-out")
+            ax.set_xticks(x, [r["reward"].upper() for r in forms])
+            ax.set_ylabel(label)
+            ax.grid(alpha=0.3, axis="y")
+            ax.legend(fontsize=7)
+        axes[0, 0].set_title("PPO: reward forms (β = 2.5e5)")
+        files.append(save_figure(fig, out_dir / "reward_forms.png"))
+    curves = [r for r in rows.values() if r["reward"] == "r14" and r["beta"] == BETA_REF]
+    if curves:
+        fig, axes = _figure(2, 1, size=(6, 5))
+        for r in curves:
+            c = r["curve"]
+            axes[0, 0].plot(c["elapsed_s"], c["episode_return"], ".-", label=r["algo"].upper())
+            if c["tip_error"]:
+                axes[1, 0].plot(c["elapsed_s"], np.asarray(c["tip_error"]) * 1e3, ".-", label=r["algo"].upper())
+        axes[0, 0].set_ylabel("episode return (R14)")
+        axes[1, 0].set_ylabel("tip error [mm]")
+        axes[1, 0].set_xlabel("wall-clock since start, compile included [s]")
+        axes[0, 0].set_title("TRPO vs PPO on one budget (R14, β = 2.5e5)")
+        for ax in axes[:, 0]:
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=7)
+        files.append(save_figure(fig, out_dir / "learning_curves.png"))
+    return files
 
 
-def plot_beta(path, rows):
-    from flexjax.io import save_figure
-    from flexjax.plots import _figure
-
-    fig, axes = _figure(1, 2, size=(10, 3.6))
-    betas = [r["beta"] for r in rows]
-    for ax, key, label in ((axes[0, 0], "final_tip_error", "final tip error [m]"),
-                           (axes[0, 1], "strain_rms", "post-settle |ε − ε_st| RMS [-]")):
-        for split in ("nominal", "held_out"):
-            ax.plot(betas, [_metric(r, split, key) for r in rows], "o-", label=split.replace("_", "-"))
-        ax.axvline(2.5e5, ls=":", color="k", lw=0.8)
-        ax.set_xlabel("β")
-        ax.set_ylabel(label)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-    axes[0, 0].set_title("R14 β sweep (PPO); dotted: published best 2.5e5")
-    return save_figure(fig, path)
+def format_table(rows: dict[str, dict]) -> str:
+    head = (f"{'job':18s} {'steps':>10s} {'wall s':>7s} {'steps/s':>9s} | {'tip err mm':>10s} {'strain µε':>9s} "
+            f"{'success':>7s} | held-out {'tip mm':>7s} {'strain µε':>9s} {'success':>7s}")
+    lines = [head]
+    for name, r in rows.items():
+        lines.append(
+            f"{name:18s} {r['steps']:>10.3g} {r['wall_s']:>7.0f} {r['steps_per_s_median']:>9.3g} | "
+            f"{r['nominal_final_tip_error'] * 1e3:>10.1f} {r['nominal_strain_rms'] * 1e6:>9.1f} "
+            f"{r['nominal_success_rate'] * 100:>6.0f}% |          {r['held_out_final_tip_error'] * 1e3:>7.1f} "
+            f"{r['held_out_strain_rms'] * 1e6:>9.1f} {r['held_out_success_rate'] * 100:>6.0f}%")
+    return "\n".join(lines)
 
 
-def plot_curves(path, rows):
-    from flexjax.io import save_figure
-    from flexjax.plots import _figure
-
-    fig, axes = _figure(1, 2, size=(10, 3.6))
-    for r in rows:
-        c = r.get("curve") or {}
-        if not c.get("steps"):
-            continue
-        axes[0, 0].plot(c["elapsed_s"], c["episode_return"], ".-", label=r["algo"].upper())
-        axes[0, 1].plot(c["steps"], c["episode_return"], ".-", label=r["algo"].upper())
-    axes[0, 0].set_xlabel("wall-clock since start, compile included [s]")
-    axes[0, 1].set_xlabel("env steps")
-    for ax in axes[0]:
-        ax.set_ylabel("episode return (R14)")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-    axes[0, 0].set_title("TRPO vs PPO, same budget")
-    return save_figure(fig, path)
-
-
-def main(argv=None) -> int:
-    args = parse_args(argv)
+def run(out_dir: pathlib.Path, quick: bool = False, **options) -> dict:
     from flexjax import io
 
-    parts = [p.strip() for p in args.parts.split(",") if p.strip()]
-    bad = [p for p in parts if p not in ("rewards", "beta", "algos")]
-    if bad:
-        raise SystemExit(f"--parts: unknown {bad}; use rewards, beta, algos")
-    out = pathlib.Path(args.out)
-    results: dict = {"settings": vars(args)}
-    figures = []
-    if "rewards" in parts:
-        rows = [run_job(args, f"ppo_{k}_b{args.beta:.3g}", "ppo", k, args.beta) for k in ("r12", "r13", "r14")]
-        results["rewards"] = rows
-        figures.append(plot_rewards(out / "rewards.png", rows))
-    if "beta" in parts:
-        rows = [run_job(args, f"ppo_r14_b{b:.3g}", "ppo", "r14", b) for b in args.betas]
-        results["beta"] = rows
-        figures.append(plot_beta(out / "beta_sweep.png", rows))
-    if "algos" in parts:
-        rows = [run_job(args, f"{a}_r14_b{args.beta:.3g}", a, "r14", args.beta) for a in ("trpo", "ppo")]
-        results["algos"] = rows
-        figures.append(plot_curves(out / "learning_curves.png", rows))
-    io.write_json(out / "results.json", results)
-    print(f"wrote {out}/results.json and " + ", ".join(pathlib.Path(f).name for f in figures))
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+    s = defaults(quick)
+    unknown = set(options) - set(s)
+    if unknown:
+        raise ValueError(f"options: unknown {sorted(unknown)}; rl_rewards takes {sorted(s)}")
+    s.update(options)
+    if not (float(s["budget_s"]) > 0):
+        raise ValueError(f"budget_s: must be > 0 seconds, got {s['budget_s']!r}")
+    if int(s["parallel"]) < 1:
+        raise ValueError(f"parallel: must be >= 1, got {s['parallel']!r}")
+    out_dir = pathlib.Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    jobs = {j.name: j for j in job_list(quick)}
+    outs = {name: out_dir / name for name in jobs}
+    done = [n for n, d in outs.items() if (d / "summary.json").is_file()]
+    print(f"rl_rewards: {len(jobs)} jobs ({', '.join(jobs)}), {s['budget_s']:g} s each, {s['parallel']} at a time; "
+          f"{s['segments']} {s['spring_layout']} segments per link", flush=True)
+    t0 = time.time()
+    if done:
+        print(f"  already trained (kept): {', '.join(done)}", flush=True)
+    todo = {n: train_command(j, outs[n], s, quick) + (["--resume"] if (outs[n] / "checkpoints").is_dir() else [])
+            for n, j in jobs.items() if n not in done}
+    train = {n: 0 for n in done}
+    train.update(run_parallel(todo, {n: out_dir / f"{n}.train.log" for n in todo}, int(s["parallel"])))
+    trained = [n for n, rc in train.items() if rc == 0]
+    evals = run_parallel({n: eval_command(outs[n], s) for n in trained},
+                         {n: out_dir / f"{n}.eval.log" for n in trained}, int(s["parallel"]))
+    rows = {n: collect(j, outs[n]) for n, j in jobs.items()}
+    for n in rows:
+        rows[n].update(train_rc=train.get(n), eval_rc=evals.get(n))
+    files = plot(out_dir, rows)
+    metrics = {"settings": s, "quick": quick, "wall_s": time.time() - t0, "jobs": rows}
+    io.write_json(out_dir / "metrics.json", metrics)
+    print(format_table(rows), flush=True)
+    print(f"wrote {out_dir}/: metrics.json, " + ", ".join(p.name for p in files), flush=True)
+    return metrics

@@ -28,6 +28,7 @@ EXPERIMENTS: dict[str, str] = {
     "dsfb_two_link": "SPEC §2 MJX two-link arm: PI servo with no / fixed / adaptive direct strain feedback",
     "dsfb_tune_two_link": "SPEC §2 MJX arm: adaptive DSFB alpha, beta, k0 tuned by gradient, scored on held-out tip masses",
     "shaping_feedforward": "Point-to-point moves: step vs trapezoid vs ZV/ZVD shaping vs feed-forward, ± DSFB, tip mass ±50%",
+    "rl_rewards": "SPEC §3 RL: reward forms R12/R13/R14, the R14 beta sweep, TRPO vs PPO on one wall-clock budget",
 }
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parent.parent
@@ -69,19 +70,26 @@ def load(name: str) -> Callable[..., dict]:
     return mod.run
 
 
-def run(name: str, out_dir, quick: bool = False) -> dict:
+def run(name: str, out_dir, quick: bool = False, **options) -> dict:
     """Run experiment ``name`` into ``out_dir`` and return its metrics.
 
+    ``options`` go to the experiment's ``run`` as keyword arguments (only
+    experiments that take ``**options`` accept them; see their docstrings).
     float64 is switched on first (``jax_enable_x64``): the Riccati, observer
     and modal computations of the experiments need it, and the MJX arm's
     strains (~1e-6) are compared across runs.
     """
     _check(name)
+    import inspect
+
     import jax
 
-    jax.config.update("jax_enable_x64", True)
     fn = load(name)
-    return fn(pathlib.Path(out_dir), quick=bool(quick))
+    takes = inspect.signature(fn).parameters.values()
+    if options and not any(p.kind is p.VAR_KEYWORD for p in takes):
+        raise ValueError(f"options: experiment {name!r} takes no options, got {sorted(options)}")
+    jax.config.update("jax_enable_x64", True)
+    return fn(pathlib.Path(out_dir), quick=bool(quick), **options)
 
 
 def format_table(headers: list[str], rows: list[list], floatfmt: str = ".4g") -> str:

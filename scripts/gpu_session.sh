@@ -9,6 +9,7 @@
 #                                         # stopped at BUDGET s (default 330), then evaluated (4 fitted seg)
 #   bash scripts/gpu_session.sh gradrl    # 2 s gradient x 1024 + clean PPO/TRPO env-steps/s (4 fitted seg)
 #   bash scripts/gpu_session.sh fastest   # fitted 4 seg vs C MuJoCo up to the largest batch + stage profile
+#   BUDGET=330 bash scripts/gpu_session.sh rl   # experiment rl_rewards: 7 training jobs side by side + evals
 #   bash scripts/gpu_session.sh grad      # 2 s gradient x 1024, CUDA-graph loops, largest batch
 #   SEG=5 BATCH=16384 python3 scripts/gpu_stage_profile.py   # per-stage cost of one substep
 # Measured on 2026-12-13 (H100): training jobs and the 1024 x 2 s gradient did not finish compiling within
@@ -101,6 +102,16 @@ fastest)  # the accurate cheap arm (4 fitted, 0.6 %) against C MuJoCo, up to the
     --batch-sizes 4096,16384,65536,131072,262144 --mujoco-batch-sizes 4096 --steps 50 --repeats 3 \
     --compare-batch 0 --time-budget 220 --out "$OUT/fitted4.json"
   SEG=4 LAYOUT=fitted BATCH=16384 stage stages4f 120 python3 scripts/gpu_stage_profile.py
+  ;;
+rl)  # SPEC §3 experiments: reward forms, beta sweep, TRPO vs PPO; 7 jobs share the GPU, BUDGET s each
+  stage rl $(( ${BUDGET:-330} + 220 )) $FJ experiment rl_rewards --set budget_s=${BUDGET:-330} --set parallel=7 \
+    --out /tmp/rl
+  mkdir -p "$OUT/rl"
+  cp /tmp/rl/metrics.json /tmp/rl/*.png /tmp/rl/*.log "$OUT/rl/" 2>/dev/null
+  for d in /tmp/rl/*/; do
+    n=$(basename "$d"); mkdir -p "$OUT/rl/$n"
+    cp "$d"progress.csv "$d"summary.json "$d"config.json "$d"eval/eval.json "$d"eval/*.png "$OUT/rl/$n/" 2>/dev/null
+  done
   ;;
 *) echo "unknown stage set $1"; exit 2 ;;
 esac
