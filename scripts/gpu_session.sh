@@ -92,10 +92,12 @@ train3)  # three jobs share the GPU (their steps/s are shared-GPU figures; gradr
   done
   ;;
 gradrl)  # alone on the GPU: the 4-fitted-segment arm's 2 s gradient x 1024, then PPO / TRPO throughput
-  stage grad4f 270 $FJ bench --sections grad --segments 4 --spring-layout fitted --grad-batch-sizes 1024 \
-    --grad-steps 1000 --repeats 1 --out "$OUT/grad4f.json"
-  stage rl4f 200 $FJ bench --sections ppo,trpo --segments 4 --spring-layout fitted --rl-num-envs 4096 \
-    --rl-iterations 2 --time-budget 170 --out "$OUT/rl4f.json"
+  # (GRAD_LIMIT / RL_LIMIT: stage limits in s; RL_LIMIT=0 skips the training throughput)
+  stage grad4f "${GRAD_LIMIT:-270}" $FJ bench --sections grad --segments 4 --spring-layout fitted \
+    --grad-batch-sizes 1024 --grad-steps 1000 --repeats 1 --out "$OUT/grad4f.json"
+  rl_limit=${RL_LIMIT:-200}
+  [ "$rl_limit" -gt 40 ] && stage rl4f "$rl_limit" $FJ bench --sections ppo,trpo --segments 4 \
+    --spring-layout fitted --rl-num-envs 4096 --rl-iterations 2 --time-budget $((rl_limit - 30)) --out "$OUT/rl4f.json"
   ;;
 fastest)  # the accurate cheap arm (4 fitted, 0.6 %) against C MuJoCo, up to the largest batch; stage profile
   stage fitted4 260 $FJ bench --sections mujoco,physics --segments 4 --spring-layout fitted \
