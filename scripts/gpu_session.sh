@@ -5,8 +5,6 @@
 #   REWARD=r14 bash scripts/gpu_session.sh ppo   # PPO training run + eval (one reward per call;
 #                                                 SEG=4 LAYOUT=fitted for the cheaper accurate arm)
 #   bash scripts/gpu_session.sh trpo      # TRPO R14 training run + eval
-#   bash scripts/gpu_session.sh train3    # PPO R12, PPO R14 and TRPO R14 side by side on one GPU, each
-#                                         # stopped at BUDGET s (default 330), then evaluated (4 fitted seg)
 #   bash scripts/gpu_session.sh gradrl    # 2 s gradient x 1024 + clean PPO/TRPO env-steps/s (4 fitted seg)
 #   bash scripts/gpu_session.sh fastest   # fitted 4 seg vs C MuJoCo up to the largest batch + stage profile
 #   BUDGET=330 bash scripts/gpu_session.sh rl   # experiment rl_rewards: 7 training jobs side by side + evals
@@ -71,25 +69,6 @@ grad)  # gradient of a 2 s closed-loop rollout x 1024; physics with CUDA-graph w
     --compare-batch 0 --out "$OUT/cmdbuf.json"
   stage bigbatch 120 $FJ bench --sections physics --segments 5 --batch-sizes 131072,262144 --steps 20 --repeats 2 \
     --compare-batch 0 --out "$OUT/bigbatch.json"
-  ;;
-train3)  # three jobs share the GPU (their steps/s are shared-GPU figures; gradrl measures them alone)
-  seg=${SEG:-4}; lay=${LAYOUT:-fitted}; budget=${BUDGET:-330}
-  export XLA_PYTHON_CLIENT_MEM_FRACTION=0.28
-  common="--segments $seg --spring-layout $lay --time-budget $budget --checkpoint-every 5"
-  stage ppo_r12 $((budget + 90)) $FJ train --algo ppo --reward r12 --num-envs 4096 --timesteps 200000000 \
-    --agent '{"num_evals": 101}' $common --out /tmp/train_ppo_r12 &
-  stage ppo_r14 $((budget + 90)) $FJ train --algo ppo --reward r14 --num-envs 4096 --timesteps 200000000 \
-    --agent '{"num_evals": 101}' $common --out /tmp/train_ppo_r14 &
-  stage trpo_r14 $((budget + 90)) $FJ train --algo trpo --reward r14 --num-envs 512 --timesteps 200000000 \
-    --agent '{"value_batch_size": 4096}' $common --out /tmp/train_trpo_r14 &
-  wait
-  for run in ppo_r12 ppo_r14 trpo_r14; do
-    stage "eval_$run" 110 $FJ eval --policy "/tmp/train_$run" --episodes 64 --held-out 8 --out "$OUT/eval_$run" &
-  done
-  wait
-  for run in ppo_r12 ppo_r14 trpo_r14; do
-    cp "/tmp/train_$run/progress.csv" "$OUT/train_$run.csv"; cp "/tmp/train_$run/summary.json" "$OUT/summary_$run.json"
-  done
   ;;
 gradrl)  # alone on the GPU: the 4-fitted-segment arm's 2 s gradient x 1024, then PPO / TRPO throughput
   # (GRAD_LIMIT / RL_LIMIT: stage limits in s; RL_LIMIT=0 skips the training throughput)
