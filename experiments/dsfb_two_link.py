@@ -121,10 +121,8 @@ def _servo_params(plant, prm):
     return servo_params(kp, kp * w / 10.0, 1.4 * J * w, u_max=np.asarray(prm.torque_limit))
 
 
-def make_rollout(plant, highpass_hz=HIGHPASS_HZ):
-    """jit-compiled closed loop: (prm, dsfb_params, offset [µε], sign [2], targets [T, 3]) -> time series.
-
-    ``highpass_hz`` None feeds back the raw strain (the SPEC law -k ε)."""
+def _closed_loop(plant, highpass_hz):
+    """The pure closed loop (prm, dsfb_params, offset [µε], sign [2], targets [T, 3]) -> time series."""
     sensors = _Sensors(plant)
     servo = pid_servo(ServoConfig(dt=plant.control_dt, n_joints=3, antiwindup="backcalc",
                                   q_key="q_motor", qd_key="qd_motor"))
@@ -132,7 +130,6 @@ def make_rollout(plant, highpass_hz=HIGHPASS_HZ):
                                 strain_sign=(0.0, 1.0, 1.0), strain_key="strain_fb", highpass_hz=highpass_hz))
     ctrl = compose(servo, strain_fb)
 
-    @jax.jit
     def go(prm, dp, offset, sign, targets):
         cp = (_servo_params(plant, plant.params), dp)
         carry = (plant.init(prm), ctrl.init(cp))
@@ -150,6 +147,29 @@ def make_rollout(plant, highpass_hz=HIGHPASS_HZ):
         return ys
 
     return go
+
+
+def make_rollout(plant, highpass_hz=HIGHPASS_HZ):
+    """jit-compiled closed loop: (prm, dsfb_params, offset [µε], sign [2], targets [T, 3]) -> time series.
+
+    ``highpass_hz`` None feeds back the raw strain (the SPEC law -k ε)."""
+    return jax.jit(_closed_loop(plant, highpass_hz))
+
+
+def make_batched_rollout(plant, highpass_hz=HIGHPASS_HZ):
+    """:func:`make_rollout` vmapped over (prm, dsfb_params, offset, sign), one shared target series.
+
+    On a CPU a batch of 7 rollouts costs about 1.7x one (measured, 1 segment per link), so the
+    experiment's cases run as one batch."""
+    return jax.jit(jax.vmap(_closed_loop(plant, highpass_hz), in_axes=(0, 0, 0, 0, None)))
+
+
+def run_cases(go_batch, runs, targets):
+    """Run ``runs`` [(prm, dsfb_params, offset, sign)] in one call of ``go_batch``; a list of numpy dicts."""
+    stack = lambda *xs: jnp.stack([jnp.asarray(x) for x in xs])  # noqa: E731
+    batched = jax.tree_util.tree_map(stack, *runs)
+    ys = jax.tree_util.tree_map(np.asarray, go_batch(*batched, targets))
+    return [jax.tree_util.tree_map(lambda a, i=i: a[i], ys) for i in range(len(runs))]
 
 
 def move_targets(T: int, dt: float, t_back: float | None):
@@ -211,16 +231,13 @@ def run(out_dir, quick: bool = False) -> dict:
     sign = jnp.asarray(STRAIN_SIGN)
     print(f"MJX arm (calibrated drives): {segments} segment(s)/link, {plant.substeps} physics substeps per 2 ms, "
           f"{T} control steps; compiling ...", flush=True)
-    go = make_rollout(plant)
     loads = {"nominal": prm, "+100g": prm.replace(tip_mass=np.asarray(float(prm.tip_mass) + EXTRA_TIP))}
     results, series, rows = {}, {"t": t, "target": targets}, []
-    first = True
 
-    def record(name, load, ys, wall):
+    def record(name, load, ys):
         if not np.all(np.isfinite(ys["q"])):
             raise FloatingPointError(f"{name}/{load}: simulation diverged")
         m = _metrics(t, ys, targets, t_back, segments)
-        m["wall_s"] = wall
         results[f"{name}/{load}"] = m
         for key in ("q", "strain", "k", "u"):
             series[f"{name}_{load}_{key}"] = ys[key]
@@ -229,29 +246,31 @@ def run(out_dir, quick: bool = False) -> dict:
                      max(m["joint_rms_error_deg"]), max(np.abs(m["joint_final_error_deg"])), max(m["final_gain"])])
         return m
 
-    for load, p_load in loads.items():
-        for case, (k0, a, b) in CASES.items():
-            ts = time.perf_counter()
-            ys = jax.tree_util.tree_map(np.asarray, go(p_load, _dp(k0, a, b), 0.0, sign, tj))
-            m = record(case, load, ys, time.perf_counter() - ts)
-            if first:
-                print(f"  first run (with compile) {m['wall_s']:.1f} s", flush=True)
-                first = False
+    # Every case as one batch per rollout kind: (name, load, prm, dsfb params, offset [µε], sign).
+    cases = [(case, load, p_load, _dp(*CASES[case]), 0.0, sign) for load, p_load in loads.items() for case in CASES]
     # Sign check (small-gain test, nominal load): the wrong sign must do worse than none.
-    ys = jax.tree_util.tree_map(np.asarray, go(prm, _dp(K_FIXED, 0.0, 0.0), 0.0, -sign, tj))
-    record("fixed_wrong_sign", "nominal", ys, 0.0)
-    # The SPEC law on the raw strain (no high-pass): fixed gain, and the drift demo.
+    cases.append(("fixed_wrong_sign", "nominal", prm, _dp(K_FIXED, 0.0, 0.0), 0.0, -sign))
+    # The SPEC law on the raw strain (no high-pass): fixed gain, and the drift demo under a sensor offset.
+    raw = [("integral", "drift", prm, _dp(K0, ALPHA, 0.0), OFFSET_UE, sign),
+           ("leaky", "drift", prm, _dp(K0, ALPHA, BETA), OFFSET_UE, sign)]
     if HIGHPASS_HZ is None:
-        go_raw = go
+        batches = [(make_batched_rollout(plant), cases + raw)]
     else:
-        print("compiling the raw-strain (no high-pass) rollout ...", flush=True)
-        go_raw = make_rollout(plant, highpass_hz=None)
-    if HIGHPASS_HZ is not None:
-        ys = jax.tree_util.tree_map(np.asarray, go_raw(prm, _dp(K_FIXED, 0.0, 0.0), 0.0, sign, tj))
-        record("fixed_raw", "nominal", ys, 0.0)
+        raw.insert(0, ("fixed_raw", "nominal", prm, _dp(K_FIXED, 0.0, 0.0), 0.0, sign))
+        batches = [(make_batched_rollout(plant), cases), (make_batched_rollout(plant, highpass_hz=None), raw)]
+    outputs, batch_wall = {}, []
+    for go_batch, runs in batches:
+        ts = time.perf_counter()
+        ys_list = run_cases(go_batch, [r[2:] for r in runs], tj)
+        batch_wall.append(time.perf_counter() - ts)
+        print(f"  {len(runs)} rollouts in one batch (with compile): {batch_wall[-1]:.1f} s", flush=True)
+        outputs.update({(r[0], r[1]): ys for r, ys in zip(runs, ys_list)})
+    for (name, load), ys in outputs.items():
+        if load != "drift":
+            record(name, load, ys)
     drift = {}
-    for name, beta in (("integral", 0.0), ("leaky", BETA)):
-        ys = jax.tree_util.tree_map(np.asarray, go_raw(prm, _dp(K0, ALPHA, beta), OFFSET_UE, sign, tj))
+    for name in ("integral", "leaky"):
+        ys = outputs[(name, "drift")]
         drift[name] = dict(final_gain=ys["k"][-1].tolist(), k=ys["k"])
         series[f"drift_{name}_k"] = ys["k"]
     ze = np.asarray(prm.youngs_modulus) * np.asarray(section_moduli(spec, prm))[:, 0]
@@ -271,7 +290,7 @@ def run(out_dir, quick: bool = False) -> dict:
                    units="strain fed back as root moment eps*Z*E [N m]; k: N m per N m (dimensionless), "
                          "alpha: 1/((N m)^2 s) per joint (2, 3), beta: 1/s",
                    strain_sign=STRAIN_SIGN, servo_bandwidth_rad_s=SERVO_W),
-        cases=results, drift=drift_metrics, wall_s=time.perf_counter() - t0,
+        cases=results, drift=drift_metrics, batch_wall_s=batch_wall, wall_s=time.perf_counter() - t0,
     )
     io.write_json(out / "metrics.json", metrics)
     print()

@@ -71,6 +71,7 @@ from flexjax.experiments_registry import format_table
 from flexjax.params import section_moduli
 from flexjax.plants import modal
 from flexjax.references import min_jerk_derivs, step as step_ref, trapezoid
+from flexjax.xla_flags import FUSION_ON
 
 COMMANDS = ("step", "trapezoid", "zv", "zvd", "feedforward")
 LOADS = {"tip x0.5": 0.5, "nominal": 1.0, "tip x1.5": 1.5}
@@ -284,7 +285,8 @@ def run_modal(quick: bool):
     tau_ff = ff.modal_feedforward(setup["J_total"], lambda tt: tuple(v[..., 0] for v in plan(tt)), dt, T)
     # u = +k_fb strain  <=>  dsfb gain |k_fb| with strain_sign -sign(k_fb)
     sign = -1.0 if k_fb >= 0 else 1.0
-    go = jax.jit(lambda prm, k, r, u_ff: modal_rollout(plant, prm, setup["servo"], k, r, u_ff, sign))
+    go = jax.jit(lambda prm, k, r, u_ff: modal_rollout(plant, prm, setup["servo"], k, r, u_ff, sign),
+                 compiler_options=FUSION_ON)
     results, series = {}, {"t": t}
     zeros = jnp.zeros(T)
     for load, scale in LOADS.items():

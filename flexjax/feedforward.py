@@ -58,6 +58,7 @@ from flexjax import validate
 from flexjax.control.base import Controller
 from flexjax.plants import flexjoint as fj
 from flexjax.plants import rayleigh as ray
+from flexjax.xla_flags import FUSION_ON
 
 __all__ = [
     "interval_mean",
@@ -332,7 +333,7 @@ def rayleigh_feedforward(params: ray.RayleighParams, plan: Plan, dt: float, T: i
 
         return jax.vmap(node)(t0 + h * jnp.arange(N + 1, dtype=dtype))
 
-    tau_nodes, q_nodes = jax.jit(exact if flex == "exact" else static)(None)
+    tau_nodes, q_nodes = jax.jit(exact if flex == "exact" else static, compiler_options=FUSION_ON)(None)
     blocks = tau_nodes[:-1].reshape(T, substeps, n)
     ends = tau_nodes[substeps::substeps]
     mean = (jnp.sum(blocks, axis=1) - 0.5 * blocks[:, 0] + 0.5 * ends) / substeps

@@ -42,6 +42,7 @@ import numpy as np
 
 from flexjax import validate
 from flexjax.tune import TuneResult, to_plain, tune
+from flexjax.xla_flags import FUSION_ON
 
 LN20 = math.log(20.0)
 
@@ -172,7 +173,7 @@ def identify_modal(target_freqs_hz, init_fields: dict, target_zeta=None, base=No
         return r
 
     init = {k: jnp.asarray(v, float) for k, v in init_fields.items()}
-    return tune(loss, init, "lbfgs", steps, True, progress, tol_grad=1e-12)
+    return tune(loss, init, "lbfgs", steps, True, progress, tol_grad=1e-12, compiler_options=FUSION_ON)
 
 
 # =============================================================================

@@ -37,6 +37,7 @@ Gradient strategies of the closed loop (:func:`closed_loop`, ``gradient=``):
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Any, Callable, NamedTuple
 
@@ -48,6 +49,7 @@ from flexjax import costs, validate
 from flexjax.control.base import closed_loop_step, compose
 from flexjax.control.dsfb import DSFBConfig, DSFBParams, dsfb
 from flexjax.control.servo import ServoConfig, ServoParams, pid_servo
+from flexjax.xla_flags import FUSION_ON
 
 GRADIENTS = ("full", "remat", "truncated")
 
@@ -134,6 +136,7 @@ def tune(
     progress: Callable[[str], None] | None = print,
     every: int = 1,
     tol_grad: float = 0.0,
+    compiler_options: dict | None = None,
 ) -> TuneResult:
     """Minimise ``loss_fn`` over a params pytree by a gradient method.
 
@@ -149,6 +152,8 @@ def tune(
       progress: callable receiving one line per printed iteration (None: quiet).
       every: print every ``every`` iterations.
       tol_grad: stop early when ||grad_z|| < tol_grad.
+      compiler_options: of the jitted step (``flexjax.xla_flags.compiler_options(plant)``:
+        CPU fusion back on for an analytic plant).
 
     Returns:
       :class:`TuneResult`.
@@ -173,7 +178,7 @@ def tune(
     if is_lbfgs:
         vg = optax.value_and_grad_from_state(f)
 
-        @jax.jit
+        @functools.partial(jax.jit, compiler_options=compiler_options)
         def step(z, s):
             value, grad = vg(z, state=s)
             updates, s = optimizer.update(grad, s, z, value=value, grad=grad, value_fn=f)
@@ -181,7 +186,7 @@ def tune(
     else:
         vg = jax.value_and_grad(f)
 
-        @jax.jit
+        @functools.partial(jax.jit, compiler_options=compiler_options)
         def step(z, s):
             value, grad = vg(z)
             updates, s = optimizer.update(grad, s, z)
@@ -491,7 +496,9 @@ def tune_dsfb(cfg: DSFBTuneConfig, init=None, steps: int = 40, learning_rate: fl
     m, mv = cfg.scenarios()
     import optax
 
-    return tune(lambda p: loss(p, m, mv), init, optax.adam(learning_rate), steps, True, progress)
+    options = FUSION_ON if cfg.plant == "modal" else None
+    return tune(lambda p: loss(p, m, mv), init, optax.adam(learning_rate), steps, True, progress,
+                compiler_options=options)
 
 
 # =============================================================================
@@ -569,7 +576,8 @@ def tune_lqr(cfg: LQRTuneConfig = LQRTuneConfig(), init=None, steps: int = 60, p
     """Tune (a, p) by L-BFGS in log space on :func:`lqr_metric`. Returns :class:`TuneResult`."""
     init = dict(LQR_REFERENCE) if init is None else dict(init)
     init = {k: jnp.asarray(v, float) for k, v in init.items()}
-    return tune(lambda w: lqr_metric(w, cfg), init, "lbfgs", steps, True, progress, tol_grad=1e-10)
+    return tune(lambda w: lqr_metric(w, cfg), init, "lbfgs", steps, True, progress, tol_grad=1e-10,
+                compiler_options=FUSION_ON)
 
 
 def nelder_mead_lqr(cfg: LQRTuneConfig = LQRTuneConfig(), init=None, xatol: float = 1e-4):

@@ -16,6 +16,12 @@ The GPU backends fuse with a cost model (priority fusion) and are not touched.
 on the CPU (``JAX_PLATFORMS=cpu``, or no GPU/TPU plugin installed) and its
 backend has not been initialised yet. Set ``FLEXJAX_XLA_CPU_FUSION=1`` to keep
 XLA's default.
+
+The analytic plants (modal beam, Rayleigh chord model, flexible joint) have no
+deep body chain and lose from the unfused code: a jit of their code takes
+:func:`compiler_options` (``FUSION_ON``), which turns the pass back on for that
+one computation. Measured, same machine: the two-link Rayleigh model's 1 s
+energy rollout (500 steps x 32 RK4 substeps) runs 9.9 s unfused, 2.3 s fused.
 """
 
 from __future__ import annotations
@@ -41,6 +47,20 @@ def will_run_on_cpu() -> bool:
     if platforms:
         return platforms.split(",")[0] == "cpu"
     return not _accelerator_plugin_installed()
+
+
+# compiler_options of one jax.jit that runs no MJX: XLA's passes as by default (fusion on).
+FUSION_ON = {"xla_disable_hlo_passes": ""}
+
+
+def compiler_options(plant=None) -> dict | None:
+    """``compiler_options`` for a ``jax.jit`` of code that runs ``plant``.
+
+    ``FUSION_ON`` for a plant that declares ``cpu_fusion = True`` (the analytic
+    plants) or for ``plant=None`` (code with no plant, e.g. the Riccati solver);
+    None (the process default, fusion off on a CPU) for the MJX arm. Harmless on a
+    GPU, whose default is the same."""
+    return FUSION_ON if plant is None or getattr(plant, "cpu_fusion", False) else None
 
 
 def cpu_flags() -> str:

@@ -12,7 +12,8 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 import flexjax  # noqa: E402,F401  (sets the CPU XLA flags before JAX starts: flexjax/xla_flags.py)
 import jax  # noqa: E402
 
-_CACHE = pathlib.Path(__file__).resolve().parent.parent / ".jax_cache"
+# FLEXJAX_TEST_CACHE: another cache folder (e.g. an empty one, to time cold compiles)
+_CACHE = pathlib.Path(os.environ.get("FLEXJAX_TEST_CACHE") or pathlib.Path(__file__).resolve().parent.parent / ".jax_cache")
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_compilation_cache_dir", str(_CACHE))
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)

@@ -1,5 +1,6 @@
 """Feed-forward: each model inverse reproduces its planned path when applied open-loop."""
 
+import functools
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -13,6 +14,7 @@ from flexjax.plants import flexjoint as fj
 from flexjax.plants import rayleigh as ray
 from flexjax.references import min_jerk_derivs
 from flexjax.rollout import rollout
+from flexjax.xla_flags import FUSION_ON
 
 DT = 0.002
 
@@ -107,7 +109,7 @@ def test_rayleigh_exact_inverse_reproduces_plan(n_links):
     res = {}
     for flex in ("exact", "rigid"):
         tau, q_plan = ff.rayleigh_feedforward(prm, plan, DT, T, plant.substeps, flex=flex)
-        _, ys = jax.jit(lambda a: rollout(plant, prm, plant.init(prm, None), a))(tau)
+        _, ys = jax.jit(lambda a: rollout(plant, prm, plant.init(prm, None), a), compiler_options=FUSION_ON)(tau)
         ref = np.stack([np.asarray(plan(x)[0]) for x in np.arange(T) * DT])
         res[flex] = (np.abs(np.asarray(ys["joint_angle"]) - ref).max(),
                      np.abs(np.asarray(ys["q"]) - np.asarray(q_plan[:-1])).max())
@@ -131,7 +133,7 @@ def test_rayleigh_torque_satisfies_forward_dynamics():
     qdd_j = jnp.array([3.0, -2.0])
     Pj, Rj = jnp.asarray(Pm), jnp.asarray(R)
 
-    @jax.jit
+    @functools.partial(jax.jit, compiler_options=FUSION_ON)
     def check(q, qd, qdd_j):
         M, b = ff._rayleigh_terms(prm, q, qd)
         fdd = jnp.linalg.solve(Rj.T @ M @ Rj, Rj.T @ (b - M @ (Pj @ qdd_j)))

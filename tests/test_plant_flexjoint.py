@@ -7,6 +7,7 @@ import pytest
 import scipy.integrate
 
 from flexjax.plants.flexjoint import FlexJointParams, FlexJointPlant, link_frequencies, linear_system
+from flexjax.xla_flags import FUSION_ON
 
 P = FlexJointParams()
 
@@ -101,7 +102,7 @@ def test_rollout_matches_solve_ivp_and_gradient():
 
         return jax.lax.scan(body, st, us)[1]
 
-    xs = np.asarray(jax.jit(roll)(0.7883, jnp.asarray(us)))
+    xs = np.asarray(jax.jit(roll, compiler_options=FUSION_ON)(0.7883, jnp.asarray(us)))
     x, ref = np.array([0.0, 0.05, 0.0, 0.0]), []
     for k in range(n):
         sol = scipy.integrate.solve_ivp(lambda _, y: A @ y + B[:, 0] * us[k, 0], (0, dt), x, method="DOP853", rtol=1e-13, atol=1e-15)
@@ -110,8 +111,9 @@ def test_rollout_matches_solve_ivp_and_gradient():
     ref = np.array(ref)
     assert np.max(np.abs(xs - ref)) / np.max(np.abs(ref)) < 1e-9
 
-    loss = jax.jit(lambda K: jnp.sum(roll(K, jnp.asarray(us))[:, 1] ** 2))
-    g = jax.grad(loss)(0.7883)
+    cost = lambda K: jnp.sum(roll(K, jnp.asarray(us))[:, 1] ** 2)  # noqa: E731
+    loss = jax.jit(cost, compiler_options=FUSION_ON)
+    g = jax.jit(jax.grad(cost), compiler_options=FUSION_ON)(0.7883)
     eps = 1e-6
     fd = (loss(0.7883 + eps) - loss(0.7883 - eps)) / (2 * eps)
     assert abs(float(g) - float(fd)) < 1e-6 * abs(float(fd))

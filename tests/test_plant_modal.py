@@ -17,6 +17,7 @@ from flexjax.plants.modal import (
     modal_analysis,
     mode_shape,
 )
+from flexjax.xla_flags import FUSION_ON
 
 P = ModalBeamParams()
 
@@ -225,7 +226,8 @@ def test_rollout_matches_solve_ivp():
     us = (1e-3 * (t < 0.1) + 5e-4 * np.sin(40 * t))[:, None]
     x0 = np.zeros(8)
     x0[2] = 0.15  # first mode excited (SPEC section 4 initial condition)
-    xs = np.asarray(jax.jit(lambda u: _rollout(plant, P, u, jnp.asarray(x0)))(jnp.asarray(us)))
+    roll = jax.jit(lambda u: _rollout(plant, P, u, jnp.asarray(x0)), compiler_options=FUSION_ON)
+    xs = np.asarray(roll(jnp.asarray(us)))
     ref, x = [], x0
     for k in range(n):
         sol = scipy.integrate.solve_ivp(lambda _, y: A @ y + B[:, 0] * us[k, 0], (0, dt), x, method="DOP853", rtol=1e-13, atol=1e-15)
@@ -262,8 +264,8 @@ def test_gradients_match_central_differences():
         _, _, C, _, Cs = linear_system(p, 3)
         return jnp.sum((xs @ C[0]) ** 2) + 1e6 * jnp.sum((xs @ Cs[0]) ** 2)
 
-    f = jax.jit(loss)
-    g = jax.jit(jax.grad(loss, argnums=(0, 1, 2)))
+    f = jax.jit(loss, compiler_options=FUSION_ON)
+    g = jax.jit(jax.grad(loss, argnums=(0, 1, 2)), compiler_options=FUSION_ON)
     m0, j0 = jnp.asarray(2.453e-2), jnp.asarray(3.2063e-4)
     gm, gj, gu = g(m0, j0, us)
     for val, grad, which in ((m0, gm, 0), (j0, gj, 1)):

@@ -1,5 +1,6 @@
 """Rayleigh chord model: energy, frequencies vs Euler-Bernoulli, conservation, power balance, gradients."""
 
+import functools
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -21,6 +22,7 @@ from flexjax.plants.rayleigh import (
     natural_frequencies,
     potential_energy,
 )
+from flexjax.xla_flags import FUSION_ON
 
 P1 = default_params(1)
 P2 = default_params(2)
@@ -174,7 +176,7 @@ def test_power_balance(n_links):
     qd = jnp.asarray(rng.normal(size=3 * n_links))
     tau = jnp.asarray(rng.normal(size=n_links))
 
-    @jax.jit
+    @functools.partial(jax.jit, compiler_options=FUSION_ON)
     def dE_dt(p, q, qd, tau):
         qdd = accelerations(p, q, qd, tau)
         E = lambda q_, qd_: kinetic_energy(p, q_, qd_) + potential_energy(p, q_)  # noqa: E731
@@ -209,7 +211,8 @@ def test_energy_conserved_undamped(n_links):
     q0 = jnp.asarray(np.tile([0.3, 0.02, -0.01], n_links))
     qd0 = jnp.asarray(np.tile([3.0, 0.0, 0.0], n_links))
     st = plant.init(p, None, q0=q0, qd0=qd0)
-    E0, E = jax.jit(lambda s: _energy_rollout(plant, p, s, int(round(1.0 / plant.control_dt))))(st)
+    n_steps = int(round(1.0 / plant.control_dt))
+    E0, E = jax.jit(lambda s: _energy_rollout(plant, p, s, n_steps), compiler_options=FUSION_ON)(st)
     drift = float(jnp.max(jnp.abs(E - E0)) / E0)
     # measured over 1 s: 7.8e-10 (one link), 5.0e-8 (two links, gravity on)
     assert drift < 1e-6, drift
@@ -230,8 +233,8 @@ def test_gradient_matches_central_differences():
 
         return jnp.sum(jax.lax.scan(body, st, us)[1])
 
-    f = jax.jit(loss)
-    g = jax.jit(jax.grad(loss, argnums=(0, 1)))(EI1, 2.453e-2)
+    f = jax.jit(loss, compiler_options=FUSION_ON)
+    g = jax.jit(jax.grad(loss, argnums=(0, 1)), compiler_options=FUSION_ON)(EI1, 2.453e-2)
     for k, x0 in enumerate((EI1, 2.453e-2)):
         eps = 1e-5 * x0
         args_p, args_m = [EI1, 2.453e-2], [EI1, 2.453e-2]

@@ -40,6 +40,7 @@ values are kept as given; :func:`link_frequencies` returns both frequencies.
 from __future__ import annotations
 
 import dataclasses
+from typing import ClassVar
 
 import jax
 import jax.numpy as jnp
@@ -156,6 +157,8 @@ class FlexJointPlant:
 
     Action: motor voltage [1] [V]. State: ``LinearState(x [4], t)``.
     """
+
+    cpu_fusion: ClassVar[bool] = True  # jit its code with XLA's CPU fusion on (flexjax.xla_flags)
 
     control_dt: float = 0.002
 

@@ -58,7 +58,7 @@ source (SPEC section 4); 3.2063e-4 was chosen; keep it a parameter to identify.
 from __future__ import annotations
 
 import dataclasses
-from typing import NamedTuple
+from typing import ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -356,6 +356,8 @@ class ModalBeamPlant:
 
     Action: hub torque [1] [N m]. State: ``LinearState(x [2 + 2n], t)``.
     """
+
+    cpu_fusion: ClassVar[bool] = True  # jit its code with XLA's CPU fusion on (flexjax.xla_flags)
 
     n_modes: int = 3
     control_dt: float = 0.002

@@ -65,6 +65,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import ClassVar
 
 import jax
 import jax.numpy as jnp
@@ -374,6 +375,8 @@ class RayleighChordPlant:
 
     Action: joint torques [n_links] [N m]. State: :class:`RayleighState`.
     """
+
+    cpu_fusion: ClassVar[bool] = True  # jit its code with XLA's CPU fusion on (flexjax.xla_flags)
 
     n_links: int = 1
     control_dt: float = 0.002
