@@ -52,3 +52,29 @@ def test_will_run_on_cpu_reads_jax_platforms(monkeypatch):
     assert xla_flags.will_run_on_cpu()
     monkeypatch.setenv("JAX_PLATFORMS", "cuda,cpu")
     assert not xla_flags.will_run_on_cpu()
+
+
+def test_fusion_on_for_analytic_plants_only_and_it_fuses():
+    import jax
+    import jax.numpy as jnp
+
+    from flexjax import params as P
+    from flexjax.plants.flexjoint import FlexJointPlant
+    from flexjax.plants.mjx_arm import ArmPlant
+    from flexjax.plants.modal import ModalBeamPlant
+    from flexjax.plants.rayleigh import RayleighChordPlant
+
+    for plant in (ModalBeamPlant(), RayleighChordPlant(n_links=1), FlexJointPlant()):
+        assert xla_flags.compiler_options(plant) == xla_flags.FUSION_ON
+    assert xla_flags.compiler_options() == xla_flags.FUSION_ON
+    spec, prm = P.abduljabbar_one_link(segments=1)
+    assert xla_flags.compiler_options(ArmPlant(spec, prm)) is None
+
+    # The session runs with fusion disabled (conftest imports flexjax first); FUSION_ON brings it back.
+    f = lambda x: jnp.sum(jnp.sin(x) * jnp.cos(x) + x**2)  # noqa: E731
+    x = jnp.ones(64)
+    plain = jax.jit(f).lower(x).compile().as_text()
+    fused = jax.jit(f, compiler_options=xla_flags.FUSION_ON).lower(x).compile().as_text()
+    assert "fused_computation" not in plain
+    assert "fused_computation" in fused
+    assert float(jax.jit(f, compiler_options=xla_flags.FUSION_ON)(x)) == pytest.approx(float(f(x)))
