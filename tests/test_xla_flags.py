@@ -58,7 +58,6 @@ def test_fusion_on_for_analytic_plants_only_and_it_fuses():
     import jax
     import jax.numpy as jnp
 
-    from flexjax import params as P
     from flexjax.plants.flexjoint import FlexJointPlant
     from flexjax.plants.mjx_arm import ArmPlant
     from flexjax.plants.modal import ModalBeamPlant
@@ -67,8 +66,8 @@ def test_fusion_on_for_analytic_plants_only_and_it_fuses():
     for plant in (ModalBeamPlant(), RayleighChordPlant(n_links=1), FlexJointPlant()):
         assert xla_flags.compiler_options(plant) == xla_flags.FUSION_ON
     assert xla_flags.compiler_options() == xla_flags.FUSION_ON
-    spec, prm = P.abduljabbar_one_link(segments=1)
-    assert xla_flags.compiler_options(ArmPlant(spec, prm)) is None
+    assert xla_flags.compiler_options(object()) is None  # a plant that declares nothing: the process default
+    assert not hasattr(ArmPlant, "cpu_fusion")  # the MJX arm keeps fusion off (PERF_NOTES entry 5)
 
     # The session runs with fusion disabled (conftest imports flexjax first); FUSION_ON brings it back.
     f = lambda x: jnp.sum(jnp.sin(x) * jnp.cos(x) + x**2)  # noqa: E731
