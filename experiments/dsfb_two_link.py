@@ -244,7 +244,6 @@ def run(out_dir, quick: bool = False) -> dict:
         rows.append([name, load, m["link1"]["strain_rms_after_move_ue"], m["link2"]["strain_rms_after_move_ue"],
                      m["link1"]["strain_settling_5pct_s"], m["link2"]["strain_settling_5pct_s"],
                      max(m["joint_rms_error_deg"]), max(np.abs(m["joint_final_error_deg"])), max(m["final_gain"])])
-        return m
 
     # Every case as one batch per rollout kind: (name, load, prm, dsfb params, offset [µε], sign).
     cases = [(case, load, p_load, _dp(*CASES[case]), 0.0, sign) for load, p_load in loads.items() for case in CASES]

@@ -47,7 +47,7 @@ from flexjax.control.place import place
 from flexjax.control.servo import ServoConfig, pid_servo, servo_params
 from flexjax.experiments_registry import format_table
 from flexjax.plants import flexjoint as fj
-from flexjax.xla_flags import FUSION_ON
+from flexjax.xla_flags import compiler_options
 
 STEP = float(np.deg2rad(30.0))  # hub reference step [rad]
 V_STEP = 10.0  # voltage at the start of the step, shared by all designs [V]
@@ -174,7 +174,7 @@ def simulate(plant, prm, name, d, T):
         ref = jnp.array([STEP, 0.0, 0.0, 0.0])
     step = closed_loop_step(plant, ctrl)
 
-    @functools.partial(jax.jit, compiler_options=FUSION_ON)
+    @functools.partial(jax.jit, compiler_options=compiler_options(plant))
     def go(prm, cp):
         carry = (plant.init(prm, None), ctrl.init(cp))
         _, (ys, us) = jax.lax.scan(lambda c, _: step(prm, cp, c, ref), carry, None, length=T)

@@ -38,7 +38,7 @@ from flexjax.control.observer import design_reduced_order, observer_based, reduc
 from flexjax.control.tracking import lq_tracking, reference_r1, tracking_controller
 from flexjax.experiments_registry import format_table
 from flexjax.plants import modal
-from flexjax.xla_flags import FUSION_ON
+from flexjax.xla_flags import compiler_options
 
 A_WEIGHT = 0.01  # a: weight on tip velocity squared [s^2]
 P_CASES = (0.1, 0.001)  # p: weight on torque squared [m^2/(N m)^2]
@@ -64,7 +64,7 @@ def simulate(plant, prm, controller, cparams, x0, T):
     """Closed loop for T control steps; returns (ys dict [T, ...], u [T, 1]) as numpy."""
     step = closed_loop_step(plant, controller)
 
-    @functools.partial(jax.jit, compiler_options=FUSION_ON)
+    @functools.partial(jax.jit, compiler_options=compiler_options(plant))
     def go(cparams, x0):
         carry = (plant.init(prm, None, x0), controller.init(cparams))
         _, (ys, us) = jax.lax.scan(lambda c, _: step(prm, cparams, c, None), carry, None, length=T)

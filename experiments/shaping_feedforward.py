@@ -71,7 +71,7 @@ from flexjax.experiments_registry import format_table
 from flexjax.params import section_moduli
 from flexjax.plants import modal
 from flexjax.references import min_jerk_derivs, step as step_ref, trapezoid
-from flexjax.xla_flags import FUSION_ON
+from flexjax.xla_flags import compiler_options
 
 COMMANDS = ("step", "trapezoid", "zv", "zvd", "feedforward")
 LOADS = {"tip x0.5": 0.5, "nominal": 1.0, "tip x1.5": 1.5}
@@ -286,7 +286,7 @@ def run_modal(quick: bool):
     # u = +k_fb strain  <=>  dsfb gain |k_fb| with strain_sign -sign(k_fb)
     sign = -1.0 if k_fb >= 0 else 1.0
     go = jax.jit(lambda prm, k, r, u_ff: modal_rollout(plant, prm, setup["servo"], k, r, u_ff, sign),
-                 compiler_options=FUSION_ON)
+                 compiler_options=compiler_options(plant))
     results, series = {}, {"t": t}
     zeros = jnp.zeros(T)
     for load, scale in LOADS.items():

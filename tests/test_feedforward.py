@@ -1,6 +1,7 @@
 """Feed-forward: each model inverse reproduces its planned path when applied open-loop."""
 
 import functools
+
 import jax
 import jax.numpy as jnp
 import mujoco
