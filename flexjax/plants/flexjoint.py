@@ -47,7 +47,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from flexjax import validate
-from flexjax.plants.linear import LinearState, is_concrete, zoh
+from flexjax.plants.linear import LinearState, fold_if_concrete, is_concrete, zoh
 
 
 @struct.dataclass
@@ -148,6 +148,12 @@ def link_frequencies(params: FlexJointParams):
     return f_clamped, f_free
 
 
+
+@jax.jit(static_argnames="dt")
+def _discretize(params: FlexJointParams, dt: float):
+    return zoh(*linear_system(params), dt)
+
+
 @dataclasses.dataclass(frozen=True)
 class FlexJointPlant:
     """Flexible-joint servo link on the plant API (exact zero-order-hold step).
@@ -188,7 +194,8 @@ class FlexJointPlant:
 
     def discretize(self, params: FlexJointParams):
         """Exact ZOH matrices (Ad [4, 4], Bd [4, 1])."""
-        return zoh(*linear_system(params), self.control_dt)
+        # Folded to constants when params are (an experiment's fixed arm): see fold_if_concrete.
+        return fold_if_concrete(_discretize, params, self.control_dt)
 
     def step(self, params: FlexJointParams, state: LinearState, action: jax.Array) -> LinearState:
         """Advance one control period, voltage ``action`` [1] [V] held constant."""

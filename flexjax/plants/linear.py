@@ -12,7 +12,7 @@ to the physical parameters that produced ``A`` and ``B``.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
@@ -56,3 +56,22 @@ def zoh(A: jax.Array, B: jax.Array, dt: float) -> tuple[jax.Array, jax.Array]:
 def is_concrete(tree: Any) -> bool:
     """True when no leaf of ``tree`` is a JAX tracer (so values can be checked)."""
     return not any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(tree))
+
+
+def fold_if_concrete(fn: Callable, params: Any, *args: Any) -> Any:
+    """``fn(params, *args)``, evaluated now when ``params`` hold no tracers.
+
+    A jit that closes over constant params (an experiment's fixed arm) would
+    otherwise stage the params -> matrices computation (modal analysis, matrix
+    exponential) into every program that steps the plant: measured on the
+    2-core CPU, a 1000-step modal rollout compiled in 6.1 s, 0.25 s with the
+    matrices folded to constants. ``fn`` should be a cached ``jax.jit`` so that
+    the evaluation compiles once per process (and hits the persistent cache).
+    Traced params (tuning, identification, ``vmap`` over params) are staged as
+    before.
+    """
+    if is_concrete(params):
+        with jax.ensure_compile_time_eval():
+            return fn(params, *args)
+    return fn(params, *args)
+

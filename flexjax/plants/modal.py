@@ -66,7 +66,7 @@ import numpy as np
 from flax import struct
 
 from flexjax import validate
-from flexjax.plants.linear import LinearState, is_concrete, zoh
+from flexjax.plants.linear import LinearState, fold_if_concrete, is_concrete, zoh
 
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(48)
 # Gauss-Legendre nodes/weights mapped to [0, 1]; 48 nodes integrate the
@@ -309,7 +309,11 @@ def linear_system(params: ModalBeamParams, n_modes: int = 3):
       (A [N, N], B [N, 1], C [1, N] tip position [m], G [1, N] tip velocity
       [m/s], Cs [1, N] root strain [-]) with N = 2 + 2 n_modes.
     """
-    modes = modal_analysis(params, n_modes)
+    return _linear_system(params, modal_analysis(params, n_modes))
+
+
+def _linear_system(params: ModalBeamParams, modes: Modes):
+    n_modes = modes.omega.shape[0]
     n = 2 + 2 * n_modes
     A = jnp.zeros((n, n), modes.omega.dtype)
     B = jnp.zeros((n, 1), modes.omega.dtype)
@@ -333,12 +337,24 @@ def hub_rows(params: ModalBeamParams, n_modes: int = 3):
     Returns:
       (H [1, N] hub angle [rad], Hd [1, N] hub rate [rad/s]).
     """
-    modes = modal_analysis(params, n_modes)
+    return _hub_rows(modal_analysis(params, n_modes))
+
+
+def _hub_rows(modes: Modes):
+    n_modes = modes.omega.shape[0]
     n = 2 + 2 * n_modes
     i = 2 + 2 * jnp.arange(n_modes)
     H = jnp.zeros((1, n), modes.omega.dtype).at[0, 0].set(1.0).at[0, i].set(modes.dphi_root)
     Hd = jnp.zeros((1, n), modes.omega.dtype).at[0, 1].set(1.0).at[0, i + 1].set(modes.dphi_root)
     return H, Hd
+
+
+@jax.jit(static_argnames=("n_modes", "dt"))
+def _step_matrices(params: ModalBeamParams, n_modes: int, dt: float):
+    """What step and observe use, from one modal analysis: (Ad, Bd, C, G, Cs, H, Hd)."""
+    modes = modal_analysis(params, n_modes)
+    A, B, C, G, Cs = _linear_system(params, modes)
+    return (*zoh(A, B, dt), C, G, Cs, *_hub_rows(modes))
 
 
 ModalBeamState = LinearState
@@ -395,8 +411,11 @@ class ModalBeamPlant:
 
     def discretize(self, params: ModalBeamParams):
         """Exact ZOH matrices (Ad [N, N], Bd [N, 1]) for one control period."""
-        A, B, *_ = linear_system(params, self.n_modes)
-        return zoh(A, B, self.control_dt)
+        return self._matrices(params)[:2]
+
+    def _matrices(self, params: ModalBeamParams):
+        # Folded to constants when params are (an experiment's fixed arm): see fold_if_concrete.
+        return fold_if_concrete(_step_matrices, params, self.n_modes, self.control_dt)
 
     def step(self, params: ModalBeamParams, state: LinearState, action: jax.Array) -> LinearState:
         """Advance one control period with the torque held constant.
@@ -410,8 +429,7 @@ class ModalBeamPlant:
 
     def observe(self, params: ModalBeamParams, state: LinearState) -> dict[str, jax.Array]:
         """Sensors: x, tip [m], tip_vel [m/s], hub_angle [rad], hub_rate [rad/s], strain [-], t [s]."""
-        _, _, C, G, Cs = linear_system(params, self.n_modes)
-        H, Hd = hub_rows(params, self.n_modes)
+        C, G, Cs, H, Hd = self._matrices(params)[2:]
         x = state.x
         return dict(
             x=x,

@@ -195,6 +195,10 @@ def elastic_energy(EI, l, phi, psi):
     return EI / l * (2.0 * phi**2 + 2.0 * phi * psi + 2.0 * psi**2)
 
 
+# RK4 as stages k_i = f(y + c_i h k_{i-1}), y' = y + h/6 sum w_i k_i: rows (c_i, w_i).
+_RK4_TABLEAU = np.array([[0.0, 1.0], [0.5, 2.0], [0.5, 2.0], [1.0, 1.0]])
+
+
 def _joint_matrix(n: int) -> np.ndarray:
     """S [n, 3n] with q_joint = S q."""
     S = np.zeros((n, 3 * n))
@@ -436,19 +440,20 @@ class RayleighChordPlant:
         tau = jnp.reshape(action, (self.n_links,))
         h = self.control_dt / self.substeps
 
-        def f(q, qd):
-            return qd, accelerations(params, q, qd, tau)
+        def stage(carry, coeffs):
+            # One RK4 stage as a scan body, so that the AD-derived accelerations
+            # are traced and compiled once instead of four times (a quarter of
+            # the program; same arithmetic as the unrolled stages).
+            (q, qd), (kq, kv), (sq, sv) = carry
+            c, w = coeffs[0], coeffs[1]
+            kq, kv = qd + c * h * kv, accelerations(params, q + c * h * kq, qd + c * h * kv, tau)
+            return ((q, qd), (kq, kv), (sq + w * kq, sv + w * kv)), None
 
         def rk4(_, s):
             q, qd = s
-            k1q, k1v = f(q, qd)
-            k2q, k2v = f(q + 0.5 * h * k1q, qd + 0.5 * h * k1v)
-            k3q, k3v = f(q + 0.5 * h * k2q, qd + 0.5 * h * k2v)
-            k4q, k4v = f(q + h * k3q, qd + h * k3v)
-            return (
-                q + h / 6 * (k1q + 2 * k2q + 2 * k3q + k4q),
-                qd + h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v),
-            )
+            zero = (jnp.zeros_like(q), jnp.zeros_like(qd))
+            (_, _, (sq, sv)), _ = jax.lax.scan(stage, (s, zero, zero), _RK4_TABLEAU)
+            return q + h / 6 * sq, qd + h / 6 * sv
 
         q, qd = jax.lax.fori_loop(0, self.substeps, rk4, (state.q, state.qd))
         return RayleighState(q=q, qd=qd, t=state.t + self.control_dt)
