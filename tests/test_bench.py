@@ -10,7 +10,7 @@ from flexjax import bench
 def test_bench_tiny_cpu_run_writes_expected_json(tmp_path):
     out = tmp_path / "bench.json"
     cfg = bench.BenchConfig(
-        sections=("physics", "mujoco", "mjwarp", "modal"), segments=1, batch_sizes=(1, 2), steps=5, repeats=1,
+        sections=("physics", "mujoco", "mjwarp", "modal"), segments=1, batch_sizes=(2,), steps=5, repeats=1,
         compare_batch=0, mujoco_batch_sizes=(1, 2), mujoco_threads=1, modal_segments=(2, 3),
         modal_reference_segments=8,
     )
@@ -22,10 +22,11 @@ def test_bench_tiny_cpu_run_writes_expected_json(tmp_path):
         assert key in meta
     for key in ("jax", "jaxlib", "mujoco", "mjx", "python"):
         assert meta["versions"][key]
-    assert meta["settings"]["batch_sizes"] == [1, 2] and meta["settings"]["steps"] == 5
+    # one MJX batch size: each is another ~30 s compile on a 2-core CPU
+    assert meta["settings"]["batch_sizes"] == [2] and meta["settings"]["steps"] == 5
 
     phys = data["sections"]["physics"]
-    assert [r["batch"] for r in phys["rows"]] == [1, 2]
+    assert [r["batch"] for r in phys["rows"]] == [2]
     assert phys["largest_batch"] == 2 and phys["oom"] is None
     for r in phys["rows"]:
         assert r["finite"]

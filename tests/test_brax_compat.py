@@ -26,13 +26,20 @@ def test_device_put_replicated_layout():
         brax_compat.device_put_replicated(x, [])
 
 
+def test_install_is_idempotent():
+    brax_compat.install()
+    assert hasattr(jax, "device_put_replicated")
+    assert brax_compat.install() is False
+
+
+# slow: brax's own PPO, called directly (~50 s of compile on 2 cores); the fast
+# suite runs the same brax train through the shim in tests/test_ppo.py.
+@pytest.mark.slow
 def test_shim_makes_brax_ppo_train_run():
     from brax.training.agents.ppo import networks as ppo_networks
     from brax.training.agents.ppo import train as ppo_train
 
     brax_compat.install()
-    assert hasattr(jax, "device_put_replicated")
-    assert brax_compat.install() is False  # idempotent
     env = PointMassReach()
     factory = lambda o, a, preprocess_observations_fn: ppo_networks.make_ppo_networks(  # noqa: E731
         o, a, preprocess_observations_fn=preprocess_observations_fn,

@@ -170,8 +170,9 @@ def test_cli_lists_and_rejects_unknown(capsys):
         registry.load("bogus")
 
 
+@pytest.mark.slow  # ~2 min cold on 2 cores; the DSFB laws themselves: tests/test_servo_dsfb.py, tests/test_tune.py
 def test_dsfb_quick(tmp_path):
-    # CI's reduced SPEC §2 experiment (1 segment per link)
+    # the reduced SPEC §2 experiment (1 segment per link)
     m = registry.run("dsfb_two_link", tmp_path, quick=True)
     rms = lambda c: m["cases"][c]["link1"]["strain_rms_after_move_ue"]  # noqa: E731
     for load in ("nominal", "+100g"):

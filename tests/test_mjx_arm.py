@@ -73,8 +73,9 @@ def test_vmap_over_tip_mass_equals_individual_runs(torque_plant):
 
 
 def test_gradients_match_finite_differences():
-    # Smallest chain: MJX's reverse-mode compile time grows with tree depth.
-    spec, prm = P.abduljabbar_one_link(segments=2)
+    # Smallest chain (hub, drive, one segment spring): MJX's reverse-mode compile
+    # time grows with tree depth (2 segments: 137 s of trace + compile, 1: 80 s).
+    spec, prm = P.abduljabbar_one_link(segments=1)
     plant = ArmPlant(spec, prm, action_mode="torque")
     T = 5
     base_actions = jnp.tile(jnp.array([0.02]), (T, 1))

@@ -13,15 +13,21 @@ from flexjax.agents import ppo  # noqa: E402
 from flexjax.envs.toy import PointMassReach  # noqa: E402
 
 
+# One config for the toy PPO runs, so that they share brax's compiled programs
+# (~50 s each on 2 cores) through the persistent cache.
+_TOY_CONFIG = ppo.PPOConfig(num_envs=8, episode_length=50, unroll_length=10, batch_size=8, num_minibatches=4,
+                            num_updates_per_batch=1, num_evals=4, num_eval_envs=4, policy_hidden=(16, 16),
+                            value_hidden=(16, 16), activation="swish")
+
+
+@pytest.mark.xdist_group("ppo_toy")  # one worker, one compile (README: --dist loadgroup)
 def test_train_ppo_and_export_match_brax_inference(tmp_path):
     env = PointMassReach()
-    cfg = ppo.PPOConfig(num_envs=8, episode_length=50, unroll_length=10, batch_size=8, num_minibatches=4,
-                        num_updates_per_batch=1, num_evals=2, num_eval_envs=4, policy_hidden=(16, 16),
-                        value_hidden=(16, 16), activation="swish")
+    cfg = _TOY_CONFIG
     seen = []
-    snap, metrics, make_policy, params = ppo.train_ppo(env, cfg, num_timesteps=2000, seed=1,
+    snap, metrics, make_policy, params = ppo.train_ppo(env, cfg, num_timesteps=3000, seed=1,
                                                        progress_fn=seen.append, return_brax=True)
-    assert seen and seen[-1]["steps"] >= 2000 and "eval/episode_reward" in metrics
+    assert seen and seen[-1]["steps"] >= 3000 and "eval/episode_reward" in metrics
     assert snap.action_transform == "tanh" and snap.action_size == 2 and snap.obs_size == 6
     path = export.export_policy(tmp_path / "ppo.npz", snap, meta={"trainer": "brax_ppo"})
     pol = export.NumpyPolicy(path)
@@ -44,11 +50,10 @@ def test_ppo_config_checks_and_presets():
     assert ppo.preset("reach").episode_length == 500
 
 
+@pytest.mark.xdist_group("ppo_toy")
 def test_stop_fn_ends_training_after_that_evaluation_with_its_params():
     env = PointMassReach()
-    cfg = ppo.PPOConfig(num_envs=8, episode_length=50, unroll_length=10, batch_size=8, num_minibatches=4,
-                        num_updates_per_batch=1, num_evals=4, num_eval_envs=4, policy_hidden=(8, 8),
-                        value_hidden=(8, 8))
+    cfg = _TOY_CONFIG
     seen, hooked = [], []
     snap, metrics = ppo.train_ppo(env, cfg, num_timesteps=3000, seed=0, progress_fn=seen.append,
                                   policy_params_fn=lambda step, mp, params: hooked.append((step, params)),

@@ -106,8 +106,9 @@ def test_modal_part_runs_and_shaping_beats_plain_step(tmp_path):
         assert (tmp_path / name).stat().st_size > 0
 
 
+@pytest.mark.slow  # ~2 min cold on 2 cores; the modal-arm run and the gradients above stay in the fast suite
 def test_full_quick_experiment_with_mjx(tmp_path):
-    # CI's reduced version of the whole experiment (~45 s cold on 2 cores since the CPU fusion fix)
+    # the whole experiment, reduced (quick), the MJX arm included
     m = E.run(tmp_path, quick=True)
     cases = m["mjx"]["cases"]
     plain = max(cases["step/PI/nominal"]["residual_strain_rms_ue"])

@@ -71,6 +71,7 @@ def test_export_numpy_policy_matches_jax_action(toy_run, tmp_path, capsys):
     assert np.max(np.abs(want)) > 0.1  # a trained, non-trivial policy
 
 
+@pytest.mark.xdist_group("trpo_toy_cli")  # same programs as the time-budget test: one worker compiles once
 def test_resume_gives_the_uninterrupted_params(tmp_path):
     base = ["train", "--algo", "trpo", "--env", "toy", "--num-envs", "4", "--unroll-length", "10",
             "--checkpoint-every", "1", "--agent", json.dumps({"policy_hidden": [16, 16], "value_hidden": [16, 16], "value_batch_size": 16}),
@@ -180,11 +181,12 @@ def test_progress_line_says_not_yet_known_instead_of_nan():
     assert "ep_reward 12.5" in format_progress({"episode_return": 12.5}, "ppo")
 
 
+@pytest.mark.xdist_group("trpo_toy_cli")
 def test_time_budget_stops_cleanly_and_resume_finishes_the_run(tmp_path, capsys):
     out = tmp_path / "budget"
     base = ["train", "--algo", "trpo", "--env", "toy", "--num-envs", "4", "--unroll-length", "10",
-            "--agent", json.dumps({"policy_hidden": [8, 8], "value_hidden": [8, 8], "value_batch_size": 16}),
-            "--timesteps", "160", "--checkpoint-every", "100", "--out", str(out)]
+            "--agent", json.dumps({"policy_hidden": [16, 16], "value_hidden": [16, 16], "value_batch_size": 16}),
+            "--seed", "3", "--timesteps", "160", "--checkpoint-every", "100", "--out", str(out)]
     # a budget that is already spent when the first iteration ends: stop there, outputs complete
     assert cli.main(base + ["--time-budget", "1e-6"]) == 0
     printed = capsys.readouterr().out

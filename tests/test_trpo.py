@@ -221,6 +221,7 @@ print("ok")
 """
 
 
+@pytest.mark.slow  # a fresh 2-device process compiles everything again (~70 s on 2 cores)
 def test_data_parallel_over_two_host_devices_keeps_params_replicated():
     import os
     import subprocess
