@@ -299,18 +299,22 @@ def rayleigh_feedforward(params: ray.RayleighParams, plan: Plan, dt: float, T: i
     z = jnp.zeros(2 * n, dtype)
 
     def exact(_):
+        tableau = jnp.asarray(ray.RK4_TABLEAU, dtype)
+
+        def stage(carry, coeffs):
+            # The four RK4 stages as one scanned body: `evaluate` (AD of the
+            # Rayleigh model) is traced once, not four times (see ray.RK4_TABLEAU).
+            t, f, fd, kf, kv, sf, sv = carry
+            c, w = coeffs[0], coeffs[1]
+            fs, vs = f + c * h * kf, fd + c * h * kv
+            a, tau, q = evaluate(t + c * h, fs, vs)
+            return (t, f, fd, vs, a, sf + w * vs, sv + w * a), (tau, q)
+
         def rk4(carry, _):
             t, f, fd = carry
-            a1, tau, q = evaluate(t, f, fd)
-            f2, v2 = f + 0.5 * h * fd, fd + 0.5 * h * a1
-            a2, _, _ = evaluate(t + 0.5 * h, f2, v2)
-            f3, v3 = f + 0.5 * h * v2, fd + 0.5 * h * a2
-            a3, _, _ = evaluate(t + 0.5 * h, f3, v3)
-            f4, v4 = f + h * v3, fd + h * a3
-            a4, _, _ = evaluate(t + h, f4, v4)
-            f = f + h / 6 * (fd + 2 * v2 + 2 * v3 + v4)
-            fd = fd + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
-            return (t + h, f, fd), (tau, q)
+            (*_, sf, sv), (taus, qs) = jax.lax.scan(stage, (t, f, fd, z, z, z, z), tableau)
+            # tau and q at the period's node are those of the first stage (c = 0)
+            return (t + h, f + h / 6 * sf, fd + h / 6 * sv), (taus[0], qs[0])
 
         last, (taus, qs) = jax.lax.scan(rk4, (jnp.asarray(t0, dtype), z, z), None, length=N)
         _, tau_end, q_end = evaluate(*last)

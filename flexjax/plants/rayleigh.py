@@ -196,7 +196,7 @@ def elastic_energy(EI, l, phi, psi):
 
 
 # RK4 as stages k_i = f(y + c_i h k_{i-1}), y' = y + h/6 sum w_i k_i: rows (c_i, w_i).
-_RK4_TABLEAU = np.array([[0.0, 1.0], [0.5, 2.0], [0.5, 2.0], [1.0, 1.0]])
+RK4_TABLEAU = np.array([[0.0, 1.0], [0.5, 2.0], [0.5, 2.0], [1.0, 1.0]])
 
 
 def _joint_matrix(n: int) -> np.ndarray:
@@ -452,7 +452,7 @@ class RayleighChordPlant:
         def rk4(_, s):
             q, qd = s
             zero = (jnp.zeros_like(q), jnp.zeros_like(qd))
-            (_, _, (sq, sv)), _ = jax.lax.scan(stage, (s, zero, zero), _RK4_TABLEAU)
+            (_, _, (sq, sv)), _ = jax.lax.scan(stage, (s, zero, zero), jnp.asarray(RK4_TABLEAU, q.dtype))
             return q + h / 6 * sq, qd + h / 6 * sv
 
         q, qd = jax.lax.fori_loop(0, self.substeps, rk4, (state.q, state.qd))
