@@ -299,22 +299,16 @@ def rayleigh_feedforward(params: ray.RayleighParams, plan: Plan, dt: float, T: i
     z = jnp.zeros(2 * n, dtype)
 
     def exact(_):
-        tableau = jnp.asarray(ray.RK4_TABLEAU, dtype)
-
-        def stage(carry, coeffs):
-            # The four RK4 stages as one scanned body: `evaluate` (AD of the
-            # Rayleigh model) is traced once, not four times (see ray.RK4_TABLEAU).
-            t, f, fd, kf, kv, sf, sv = carry
-            c, w = coeffs[0], coeffs[1]
-            fs, vs = f + c * h * kf, fd + c * h * kv
-            a, tau, q = evaluate(t + c * h, fs, vs)
-            return (t, f, fd, vs, a, sf + w * vs, sv + w * a), (tau, q)
-
         def rk4(carry, _):
             t, f, fd = carry
-            (*_, sf, sv), (taus, qs) = jax.lax.scan(stage, (t, f, fd, z, z, z, z), tableau)
-            # tau and q at the period's node are those of the first stage (c = 0)
-            return (t + h, f + h / 6 * sf, fd + h / 6 * sv), (taus[0], qs[0])
+
+            def deriv(c, s):
+                a, tau, q = evaluate(t + c * h, *s)
+                return (s[1], a), (tau, q)
+
+            # tau and q at the period's node: those of the first stage (c = 0)
+            (f, fd), (tau, q) = ray.rk4_step(deriv, (f, fd), h)
+            return (t + h, f, fd), (tau, q)
 
         last, (taus, qs) = jax.lax.scan(rk4, (jnp.asarray(t0, dtype), z, z), None, length=N)
         _, tau_end, q_end = evaluate(*last)

@@ -148,7 +148,6 @@ def link_frequencies(params: FlexJointParams):
     return f_clamped, f_free
 
 
-
 @jax.jit(static_argnames="dt")
 def _discretize(params: FlexJointParams, dt: float):
     return zoh(*linear_system(params), dt)

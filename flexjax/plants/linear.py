@@ -64,7 +64,7 @@ def fold_if_concrete(fn: Callable, params: Any, *args: Any) -> Any:
     A jit that closes over constant params (an experiment's fixed arm) would
     otherwise stage the params -> matrices computation (modal analysis, matrix
     exponential) into every program that steps the plant: measured on the
-    2-core CPU, a 1000-step modal rollout compiled in 6.1 s, 0.25 s with the
+    2-core CPU, a 1000-step modal rollout compiled in 6.1 s, 0.18 s with the
     matrices folded to constants. ``fn`` should be a cached ``jax.jit`` so that
     the evaluation compiles once per process (and hits the persistent cache).
     Traced params (tuning, identification, ``vmap`` over params) are staged as
@@ -74,4 +74,3 @@ def fold_if_concrete(fn: Callable, params: Any, *args: Any) -> Any:
         with jax.ensure_compile_time_eval():
             return fn(params, *args)
     return fn(params, *args)
-

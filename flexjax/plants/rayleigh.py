@@ -196,7 +196,37 @@ def elastic_energy(EI, l, phi, psi):
 
 
 # RK4 as stages k_i = f(y + c_i h k_{i-1}), y' = y + h/6 sum w_i k_i: rows (c_i, w_i).
-RK4_TABLEAU = np.array([[0.0, 1.0], [0.5, 2.0], [0.5, 2.0], [1.0, 1.0]])
+_RK4_TABLEAU = np.array([[0.0, 1.0], [0.5, 2.0], [0.5, 2.0], [1.0, 1.0]])
+
+
+def rk4_step(deriv, y, h):
+    """One classical RK4 step with the four stages as one ``lax.scan`` body.
+
+    ``deriv(c, y_stage) -> (dy, aux)`` is traced once instead of four times
+    (the AD-derived Rayleigh dynamics: a quarter of the program), with the same
+    arithmetic as the unrolled stages; ``c`` is the stage's time fraction.
+
+    Args:
+      deriv: stage derivative; ``dy`` has ``y``'s structure.
+      y: state pytree.
+      h: step [s].
+
+    Returns:
+      ``(y + h/6 sum w_i k_i, aux of the first stage (c = 0))``.
+    """
+    leaves = jax.tree_util.tree_leaves(y)
+    tableau = jnp.asarray(_RK4_TABLEAU, jnp.result_type(*leaves))
+    zero = jax.tree_util.tree_map(jnp.zeros_like, y)
+
+    def stage(carry, coeffs):
+        k, acc = carry
+        c, w = coeffs[0], coeffs[1]
+        k, aux = deriv(c, jax.tree_util.tree_map(lambda a, b: a + c * h * b, y, k))
+        return (k, jax.tree_util.tree_map(lambda a, b: a + w * b, acc, k)), aux
+
+    (_, acc), aux = jax.lax.scan(stage, (zero, zero), tableau)
+    y_next = jax.tree_util.tree_map(lambda a, b: a + h / 6 * b, y, acc)
+    return y_next, jax.tree_util.tree_map(lambda a: a[0], aux)
 
 
 def _joint_matrix(n: int) -> np.ndarray:
@@ -440,20 +470,12 @@ class RayleighChordPlant:
         tau = jnp.reshape(action, (self.n_links,))
         h = self.control_dt / self.substeps
 
-        def stage(carry, coeffs):
-            # One RK4 stage as a scan body, so that the AD-derived accelerations
-            # are traced and compiled once instead of four times (a quarter of
-            # the program; same arithmetic as the unrolled stages).
-            (q, qd), (kq, kv), (sq, sv) = carry
-            c, w = coeffs[0], coeffs[1]
-            kq, kv = qd + c * h * kv, accelerations(params, q + c * h * kq, qd + c * h * kv, tau)
-            return ((q, qd), (kq, kv), (sq + w * kq, sv + w * kv)), None
+        def deriv(c, s):
+            q, qd = s
+            return (qd, accelerations(params, q, qd, tau)), None
 
         def rk4(_, s):
-            q, qd = s
-            zero = (jnp.zeros_like(q), jnp.zeros_like(qd))
-            (_, _, (sq, sv)), _ = jax.lax.scan(stage, (s, zero, zero), jnp.asarray(RK4_TABLEAU, q.dtype))
-            return q + h / 6 * sq, qd + h / 6 * sv
+            return rk4_step(deriv, s, h)[0]
 
         q, qd = jax.lax.fori_loop(0, self.substeps, rk4, (state.q, state.qd))
         return RayleighState(q=q, qd=qd, t=state.t + self.control_dt)
