@@ -11,65 +11,68 @@ from flexjax.plants.mjx_arm import ArmPlant
 from flexjax.mjcf import build_model
 from flexjax.rollout import rollout, rollout_batch, stack_params
 
+TIP_MASSES = (None, 0.3)  # None: the arm's own tip mass
+
 
 @pytest.fixture(scope="module")
-def torque_plant():
+def sine_rollout():
+    """One compiled program for the C-MuJoCo checks: a vmapped >= 500-physics-step
+    torque rollout of the 1-segment two-link arm over two tip masses."""
     spec, prm = P.sasaki_two_link(segments=1)
     # light joint damping so that modest torques give large motion
     prm = prm.replace(joint_damping=np.array([5.0, 5.0, 5.0]))
-    return ArmPlant(spec, prm, action_mode="torque"), prm
-
-
-def test_matches_c_mujoco_over_500_physics_steps(torque_plant):
-    plant, prm = torque_plant
-    n_control = -(-500 // plant.substeps)  # >= 500 physics steps
+    plant = ArmPlant(spec, prm, action_mode="torque")
+    plist = [prm if m is None else prm.replace(tip_mass=np.asarray(m)) for m in TIP_MASSES]
+    n_control = -(-500 // plant.substeps)
     t = np.arange(n_control)[:, None] * plant.control_dt
     actions = np.array([20.0, 30.0, 10.0]) * np.sin(2 * np.pi * np.array([3.0, 2.0, 5.0]) * t)
-    state = plant.init(prm)
-    final, ys = jax.jit(lambda s, a: rollout(plant, prm, s, a))(state, jnp.asarray(actions))
+    batch = stack_params(plist)
+    states = jax.vmap(plant.init)(batch)
+    run = jax.jit(lambda p, s, a: rollout_batch(plant, p, s, a))
+    final, ys = run(batch, states, jnp.stack([jnp.asarray(actions)] * len(plist)))
+    return plant, plist, actions, final, ys
 
-    m = plant.mj_model
+
+def c_mujoco_run(plant, prm, actions):
+    """C MuJoCo over the same control steps; sensordata before each step (as ``rollout``'s ys)."""
+    m = build_model(plant.spec, prm, timestep=plant.physics_dt)
     d = mujoco.MjData(m)
-    qpos_c = []
-    for k in range(n_control):
-        qpos_c.append(d.qpos.copy())
-        d.ctrl[:] = np.clip(actions[k], -prm.torque_limit, prm.torque_limit)
+    sensors = []
+    for a in actions:
+        mujoco.mj_forward(m, d)
+        sensors.append(d.sensordata.copy())
+        d.ctrl[:] = np.clip(a, -prm.torque_limit, prm.torque_limit)
         for _ in range(plant.substeps):
             mujoco.mj_step(m, d)
-    assert n_control * plant.substeps >= 500
+    return m, d, np.array(sensors)
+
+
+def test_matches_c_mujoco_over_500_physics_steps(sine_rollout):
+    plant, plist, actions, final, ys = sine_rollout
+    prm = plist[0]
+    m, d, sensors = c_mujoco_run(plant, prm, actions)
+    assert len(actions) * plant.substeps >= 500
+    # the rollout is of the arm the plant was built for
+    assert m.nbody == plant.mj_model.nbody and np.allclose(m.body_mass, plant.mj_model.body_mass)
     # sizeable motion, so agreement is not trivial
     assert np.abs(d.qpos).max() > 0.05
-    np.testing.assert_allclose(np.asarray(final.data.qpos), d.qpos, atol=1e-6, rtol=1e-5)
-    np.testing.assert_allclose(np.asarray(final.data.qvel), d.qvel, atol=1e-5, rtol=1e-5)
-    # sensors at the final state equal C MuJoCo's
-    y = jax.jit(lambda s: plant.observe(prm, s))(final)
-    mujoco.mj_forward(m, d)
+    np.testing.assert_allclose(np.asarray(final.data.qpos[0]), d.qpos, atol=1e-6, rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(final.data.qvel[0]), d.qvel, atol=1e-5, rtol=1e-5)
+    # sensors at the last recorded state equal C MuJoCo's
     nl = plant.spec.n_links
-    np.testing.assert_allclose(np.asarray(y["force"]).ravel(), d.sensordata.reshape(-1)[: nl * 6].reshape(nl, 6)[:, :3].ravel(), rtol=1e-5, atol=1e-6)
-    np.testing.assert_allclose(np.asarray(y["tip"]), d.site("tip").xpos, atol=1e-7)
+    last = sensors[-1]
+    np.testing.assert_allclose(np.asarray(ys["force"][0, -1]).ravel(), last[: nl * 6].reshape(nl, 6)[:, :3].ravel(), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(ys["tip"][0, -1]), last[nl * 6 : nl * 6 + 3], atol=1e-7)
     assert np.all(np.isfinite(np.asarray(ys["strain"])))
 
 
-def test_vmap_over_tip_mass_equals_individual_runs(torque_plant):
-    plant, prm = torque_plant
-    masses = [0.1, 0.3]
-    plist = [prm.replace(tip_mass=np.asarray(m)) for m in masses]
-    actions = jnp.tile(jnp.array([0.0, 5.0, 2.0]), (20, 1))
-    states = jax.vmap(plant.init)(stack_params(plist))
-    final_b, _ = jax.jit(lambda p, s, a: rollout_batch(plant, p, s, a))(
-        stack_params(plist), states, jnp.stack([actions, actions])
-    )
-    m = plant.mj_model
-    for b, mass in enumerate(masses):
-        mb = build_model(plant.spec, plist[b], timestep=plant.physics_dt)
-        d = mujoco.MjData(mb)
-        for k in range(20):
-            d.ctrl[:] = np.asarray(actions[k])
-            for _ in range(plant.substeps):
-                mujoco.mj_step(mb, d)
-        np.testing.assert_allclose(np.asarray(final_b.data.qpos[b]), d.qpos, atol=1e-8, rtol=1e-6)
-    assert not np.allclose(final_b.data.qpos[0], final_b.data.qpos[1])
-    del m
+def test_vmap_over_tip_mass_equals_individual_runs(sine_rollout):
+    plant, plist, actions, final, _ = sine_rollout
+    for b in range(len(plist)):
+        _, d, _ = c_mujoco_run(plant, plist[b], actions)
+        np.testing.assert_allclose(np.asarray(final.data.qpos[b]), d.qpos, atol=1e-6, rtol=1e-5)
+    # the heavier tip changes the motion
+    assert np.abs(np.asarray(final.data.qpos[0] - final.data.qpos[1])).max() > 1e-3
 
 
 def test_gradients_match_finite_differences():
@@ -89,10 +92,15 @@ def test_gradients_match_finite_differences():
         _, ys = rollout(plant, p, plant.init(p), actions, remat="step")
         return jnp.sum(ys["strain"][:, :, 0] ** 2) * 1e10 + jnp.sum(ys["q"] ** 2) * 1e3
 
-    grad_fn = jax.jit(jax.grad(loss, argnums=(0, 1, 2)))
-    loss_j = jax.jit(loss)
+    # One program for the gradients and for the FD loss values (a second, forward-only
+    # program would cost a second MJX compile).
+    value_and_grad = jax.jit(jax.value_and_grad(loss, argnums=(0, 1, 2)))
+
+    def loss_j(m, c, actions):  # same argument types as x0, so no retrace
+        return value_and_grad(jnp.asarray(m), jnp.asarray(c), actions)[0]
+
     x0 = (jnp.asarray(0.1), jnp.asarray(1.0), base_actions)
-    g_m, g_c, g_a = grad_fn(*x0)
+    _, (g_m, g_c, g_a) = value_and_grad(*x0)
 
     def fd(f, x, h):
         return (f(x + h) - f(x - h)) / (2 * h)
