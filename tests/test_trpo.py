@@ -43,10 +43,16 @@ def test_gae_matches_numpy_reverse_loop():
     np.testing.assert_allclose(np.asarray(got1), ret - values, rtol=1e-10, atol=1e-10)
 
 
+@jax.jit
+def _init_small_policy(key):
+    return nets.init_policy(key, 3, 2, hidden=(5,), init_log_std=-0.3, output_scale=1.0)
+
+
 def _small_problem(seed=0, n=40):
     key = jax.random.PRNGKey(seed)
     k_p, k_o, k_s = jax.random.split(key, 3)
-    params = nets.init_policy(k_p, 3, 2, hidden=(5,), init_log_std=-0.3, output_scale=1.0)
+    # jitted: eager, the initialiser is a compile per primitive (~6 s)
+    params = _init_small_policy(k_p)
     params["log_std"] = params["log_std"] + jnp.array([0.1, -0.2])
     obs = jax.random.normal(k_o, (n, 3))
     flat0, unravel = ravel_pytree(params)
@@ -62,25 +68,32 @@ def _small_problem(seed=0, n=40):
 def test_fvp_equals_kl_hessian_and_fisher():
     params, obs, flat0, unravel, kl = _small_problem()
     v = jax.random.normal(jax.random.PRNGKey(7), flat0.shape)
-    fvp = trpo.fisher_vector_product(kl, flat0, v)
-    H = jax.hessian(kl)(flat0)
-    ref = H @ v
-    rel = float(jnp.linalg.norm(fvp - ref) / jnp.linalg.norm(ref))
-    assert rel < 1e-5, rel
-    # independent reference: Gaussian Fisher J^T diag(1/sigma^2, 2) J averaged over obs
+
     def outs(flat, o):
         m, s = nets.policy_apply(unravel(flat), o)
         return jnp.concatenate([m, s])
 
-    J = jax.vmap(lambda o: jax.jacrev(outs)(flat0, o))(obs)  # [N, 2A, P]
-    _, s0 = nets.policy_apply(params, obs)
-    w = jnp.concatenate([jnp.exp(-2 * s0), 2 * jnp.ones_like(s0)], axis=1)  # [N, 2A]
-    F = jnp.einsum("nip,ni,niq->pq", J, w, J) / obs.shape[0]
-    rel_f = float(jnp.linalg.norm(fvp - F @ v) / jnp.linalg.norm(F @ v))
+    # one jit for everything: eager, each primitive is its own small compile (25 s here)
+    @jax.jit
+    def products(v):
+        fvp = trpo.fisher_vector_product(kl, flat0, v)
+        hv = jax.hessian(kl)(flat0) @ v
+        # independent reference: Gaussian Fisher J^T diag(1/sigma^2, 2) J averaged over obs
+        J = jax.vmap(lambda o: jax.jacrev(outs)(flat0, o))(obs)  # [N, 2A, P]
+        _, s0 = nets.policy_apply(params, obs)
+        w = jnp.concatenate([jnp.exp(-2 * s0), 2 * jnp.ones_like(s0)], axis=1)  # [N, 2A]
+        fv = jnp.einsum("nip,ni,niq->pq", J, w, J) @ v / obs.shape[0]
+        # pytree form
+        fvp_tree = trpo.fisher_vector_product(lambda p: kl(ravel_pytree(p)[0]), params, unravel(v))
+        return fvp, hv, fv, ravel_pytree(fvp_tree)[0]
+
+    fvp, hv, fv, fvp_tree = map(np.asarray, products(v))
+    rel = np.linalg.norm(fvp - hv) / np.linalg.norm(hv)
+    assert rel < 1e-5, rel
+    rel_f = np.linalg.norm(fvp - fv) / np.linalg.norm(fv)
     assert rel_f < 1e-5, rel_f
     # pytree form gives the same vector
-    fvp_tree = trpo.fisher_vector_product(lambda p: kl(ravel_pytree(p)[0]), params, unravel(v))
-    np.testing.assert_allclose(np.asarray(ravel_pytree(fvp_tree)[0]), np.asarray(fvp), rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(fvp_tree, fvp, rtol=1e-10, atol=1e-12)
 
 
 def test_conjugate_gradient_solves_damped_system():
@@ -97,8 +110,10 @@ def test_conjugate_gradient_solves_damped_system():
     # on a real Fisher-vector product (20 iterations, as in the published config)
     _, _, flat0, _, kl = _small_problem(seed=3)
     g = jax.random.normal(jax.random.PRNGKey(2), flat0.shape)
-    s = trpo.conjugate_gradient(lambda p: trpo.fisher_vector_product(kl, flat0, p), g, iters=20, damping=0.1)
-    H = np.asarray(jax.hessian(kl)(flat0))
+    s, H = jax.jit(lambda g: (
+        trpo.conjugate_gradient(lambda p: trpo.fisher_vector_product(kl, flat0, p), g, iters=20, damping=0.1),
+        jax.hessian(kl)(flat0)))(g)
+    H = np.asarray(H)
     want = np.linalg.solve(H + 0.1 * np.eye(H.shape[0]), np.asarray(g))
     rel = np.linalg.norm(np.asarray(s) - want) / np.linalg.norm(want)
     assert rel < 1e-4, rel
@@ -117,28 +132,32 @@ def test_line_search_respects_kl_and_rejects_bad_steps():
         return jnp.mean(jnp.exp(nets.gaussian_log_prob(m, s, actions) - logp0) * adv)
 
     cfg = trpo.TRPOConfig(max_kl=0.01, num_envs=1, unroll_length=64)
-    res, _ = trpo.natural_gradient_step(surrogate, kl, flat0, cfg)
+    # kl / surrogate evaluations and the line searches each in one jit (eager costs a compile per primitive)
+    kl_j, surrogate_j = jax.jit(kl), jax.jit(surrogate)
+    search = jax.jit(lambda step, backtracks: trpo.line_search(surrogate, kl, flat0, step, cfg.max_kl, backtracks),
+                     static_argnums=1)
+    res, _ = jax.jit(lambda f: trpo.natural_gradient_step(surrogate, kl, f, cfg))(flat0)
     assert bool(res.accepted)
-    kl_new = float(kl(res.params))
+    kl_new = float(kl_j(res.params))
     assert kl_new <= cfg.max_kl + 1e-12
     np.testing.assert_allclose(float(res.kl), kl_new, rtol=1e-10)
-    assert float(surrogate(res.params) - surrogate(flat0)) > 0
-    np.testing.assert_allclose(float(res.improvement), float(surrogate(res.params) - surrogate(flat0)), rtol=1e-10)
+    assert float(surrogate_j(res.params) - surrogate_j(flat0)) > 0
+    np.testing.assert_allclose(float(res.improvement), float(surrogate_j(res.params) - surrogate_j(flat0)), rtol=1e-10)
     # the full natural step sits near the KL boundary (quadratic model of the KL)
     step = res.params - flat0
     full = step / float(res.step_fraction)
-    assert 0.3 * cfg.max_kl < float(kl(flat0 + full)) < 3.0 * cfg.max_kl
+    assert 0.3 * cfg.max_kl < float(kl_j(flat0 + full)) < 3.0 * cfg.max_kl
     # a deliberately too-large step, no backtracking: rejected, params unchanged
-    big = trpo.line_search(surrogate, kl, flat0, 100.0 * full, cfg.max_kl, max_backtracks=0)
-    assert float(kl(flat0 + 100.0 * full)) > cfg.max_kl
+    big = search(100.0 * full, 0)
+    assert float(kl_j(flat0 + 100.0 * full)) > cfg.max_kl
     assert not bool(big.accepted)
     np.testing.assert_array_equal(np.asarray(big.params), np.asarray(flat0))
     # with backtracking the same step is shrunk until it satisfies the KL bound
-    bt = trpo.line_search(surrogate, kl, flat0, 100.0 * full, cfg.max_kl, max_backtracks=10)
-    assert bool(bt.accepted) and float(kl(bt.params)) <= cfg.max_kl
+    bt = search(100.0 * full, 10)
+    assert bool(bt.accepted) and float(kl_j(bt.params)) <= cfg.max_kl
     assert float(bt.step_fraction) <= 0.5**6
     # a small step that lowers the surrogate is rejected although its KL is tiny
-    worse = trpo.line_search(surrogate, kl, flat0, -0.1 * full, cfg.max_kl, max_backtracks=3)
+    worse = search(-0.1 * full, 3)
     assert not bool(worse.accepted)
     np.testing.assert_array_equal(np.asarray(worse.params), np.asarray(flat0))
 
