@@ -212,8 +212,7 @@ def _roots(mu_h, mu_t, n_modes):
     vals = jax.vmap(d_s)(grid)
     change = jnp.sign(vals[:-1]) * jnp.sign(vals[1:]) <= 0
     idx = jnp.nonzero(change, size=n_modes, fill_value=0)[0]
-    lo, hi = grid[idx], grid[idx + 1]
-    f_lo = jax.vmap(d_s)(lo)
+    lo, hi, f_lo = grid[idx], grid[idx + 1], vals[idx]
 
     def bisect(_, carry):
         lo, hi, f_lo = carry
@@ -225,10 +224,11 @@ def _roots(mu_h, mu_t, n_modes):
     lo, hi, _ = jax.lax.fori_loop(0, 60, bisect, (lo, hi, f_lo))
     lam_s = jax.lax.stop_gradient(0.5 * (lo + hi))
     # One Newton step: polishes the value and, because lam_s carries no gradient,
-    # its derivative is exactly the implicit one -D_p / D_lam.
-    d_val = jax.vmap(d_of)(lam_s)
-    d_lam = jax.vmap(jax.grad(d_s))(lam_s)
-    return lam_s - d_val / d_lam
+    # its derivative is exactly the implicit one -D_p / D_lam. D and D_lam come from
+    # one jvp (one copy of the determinant in the program instead of two); D_lam is
+    # held constant so that only D carries the params' gradient.
+    d_val, d_lam = jax.vmap(lambda lam: jax.jvp(d_of, (lam,), (jnp.ones_like(lam),)))(lam_s)
+    return lam_s - d_val / jax.lax.stop_gradient(d_lam)
 
 
 def modal_analysis(params: ModalBeamParams, n_modes: int = 3) -> Modes:
