@@ -18,6 +18,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from flexjax.xla_flags import FUSION_ON
+
 
 @struct.dataclass
 class LinearState:
@@ -58,19 +60,31 @@ def is_concrete(tree: Any) -> bool:
     return not any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(tree))
 
 
-def fold_if_concrete(fn: Callable, params: Any, *args: Any) -> Any:
-    """``fn(params, *args)``, evaluated now when ``params`` hold no tracers.
+def run_compiled(fn: Callable, params: Any, *static_args: Any) -> Any:
+    """``fn(params, *static_args)`` for concrete ``params``, run now as one compiled program.
+
+    ``fn`` is a ``jax.jit`` whose arguments after ``params`` are all static. A
+    compiled executable runs at once even while another jit is tracing, and
+    jax's caches make the lower + compile free after the first call (the
+    persistent cache serves later processes). ``jax.ensure_compile_time_eval``
+    would instead fold the traced function op by op: measured on the 2-core
+    CPU, 11 s for the modal step matrices and 31 s for the two-link Rayleigh
+    linearisation, against 0.002 s once compiled. XLA's CPU fusion is on, as for
+    every analytic plant (:mod:`flexjax.xla_flags`).
+    """
+    return fn.lower(params, *static_args).compile(compiler_options=FUSION_ON)(params)
+
+
+def fold_if_concrete(fn: Callable, params: Any, *static_args: Any) -> Any:
+    """``fn(params, *static_args)``, evaluated now (:func:`run_compiled`) when ``params`` hold no tracers.
 
     A jit that closes over constant params (an experiment's fixed arm) would
     otherwise stage the params -> matrices computation (modal analysis, matrix
     exponential) into every program that steps the plant: measured on the
     2-core CPU, a 1000-step modal rollout compiled in 6.1 s, 0.18 s with the
-    matrices folded to constants. ``fn`` should be a cached ``jax.jit`` so that
-    the evaluation compiles once per process (and hits the persistent cache).
-    Traced params (tuning, identification, ``vmap`` over params) are staged as
-    before.
+    matrices folded to constants. Traced params (tuning, identification,
+    ``vmap`` over params) are staged as before.
     """
     if is_concrete(params):
-        with jax.ensure_compile_time_eval():
-            return fn(params, *args)
-    return fn(params, *args)
+        return run_compiled(fn, params, *static_args)
+    return fn(params, *static_args)

@@ -242,7 +242,7 @@ def modal_analysis(params: ModalBeamParams, n_modes: int = 3) -> Modes:
       :class:`Modes` with arrays of length ``n_modes``.
     """
     validate.integer("n_modes", n_modes, 1, _MAX_MODES)
-    return _modal_analysis(params, n_modes)
+    return fold_if_concrete(_modal_analysis, params, n_modes)
 
 
 @jax.jit(static_argnames="n_modes")
@@ -298,7 +298,6 @@ def mode_shape(params: ModalBeamParams, modes: Modes, x: jax.Array, deriv: int =
     )(modes.lam, modes.coef)
 
 
-@jax.jit(static_argnames="n_modes")
 def linear_system(params: ModalBeamParams, n_modes: int = 3):
     """Continuous state-space model of the truncated modal arm.
 
@@ -309,7 +308,13 @@ def linear_system(params: ModalBeamParams, n_modes: int = 3):
       (A [N, N], B [N, 1], C [1, N] tip position [m], G [1, N] tip velocity
       [m/s], Cs [1, N] root strain [-]) with N = 2 + 2 n_modes.
     """
-    return _linear_system(params, modal_analysis(params, n_modes))
+    validate.integer("n_modes", n_modes, 1, _MAX_MODES)
+    return fold_if_concrete(_linear_system_of, params, n_modes)
+
+
+@jax.jit(static_argnames="n_modes")
+def _linear_system_of(params: ModalBeamParams, n_modes: int):
+    return _linear_system(params, _modal_analysis(params, n_modes))
 
 
 def _linear_system(params: ModalBeamParams, modes: Modes):
@@ -330,14 +335,19 @@ def _linear_system(params: ModalBeamParams, modes: Modes):
     return A, B, C, G, Cs
 
 
-@jax.jit(static_argnames="n_modes")
 def hub_rows(params: ModalBeamParams, n_modes: int = 3):
     """Rows giving hub angle and hub rate from the state.
 
     Returns:
       (H [1, N] hub angle [rad], Hd [1, N] hub rate [rad/s]).
     """
-    return _hub_rows(modal_analysis(params, n_modes))
+    validate.integer("n_modes", n_modes, 1, _MAX_MODES)
+    return fold_if_concrete(_hub_rows_of, params, n_modes)
+
+
+@jax.jit(static_argnames="n_modes")
+def _hub_rows_of(params: ModalBeamParams, n_modes: int):
+    return _hub_rows(_modal_analysis(params, n_modes))
 
 
 def _hub_rows(modes: Modes):
@@ -352,7 +362,7 @@ def _hub_rows(modes: Modes):
 @jax.jit(static_argnames=("n_modes", "dt"))
 def _step_matrices(params: ModalBeamParams, n_modes: int, dt: float):
     """What step and observe use, from one modal analysis: (Ad, Bd, C, G, Cs, H, Hd)."""
-    modes = modal_analysis(params, n_modes)
+    modes = _modal_analysis(params, n_modes)
     A, B, C, G, Cs = _linear_system(params, modes)
     return (*zoh(A, B, dt), C, G, Cs, *_hub_rows(modes))
 

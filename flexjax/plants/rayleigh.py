@@ -73,7 +73,7 @@ import numpy as np
 from flax import struct
 
 from flexjax import validate
-from flexjax.plants.linear import is_concrete
+from flexjax.plants.linear import fold_if_concrete, is_concrete, run_compiled
 
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(6)
 _GL_X = 0.5 * (_GL_X + 1.0)
@@ -309,7 +309,6 @@ def accelerations(params: RayleighParams, q, qd, tau):
     return jnp.linalg.solve(M, rhs)
 
 
-@jax.jit
 def linear_system(params: RayleighParams):
     """Linearisation at rest (q = 0, q_dot = 0, tau = 0).
 
@@ -318,6 +317,11 @@ def linear_system(params: RayleighParams):
     Returns:
       (A [6n, 6n], B [6n, n]).
     """
+    return fold_if_concrete(_linear_system, params)
+
+
+@jax.jit
+def _linear_system(params: RayleighParams):
     n = params.length.shape[0]
     z = jnp.zeros(3 * n, jnp.result_type(params.EI.dtype, float))
 
@@ -342,17 +346,15 @@ def natural_frequencies(params: RayleighParams):
     From the generalised eigenproblem K0 v = omega^2 M0 v with M0 = d2T/dqd2 and
     K0 = d2V/dq2 at q = 0 (concrete params; numpy).
     """
-    with jax.ensure_compile_time_eval():
-        M0, K0 = (np.asarray(m) for m in _mass_stiffness_at_rest(params))
+    M0, K0 = (np.asarray(m) for m in run_compiled(_mass_stiffness_at_rest, params))
     w2 = np.sort(np.real(np.linalg.eigvals(np.linalg.solve(M0, K0))))
     return np.sqrt(np.clip(w2, 0.0, None))
 
 
 def _rk4_growth(params: RayleighParams, h: float) -> tuple[float, float]:
     """(max |eig(A)|, max |R(eig(A) h)|) of RK4 on the linearisation at rest."""
-    # eager even when called while tracing (init under jit with constant params)
-    with jax.ensure_compile_time_eval():
-        A, _ = linear_system(params)
+    # now, even when called while tracing (init under jit with constant params)
+    A, _ = run_compiled(_linear_system, params)
     lam = np.linalg.eigvals(np.asarray(A))
     z = lam * h
     R = 1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24
