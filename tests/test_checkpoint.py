@@ -58,11 +58,14 @@ def test_structure_mismatch_and_bad_input(tmp_path):
 
 
 def _cfg(**kw):
-    base = dict(num_envs=8, unroll_length=60, policy_hidden=(32, 32), value_hidden=(32, 32), checkpoint_every=1)
+    # the config of the CLI's resume / time-budget tests (tests/test_train_cli.py): the same compiled programs
+    base = dict(num_envs=4, unroll_length=10, policy_hidden=(16, 16), value_hidden=(16, 16), value_batch_size=16,
+                checkpoint_every=1)
     base.update(kw)
     return trpo.TRPOConfig(**base)
 
 
+@pytest.mark.xdist_group("trpo_toy_cli")
 def test_resume_gives_identical_params(tmp_path):
     env = PointMassReach()
     cfg = _cfg()
@@ -81,11 +84,11 @@ def test_resume_gives_identical_params(tmp_path):
         for k in da.files:
             np.testing.assert_allclose(da[k], db[k], rtol=1e-6, atol=1e-9, err_msg=k)
     meta = json.load(open(os.path.join(pb, "meta.json")))
-    assert meta["iteration"] == 4 and meta["env_steps"] == n and meta["config"]["num_envs"] == 8
+    assert meta["iteration"] == 4 and meta["env_steps"] == n and meta["config"]["num_envs"] == 4
     # params did change during training (the comparison is not vacuous)
     init = trpo.init_train_state(env, cfg, jax.random.PRNGKey(3))
     moved = jnp.max(jnp.abs(snap_a.params["layers"][0]["w"] - init.policy_params["layers"][0]["w"]))
     assert float(moved) > 1e-4
     # resuming with a structurally different config fails clearly
     with pytest.raises(ValueError, match="num_envs"):
-        trpo.train(env, _cfg(num_envs=4), num_timesteps=n, seed=3, checkpoint_dir=tmp_path / "b", resume=True)
+        trpo.train(env, _cfg(num_envs=8), num_timesteps=n, seed=3, checkpoint_dir=tmp_path / "b", resume=True)

@@ -15,7 +15,8 @@ from flexjax.agents import trpo
 from flexjax.envs.toy import PointMassReach
 from flexjax.export import NumpyPolicy, export_policy
 
-# small nets and a larger trust region so that 40 iterations visibly learn on CPU
+# small nets and a larger trust region so that 40 iterations visibly learn on CPU (with seed 0; this cheap
+# config declines on seeds 2, 4 and 6: see test_trpo.test_trpo_improves_toy_return)
 AGENT = {"max_kl": 0.05, "policy_hidden": [32, 32], "value_hidden": [32, 32], "value_lr": 3e-3}
 
 
@@ -34,6 +35,7 @@ def toy_run(tmp_path_factory):
     return out
 
 
+@pytest.mark.xdist_group("trpo_toy_learn")  # one worker trains toy_run once
 def test_train_toy_trpo_improves_and_writes_outputs(toy_run):
     rows = _rows(toy_run / "progress.csv")
     assert [int(r["iteration"]) for r in rows] == list(range(1, 41))
@@ -52,6 +54,7 @@ def test_train_toy_trpo_improves_and_writes_outputs(toy_run):
     assert [p.endswith("ckpt_0000000040") for p in ckpt.list_checkpoints(toy_run / "checkpoints")][-1]
 
 
+@pytest.mark.xdist_group("trpo_toy_learn")
 def test_export_numpy_policy_matches_jax_action(toy_run, tmp_path, capsys):
     out = tmp_path / "exported.npz"
     assert cli.main(["export", "--checkpoint", str(toy_run / "checkpoints"), "--out", str(out)]) == 0
@@ -125,6 +128,7 @@ def test_config_file_and_flag_precedence(tmp_path):
         train_cmd.resolve(cli.build_parser(load="train").parse_args(["train", "--config", str(path)]))
 
 
+@pytest.mark.xdist_group("trpo_toy_learn")
 def test_eval_toy_matches_an_independent_numpy_rollout(toy_run, tmp_path, capsys):
     out = tmp_path / "eval"
     assert cli.main(["eval", "--policy", str(toy_run), "--env", "toy", "--episodes", "4", "--held-out", "0",

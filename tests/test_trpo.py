@@ -195,6 +195,8 @@ def test_config_validation():
 
 def test_trpo_improves_toy_return():
     env = PointMassReach()
+    # 20 envs x 100 steps per update: improves on every seed tried (0, 1, 2, 4, 6); the CLI test's cheaper
+    # 16 x 50 config (tests/test_train_cli.py) declines on seeds 2, 4 and 6
     cfg = trpo.TRPOConfig(num_envs=20, unroll_length=100, policy_hidden=(64, 64), value_hidden=(64, 64))
     seen = []
     snap, metrics = trpo.train(env, cfg, num_timesteps=20 * cfg.batch_size, seed=0, progress_fn=seen.append)
