@@ -15,9 +15,9 @@ from flexjax.agents import trpo
 from flexjax.envs.toy import PointMassReach
 from flexjax.export import NumpyPolicy, export_policy
 
-# small nets and a larger trust region so that 40 iterations visibly learn on CPU (with seed 0; this cheap
-# config declines on seeds 2, 4 and 6: see test_trpo.test_trpo_improves_toy_return)
-AGENT = {"max_kl": 0.05, "policy_hidden": [32, 32], "value_hidden": [32, 32], "value_lr": 3e-3}
+# small nets so that 40 iterations visibly learn on CPU (test_trpo's normaliser regression test trains the
+# same config); a larger trust region (max_kl 0.05) made it seed-sensitive (seeds 2, 4 and 8 declined)
+AGENT = {"policy_hidden": [32, 32], "value_hidden": [32, 32], "value_lr": 3e-3}
 
 
 def _rows(path):
@@ -45,9 +45,9 @@ def test_train_toy_trpo_improves_and_writes_outputs(toy_run):
     assert ret[-5:].mean() > ret[:5].mean() + 8.0, ret
     dist = np.array([float(r["distance"]) for r in rows])  # env_final/distance: where episodes ended
     assert dist[-5:].mean() < 0.5 * dist[:5].mean()
-    assert all(float(r["kl"]) <= 0.05 + 1e-9 for r in rows)
+    assert all(float(r["kl"]) <= 0.01 + 1e-9 for r in rows)
     cfg = json.loads((toy_run / "config.json").read_text())
-    assert cfg["job"]["algo"] == "trpo" and cfg["agent"]["max_kl"] == 0.05 and cfg["agent"]["num_envs"] == 16
+    assert cfg["job"]["algo"] == "trpo" and cfg["agent"]["max_kl"] == 0.01 and cfg["agent"]["num_envs"] == 16
     assert cfg["agent"]["unroll_length"] == 50  # the toy episode length
     pol = NumpyPolicy(toy_run / "policy.npz")
     assert pol.obs_size == 6 and pol.action_size == 2 and pol.meta["env"] == "toy" and pol.meta["steps"] == 32000
@@ -61,8 +61,7 @@ def test_export_numpy_policy_matches_jax_action(toy_run, tmp_path, capsys):
     assert "NumpyPolicy" in capsys.readouterr().out
     # reference: load the TRPO training state with its own template, independently of export's loader
     env = PointMassReach()
-    cfg = trpo.TRPOConfig(num_envs=16, unroll_length=50, max_kl=0.05, policy_hidden=(32, 32), value_hidden=(32, 32),
-                          value_lr=3e-3)
+    cfg = trpo.TRPOConfig(num_envs=16, unroll_length=50, policy_hidden=(32, 32), value_hidden=(32, 32), value_lr=3e-3)
     template = trpo.init_train_state(env, cfg, jax.random.PRNGKey(0))
     ts, meta = ckpt.load_checkpoint(ckpt.latest_checkpoint(toy_run / "checkpoints"), template)
     assert meta["iteration"] == 40

@@ -195,8 +195,7 @@ def test_config_validation():
 
 def test_trpo_improves_toy_return():
     env = PointMassReach()
-    # 20 envs x 100 steps per update: improves on every seed tried (0, 1, 2, 4, 6); the CLI test's cheaper
-    # 16 x 50 config (tests/test_train_cli.py) declines on seeds 2, 4 and 6
+    # 20 envs x 100 steps per update, max_kl 0.01: improves on every seed tried (0, 1, 2, 4, 6)
     cfg = trpo.TRPOConfig(num_envs=20, unroll_length=100, policy_hidden=(64, 64), value_hidden=(64, 64))
     seen = []
     snap, metrics = trpo.train(env, cfg, num_timesteps=20 * cfg.batch_size, seed=0, progress_fn=seen.append)
@@ -214,6 +213,18 @@ def test_trpo_improves_toy_return():
     # the returned snapshot gives actions inside the action box
     a = nets.deterministic_action(snap, jnp.zeros((1, 6)))
     assert a.shape == (1, 2) and bool(jnp.all(jnp.abs(a) <= 1.0))
+
+
+@pytest.mark.xdist_group("trpo_toy_learn")  # tests/test_train_cli.py's toy run: the same compiled programs
+def test_policy_step_uses_the_rollouts_observation_normaliser():
+    # Regression: the surrogate's pi_old once saw observations normalised with statistics updated
+    # by the new batch, not the policy that drew the actions; with this config and seed the
+    # return then fell 24 -> 11 over 40 iterations (the mass drifted away from its targets).
+    cfg = trpo.TRPOConfig(num_envs=16, unroll_length=50, policy_hidden=(32, 32), value_hidden=(32, 32), value_lr=3e-3)
+    assert cfg.normalize_observations
+    _, metrics = trpo.train(PointMassReach(), cfg, num_timesteps=40 * cfg.batch_size, seed=4)
+    ret = [m["episode_return"] for m in metrics["history"]]
+    assert np.mean(ret[-3:]) > ret[0] + 8.0, ret
 
 
 _MULTI_DEVICE = r"""

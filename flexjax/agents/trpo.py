@@ -395,7 +395,13 @@ def make_iteration(env, config: TRPOConfig, axis_name: str | None = None) -> Cal
         norm = ts.normaliser
         if config.normalize_observations:
             norm = nets.normaliser_update(norm, traj["obs"], axis_name)
-        obs_n = nets.normalise(norm, traj["obs"], obs_clip)  # [T, B, O]
+        obs_n = nets.normalise(norm, traj["obs"], obs_clip)  # [T, B, O], for the value function
+        # The policy step uses the observations as the rollout normalised them: with the
+        # updated statistics, "pi_old" would not be the policy that drew the actions and
+        # the surrogate's gradient would be biased. Measured on the toy env (16 envs x 50
+        # steps, max_kl 0.01, 40 iterations): with the updated statistics seed 4 drifted
+        # away (return 24 -> 12); with the rollout's, seeds 2, 4 and 6 all learn (-> 37-39).
+        obs_pi = nets.normalise(ts.normaliser, traj["obs"], obs_clip)
 
         vp = ts.value_params
         values = nets.value_apply(vp, obs_n, act)
@@ -408,6 +414,7 @@ def make_iteration(env, config: TRPOConfig, axis_name: str | None = None) -> Cal
         targets = adv + values
 
         flat_obs = obs_n.reshape(T * B, -1)
+        flat_obs_pi = obs_pi.reshape(T * B, -1)
         flat_act = traj["action"].reshape(T * B, -1)
         flat_adv = adv.reshape(T * B)
         if config.standardize_advantages:
@@ -416,12 +423,12 @@ def make_iteration(env, config: TRPOConfig, axis_name: str | None = None) -> Cal
             flat_adv = (flat_adv - m) / (jnp.sqrt(var) + 1e-8)
 
         flat0, unravel = ravel_pytree(ts.policy_params)
-        mean0, log_std0 = nets.policy_apply(ts.policy_params, flat_obs, act)
+        mean0, log_std0 = nets.policy_apply(ts.policy_params, flat_obs_pi, act)
         mean0, log_std0 = jax.lax.stop_gradient((mean0, log_std0))
         logp0 = nets.gaussian_log_prob(mean0, log_std0, flat_act)
 
         def dist(flat):
-            return nets.policy_apply(unravel(flat), flat_obs, act)
+            return nets.policy_apply(unravel(flat), flat_obs_pi, act)
 
         def surrogate(flat):
             mean, log_std = dist(flat)
