@@ -30,6 +30,7 @@ def _modal_matrices():
     return A, B, C, G, Cs
 
 
+@pytest.mark.xdist_group("modal_lqr_run")  # one worker builds the module fixture once
 def test_modal_lqr_gains_and_eigs_match_python_control(modal_run):
     m, out = modal_run
     A, B, C, G, _ = _modal_matrices()
@@ -50,6 +51,7 @@ def test_modal_lqr_gains_and_eigs_match_python_control(modal_run):
         assert (out / f).stat().st_size > 0
 
 
+@pytest.mark.xdist_group("modal_lqr_run")
 def test_modal_lqr_beats_uncontrolled(modal_run):
     m, out = modal_run
     reg = m["regulation"]
@@ -65,6 +67,7 @@ def test_modal_lqr_beats_uncontrolled(modal_run):
     assert reg["lqr_p0.001"]["peak_torque"] > reg["lqr_p0.1"]["peak_torque"]
 
 
+@pytest.mark.xdist_group("modal_lqr_run")
 def test_modal_tracking_error_matches_continuous_solution(modal_run):
     """Riccati DE + s(t) backwards and the closed loop forwards with scipy (continuous time)."""
     m, _ = modal_run
@@ -103,6 +106,7 @@ def test_modal_tracking_error_matches_continuous_solution(modal_run):
     assert tr["max_abs_error"] < 0.1 * 0.4  # tracks the 0.4 m move within 10 %
 
 
+@pytest.mark.xdist_group("modal_lqr_run")
 def test_modal_observer_fast_and_close_to_full_state(modal_run):
     m, _ = modal_run
     A, *_ = _modal_matrices()
@@ -117,6 +121,7 @@ def test_modal_observer_fast_and_close_to_full_state(modal_run):
     assert obs["cost_observer"] >= obs["cost_full_state"] * 0.99
 
 
+@pytest.mark.xdist_group("flexjoint_run")  # one worker builds the module fixture once
 def test_flexjoint_metrics_match_python_control(fj_run):
     m, out = fj_run
     STEP = np.deg2rad(m["step_deg"])
@@ -147,6 +152,7 @@ def test_flexjoint_metrics_match_python_control(fj_run):
     assert (out / "step_kc0.png").stat().st_size > 0
 
 
+@pytest.mark.xdist_group("flexjoint_run")
 def test_flexjoint_lqr_settles_faster_than_pid(fj_run):
     m, _ = fj_run
     for kc in (0, 1, 5):

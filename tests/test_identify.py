@@ -42,6 +42,7 @@ def sasaki():
     return spec, prm, idf.linearise(spec, prm)
 
 
+@pytest.mark.xdist_group("identify_sasaki")  # one worker builds the module fixture once
 def test_arm_mode_derivative_matches_eigenvector_formula_and_fd(sasaki):
     spec, prm, lin = sasaki
     w2 = lambda k: idf.arm_modes(spec, prm.replace(drive_stiffness=k), lin)["omega"] ** 2  # noqa: E731
@@ -60,6 +61,7 @@ def test_arm_mode_derivative_matches_eigenvector_formula_and_fd(sasaki):
     assert np.allclose(jac, fd, rtol=1e-4, atol=1e-9)
 
 
+@pytest.mark.xdist_group("identify_sasaki")
 def test_arm_modes_match_scipy_generalised_eigenproblem(sasaki):
     import scipy.linalg
 
@@ -71,6 +73,7 @@ def test_arm_modes_match_scipy_generalised_eigenproblem(sasaki):
     assert np.allclose(np.asarray(idf.arm_modes(spec, prm, lin)["freq_hz"]), ref, rtol=1e-9)
 
 
+@pytest.mark.xdist_group("identify_sasaki")
 def test_calibrate_sasaki_hits_targets(sasaki):
     spec, prm, _ = sasaki
     out = idf.calibrate_sasaki(spec, prm, steps=60, progress=None)

@@ -47,6 +47,7 @@ def c_mujoco_run(plant, prm, actions):
     return m, d, np.array(sensors)
 
 
+@pytest.mark.xdist_group("mjx_sine_rollout")  # one worker builds the module fixture once
 def test_matches_c_mujoco_over_500_physics_steps(sine_rollout):
     plant, plist, actions, final, ys = sine_rollout
     prm = plist[0]
@@ -66,6 +67,7 @@ def test_matches_c_mujoco_over_500_physics_steps(sine_rollout):
     assert np.all(np.isfinite(np.asarray(ys["strain"])))
 
 
+@pytest.mark.xdist_group("mjx_sine_rollout")
 def test_vmap_over_tip_mass_equals_individual_runs(sine_rollout):
     plant, plist, actions, final, _ = sine_rollout
     for b in range(len(plist)):

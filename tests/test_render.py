@@ -24,6 +24,7 @@ def run():
     return spec, params, render.preview_step_experiment(spec, params, StepExperiment(t_move=0.05, hold=0.4, back=0.1))
 
 
+@pytest.mark.xdist_group("render_run")  # one worker builds the module fixture once
 def test_frames_not_blank_and_follow_the_arm(run):
     spec, params, r = run
     model = r["model"]
@@ -42,6 +43,7 @@ def test_frames_not_blank_and_follow_the_arm(run):
     assert green.sum() > 5
 
 
+@pytest.mark.xdist_group("render_run")
 def test_tiles_labels_and_strain_panel(run):
     spec, params, r = run
     model = r["model"]
@@ -60,6 +62,7 @@ def test_tiles_labels_and_strain_panel(run):
         render.render_frames(model, r["qpos"][:, :3])
 
 
+@pytest.mark.xdist_group("render_run")
 def test_bend_scale_scales_only_spring_joints(run):
     spec, params, r = run
     model = r["model"]
@@ -71,6 +74,7 @@ def test_bend_scale_scales_only_spring_joints(run):
     np.testing.assert_allclose(scaled[others], q[others])
 
 
+@pytest.mark.xdist_group("render_run")
 def test_write_gif_and_mp4(tmp_path, run):
     frames = np.random.default_rng(0).integers(0, 255, (4, 31, 41, 3), dtype=np.uint8)
     gif = render.write_video(tmp_path / "a.gif", frames, fps=10)

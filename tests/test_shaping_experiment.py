@@ -57,6 +57,7 @@ def _assert_grad_matches_fd(j, x):
     np.testing.assert_allclose(g, g_fd, rtol=1e-4)
 
 
+@pytest.mark.xdist_group("shaping_setup")  # one worker builds the module fixture once
 def test_residual_vibration_gradient_wrt_trapezoid_timing(setup):
     cost, t = _cost_fn(setup)
 
@@ -66,6 +67,7 @@ def test_residual_vibration_gradient_wrt_trapezoid_timing(setup):
     _assert_grad_matches_fd(j, jnp.array([0.7311, 0.1007]))  # ramp end 0.8318 s: between samples
 
 
+@pytest.mark.xdist_group("shaping_setup")
 def test_residual_vibration_gradient_wrt_shaper_params(setup):
     cost, t = _cost_fn(setup)
     step_r = step(t, jnp.array([GOAL]), 0.1)
@@ -76,6 +78,7 @@ def test_residual_vibration_gradient_wrt_shaper_params(setup):
     _assert_grad_matches_fd(j, jnp.array([0.93 * setup["omega_design"], 0.03]))
 
 
+@pytest.mark.xdist_group("shaping_setup")
 def test_design_mode_is_the_ringing_mode(setup):
     """The servo-loaded design mode is what a plain step leaves ringing (FFT peak)."""
     cost, t = _cost_fn(setup)
