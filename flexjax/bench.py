@@ -45,6 +45,7 @@ from typing import Any, Callable
 import numpy as np
 
 from flexjax import validate
+from flexjax.mjx_import import import_mjx
 
 SECTIONS = ("modal", "mujoco", "mjwarp", "physics", "grad", "trpo", "ppo", "compile")
 GRAD_WRT = ("servo_gains", "tip_mass")
@@ -554,7 +555,7 @@ def bench_mjwarp(cfg: BenchConfig, log: Callable[[str], None], deadline: float |
     except Exception as exc:  # noqa: BLE001 - ImportError, or warp failing to load
         res["mujoco_warp"] = f"not installed ({_short(exc, 200)})"
     try:
-        from mujoco import mjx
+        mjx = import_mjx()
 
         _, _, _, m = c_model(1, cfg.joint_type)
         mjx.put_model(m, impl="warp")

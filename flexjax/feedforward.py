@@ -56,6 +56,7 @@ import numpy as np
 
 from flexjax import validate
 from flexjax.control.base import Controller
+from flexjax.mjx_import import import_mjx
 from flexjax.plants import flexjoint as fj
 from flexjax.plants import rayleigh as ray
 from flexjax.xla_flags import FUSION_ON
@@ -367,7 +368,7 @@ def arm_inverse_torques(plant, params, q, qd, qdd):
       [N, nj] N m: ``qfrc_inverse`` on the motor dofs (inertia incl. armature,
       Coriolis, gravity, joint damping).
     """
-    from mujoco import mjx
+    mjx = import_mjx()
 
     model = plant.model(params)
     q, qd, qdd = (jnp.asarray(x, jnp.result_type(float)) for x in (q, qd, qdd))

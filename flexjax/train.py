@@ -524,6 +524,9 @@ def _ppo_template(env, agent_cfg):
     """A (normaliser, policy, value) pytree of brax PPO's structure, for loading checkpoints."""
     import jax
     import jax.numpy as jnp
+    from flexjax.mjx_import import import_mjx
+
+    import_mjx()  # before brax (see flexjax.mjx_import)
     from brax.training.acme import running_statistics, specs
     from brax.training.agents.ppo import networks as ppo_networks
     from flax import linen

@@ -147,6 +147,9 @@ def train_ppo(
     evaluation (e.g. a wall-clock budget); the result is then the params of
     that epoch and ``metrics['stopped_early']`` is True.
     """
+    from flexjax.mjx_import import import_mjx
+
+    import_mjx()  # before brax (see flexjax.mjx_import)
     from brax.training.agents.ppo import networks as ppo_networks
     from brax.training.agents.ppo import train as ppo_train
     from flax import linen

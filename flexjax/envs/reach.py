@@ -63,12 +63,14 @@ from flexjax import validate
 from flexjax.envs.randomize import RandomizationConfig, noise_std
 from flexjax.envs.randomize import randomize as randomize_params
 from flexjax.envs import rewards as rw
+from flexjax.mjx_import import import_mjx
 from flexjax.params import ArmParams, sasaki_two_link
 from flexjax.spring_layout import spring_layout
 from flexjax.plants.mjx_arm import ArmPlant, ArmState
 from flexjax.spec import ArmSpec
 
 try:  # brax is the optional 'rl' extra; its State / Env are the interface we match
+    import_mjx()  # before brax, which imports mjx and would print its Warp notice
     from brax.envs.base import Env as _EnvBase
     from brax.envs.base import State
 except ImportError:  # pragma: no cover - exercised only without brax

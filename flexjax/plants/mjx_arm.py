@@ -32,6 +32,7 @@ from flax import struct
 from flexjax import validate
 from flexjax.layout import Layout, model_arrays
 from flexjax.mjcf import SENSORS_PER_LINK, build_model
+from flexjax.mjx_import import import_mjx
 from flexjax.params import ArmParams, section_moduli, validate_params
 from flexjax.spec import ArmSpec
 from flexjax.timestep import TimestepChoice, choose_timestep
@@ -70,7 +71,7 @@ class ArmPlant:
         validate_params(self.spec, self.params)
         if self.spec.clamped:
             raise ValueError("spec.clamped: a clamped link has no actuated joints; use it for modal analysis only")
-        from mujoco import mjx
+        mjx = import_mjx()
 
         choice = choose_timestep(self.spec, self.params, self.margin, include_servo=self.action_mode == "target")
         mj_model = build_model(self.spec, self.params, timestep=choice.physics_dt)
@@ -136,7 +137,7 @@ class ArmPlant:
     # --- the step API ----------------------------------------------------------------
     def init(self, params: ArmParams, key: jax.Array | None = None, qpos=None) -> ArmState:
         """Rest state at the reference posture (all joint angles zero) or ``qpos``."""
-        from mujoco import mjx
+        mjx = import_mjx()
 
         del key  # deterministic; randomise through params or qpos
         data = mjx.make_data(self.model(params))
@@ -170,7 +171,7 @@ class ArmPlant:
 
     def step(self, params: ArmParams, state: ArmState, action: jax.Array) -> ArmState:
         """Advance one control period: ``substeps`` MJX steps with a held action [nj]."""
-        from mujoco import mjx
+        mjx = import_mjx()
 
         model = self.model(params)
         action = jnp.asarray(action, state.data.qpos.dtype)
@@ -200,7 +201,7 @@ class ArmPlant:
           ``force`` [nl, 3] and ``torque`` [nl, 3] raw root sensors (site frame),
           ``tip`` [3] and ``tip_vel`` [3] (world, m and m/s), ``time`` [] s.
         """
-        from mujoco import mjx
+        mjx = import_mjx()
 
         model = self.model(params, with_sensors=True)
         # mjx.forward returns before sensor_acc when there are no constraints,
