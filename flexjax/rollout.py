@@ -19,6 +19,7 @@ from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from flexjax import validate
 
@@ -109,3 +110,46 @@ def rollout_batch(plant, params, states, actions, remat: str = "none", params_ba
 def stack_params(params_list):
     """Stack a list of params pytrees along a new leading (batch) axis."""
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *params_list)
+
+
+
+def rollout_in_chunks(
+    plant,
+    params: Any,
+    state: Any,
+    actions: jax.Array,
+    chunk_steps: int = 250,
+    max_chunks: int = 20,
+    on_compiled: Callable[[], None] | None = None,
+    on_chunk: Callable[[int, int], None] | None = None,
+) -> dict:
+    """The observations of :func:`rollout` of open-loop ``actions`` [T, nu], run in chunks.
+
+    For long runs that should report progress: the rollout is cut into
+    ``min(max_chunks, ceil(T / chunk_steps))`` chunks of equal length, one
+    compiled program, with the state carried from chunk to chunk, so the
+    observations are those of one rollout. The last chunk is padded with zero
+    actions and its extra observations dropped (so no final state is returned).
+    ``on_compiled()`` runs once the program is compiled, ``on_chunk(steps_done, T)``
+    after every chunk.
+
+    Returns:
+      ``ys``: the observation dict, numpy arrays [T, ...].
+    """
+    validate.integer("chunk_steps", chunk_steps, 1)
+    validate.integer("max_chunks", max_chunks, 1)
+    T = int(actions.shape[0])
+    validate.integer("actions.shape[0]", T, 1)
+    n_chunks = min(max_chunks, -(-T // chunk_steps))
+    chunk = -(-T // n_chunks)
+    padded = jnp.concatenate([actions, jnp.zeros((n_chunks * chunk - T, *actions.shape[1:]), actions.dtype)])
+    compiled = jax.jit(lambda p, s, a: rollout(plant, p, s, a)).lower(params, state, padded[:chunk]).compile()
+    if on_compiled is not None:
+        on_compiled()
+    pieces = []
+    for i in range(n_chunks):
+        state, ys = compiled(params, state, padded[i * chunk:(i + 1) * chunk])
+        pieces.append(jax.tree_util.tree_map(np.asarray, jax.block_until_ready(ys)))
+        if on_chunk is not None:
+            on_chunk(min((i + 1) * chunk, T), T)
+    return jax.tree_util.tree_map(lambda *p: np.concatenate(p)[:T], *pieces)

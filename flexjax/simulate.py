@@ -10,14 +10,13 @@ from __future__ import annotations
 import dataclasses
 import time
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
 from flexjax import analysis, validate
 from flexjax.params import ArmParams
 from flexjax.plants.mjx_arm import ArmPlant
-from flexjax.rollout import rollout
+from flexjax.rollout import rollout_in_chunks
 from flexjax.spec import ArmSpec
 
 
@@ -90,13 +89,22 @@ def run_step_experiment(
             flush=True,
         )
     observed = WithQpos(plant) if return_qpos else plant
-    run = jax.jit(lambda p, s, a: rollout(observed, p, s, a))
-    compiled = run.lower(params, plant.init(params), targets).compile()
-    t1 = time.perf_counter()
-    if verbose:
-        print(f"compiled in {t1 - t0:.1f} s; simulating {experiment.duration:.1f} s ...", flush=True)
-    _, ys = compiled(params, plant.init(params), targets)
-    ys = jax.tree_util.tree_map(np.asarray, jax.block_until_ready(ys))
+    times = {}
+
+    def report_compiled():
+        times["compiled"] = time.perf_counter()
+        if verbose:
+            print(f"compiled in {times['compiled'] - t0:.1f} s; simulating {experiment.duration:.1f} s ...", flush=True)
+
+    def report_progress(done, total):
+        if verbose and done < total:
+            elapsed = time.perf_counter() - times["compiled"]
+            print(f"  {done * spec.control_dt:5.2f} / {experiment.duration:.2f} s simulated, {elapsed:.0f} s elapsed, "
+                  f"~{elapsed * (total - done) / done:.0f} s left", flush=True)
+
+    # in chunks of one compiled program, so that a long CPU run reports progress
+    ys = rollout_in_chunks(observed, params, plant.init(params), targets, on_compiled=report_compiled, on_chunk=report_progress)
+    t1 = times["compiled"]
     t2 = time.perf_counter()
     if not np.all(np.isfinite(ys["q"])):
         raise FloatingPointError("simulation produced NaN/inf: check params (e.g. a forced physics_dt)")

@@ -17,6 +17,7 @@ drawn rigid).
 from __future__ import annotations
 
 import json
+import argparse
 import pathlib
 import sys
 
@@ -28,6 +29,9 @@ def add_parser(p):
     p.add_argument("--out", default="out/render.gif", help="output file, .gif or .mp4 (default: out/render.gif)")
     p.add_argument("--preset", default=None, help="arm preset (default: sasaki_two_link, or the npz's summary.json)")
     p.add_argument("--segments", type=int, default=None, help="segments per link (default: the preset's)")
+    p.add_argument("--calibrated", action=argparse.BooleanOptionalAction, default=None,
+                   help="sasaki_two_link's identified drive springs (default: on, or the npz's summary.json); "
+                        "as in flexjax simulate")
     p.add_argument("--joint-type", default=None, choices=["hinge2", "hinge3", "ball"])
     p.add_argument("--engine", default="mjx", choices=["mjx", "mujoco"],
                    help="mjx: the MJX plant (reference; slow first compile on CPU); mujoco: fast C-MuJoCo preview")
@@ -83,8 +87,11 @@ def _spec_params(args, defaults: dict):
 
     from flexjax import params
 
+    from flexjax.commands.simulate import calibration_kwargs
+
     preset = args.preset or defaults.get("preset", "sasaki_two_link")
-    kwargs = {}
+    calibrated = args.calibrated if args.calibrated is not None else defaults.get("calibrated")
+    kwargs = calibration_kwargs(preset, calibrated)
     segments = args.segments if args.segments is not None else defaults.get("segments")
     if segments is not None:
         kwargs["segments"] = segments if isinstance(segments, int) else tuple(segments)

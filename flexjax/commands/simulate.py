@@ -5,7 +5,9 @@ Example (CPU, a few minutes): ``flexjax simulate --out out/simulate``
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
+import math
 import pathlib
 
 from flexjax.spring_layout import SPRING_LAYOUTS
@@ -14,6 +16,9 @@ from flexjax.spring_layout import SPRING_LAYOUTS
 def add_parser(p):
     p.add_argument("--preset", default="sasaki_two_link", help="arm preset (default: sasaki_two_link)")
     p.add_argument("--segments", type=int, default=None, help="segments per link (default: the preset's)")
+    p.add_argument("--calibrated", action=argparse.BooleanOptionalAction, default=None,
+                   help="sasaki_two_link with the drive springs and dampers identified against the published "
+                        "modes (default: on; --no-calibrated: the source's 23 N m/rad drives; see docs/physics.md)")
     p.add_argument("--joint-type", default=None, choices=["hinge2", "hinge3", "ball"])
     p.add_argument("--spring-layout", default=None, choices=SPRING_LAYOUTS,
                    help="where the elastic joints sit (default: the preset's, uniform); see flexjax.spring_layout")
@@ -26,6 +31,16 @@ def add_parser(p):
     p.add_argument("--float64", action="store_true", help="simulate in float64")
 
 
+def calibration_kwargs(preset: str, calibrated: bool | None) -> dict:
+    """Preset kwargs for ``--calibrated``: on by default for sasaki_two_link, whose step
+    experiment is what the calibration reproduces; an error for presets without one."""
+    if preset == "sasaki_two_link":
+        return {"calibrated": True if calibrated is None else calibrated}
+    if calibrated is not None:
+        raise ValueError(f"--calibrated: only the sasaki_two_link preset has a calibration, not {preset!r}")
+    return {}
+
+
 def run(args) -> int:
     import jax
     import numpy as np
@@ -35,7 +50,7 @@ def run(args) -> int:
     from flexjax import io, params, plots
     from flexjax.simulate import StepExperiment, run_step_experiment, summarize
 
-    kwargs = {}
+    kwargs = calibration_kwargs(args.preset, args.calibrated)
     if args.segments is not None:
         kwargs["segments"] = args.segments
     if args.joint_type is not None:
@@ -62,14 +77,16 @@ def run(args) -> int:
     plots.strains(out / "strains.png", result["t"], result["strain"], result["strain_paper"])
     hold = (result["t"] >= experiment.t_move) & (result["t"] < experiment.t_move + experiment.hold)
     plots.spectrum(out / "spectrum.png", result["strain"][hold, 0, 0], spec.control_dt)
-    summary = dict(preset=args.preset, segments=spec.segments, joint_type=spec.joint_type,
-                   spring_layout=spec.spring_layout,
+    summary = dict(preset=args.preset, calibrated=kwargs.get("calibrated"), segments=spec.segments,
+                   joint_type=spec.joint_type, spring_layout=spec.spring_layout,
                    moves_deg=moves, hold_s=args.hold, back_s=args.back, **summarize(result, experiment, spec.control_dt),
                    timing=result["timing"])
     io.write_json(out / "summary.json", summary)
     print(f"strain spectrum peaks (Hz): {', '.join(f'{f:.2f}' for f in summary['strain_peaks_hz'])}")
-    print(f"steady link-1 strain after the move: {summary['steady_strain']:.3e}; "
-          f"decay to 5%: {summary['decay_time_s']:.2f} s")
+    decay = summary["decay_time_s"]
+    decay_text = (f"{decay:.2f} s" if math.isfinite(decay)
+                  else f"not within the {args.hold:g} s hold (the paper holds 10 s: --hold 10)")
+    print(f"steady link-1 strain after the move: {summary['steady_strain']:.3e}; decay to 5%: {decay_text}")
     print(f"compile {result['timing']['compile_s']:.1f} s, run {result['timing']['run_s']:.1f} s "
           f"({result['timing']['realtime_factor']:.2f}x real time)")
     print(f"wrote {out}/: timeseries.npz, timeseries.csv, angles.png, strains.png, spectrum.png, summary.json")

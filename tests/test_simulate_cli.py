@@ -1,0 +1,37 @@
+"""``flexjax simulate``'s preset choice: the calibrated two-link arm by default."""
+
+import numpy as np
+import pytest
+
+from flexjax.commands.simulate import calibration_kwargs
+from flexjax.params import sasaki_two_link
+from flexjax.render import preview_step_experiment
+from flexjax.simulate import StepExperiment, summarize
+
+
+def test_calibration_flag():
+    assert calibration_kwargs("sasaki_two_link", None) == {"calibrated": True}
+    assert calibration_kwargs("sasaki_two_link", False) == {"calibrated": False}
+    assert calibration_kwargs("composite_one_link", None) == {}
+    with pytest.raises(ValueError, match="--calibrated"):
+        calibration_kwargs("composite_one_link", True)
+
+
+def test_cli_rejects_calibrated_for_presets_without_one(capsys):
+    from flexjax.cli import main
+
+    assert main(["simulate", "--preset", "composite_one_link", "--calibrated"]) == 2
+    assert "--calibrated" in capsys.readouterr().err
+
+
+def test_default_step_experiment_shows_the_published_first_mode():
+    # SPEC §1: link-1 strain oscillates at about 3 Hz. The default 3 s hold resolves 1/3 Hz.
+    # C MuJoCo runs the same model and servo as the MJX plant (tests/test_render.py checks 1e-10).
+    experiment = StepExperiment(moves=tuple(np.deg2rad([0.0, 20.0, 30.0])), hold=3.0, back=0.0)
+    first_peak = {}
+    for calibrated in (True, False):
+        spec, prm = sasaki_two_link(**calibration_kwargs("sasaki_two_link", None if calibrated else False))
+        result = preview_step_experiment(spec, prm, experiment)
+        first_peak[calibrated] = summarize(result, experiment, spec.control_dt)["strain_peaks_hz"][0]
+    assert abs(first_peak[True] - 3.0) < 0.34, first_peak
+    assert first_peak[False] < 2.2, first_peak  # the source's 23 N m/rad drives: 1.5-1.7 Hz
