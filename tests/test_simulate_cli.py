@@ -35,3 +35,21 @@ def test_default_step_experiment_shows_the_published_first_mode():
         first_peak[calibrated] = summarize(result, experiment, spec.control_dt)["strain_peaks_hz"][0]
     assert abs(first_peak[True] - 3.0) < 0.34, first_peak
     assert first_peak[False] < 2.2, first_peak  # the source's 23 N m/rad drives: 1.5-1.7 Hz
+
+
+def test_modes_cli_uses_the_calibrated_drives_by_default(tmp_path):
+    import json
+
+    from flexjax.cli import main
+
+    lowest = {}
+    for flag in ([], ["--no-calibrated"]):
+        out = tmp_path / (flag[0] if flag else "default")
+        assert main(["modes", "--convergence", *flag, "--out", str(out)]) == 0
+        saved = json.loads((out / "modes.json").read_text())
+        f = np.asarray(saved["freqs_hz"])
+        lowest[saved["calibrated"]] = f[f > 1e-6]
+    # the calibration's targets (SPEC §1: 3, 10, 20 Hz) vs the source's 23 N m/rad drives (1.59 Hz first)
+    for target in (3.0, 10.0, 20.0):
+        assert np.min(np.abs(lowest[True] - target)) < 0.05 * target, lowest[True][:8]
+    assert abs(lowest[False][0] - 1.59) < 0.02, lowest[False][:8]

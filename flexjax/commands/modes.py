@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import pathlib
 
@@ -11,6 +12,8 @@ from flexjax.spring_layout import SPRING_LAYOUTS
 def add_parser(p):
     p.add_argument("--preset", default="sasaki_two_link")
     p.add_argument("--segments", type=int, default=None, help="segments per link (default: the preset's)")
+    p.add_argument("--calibrated", action=argparse.BooleanOptionalAction, default=None,
+                   help="sasaki_two_link's identified drive springs (default: on; as in flexjax simulate)")
     p.add_argument("--joint-type", default=None, choices=["hinge2", "hinge3", "ball"])
     p.add_argument("--spring-layout", default=None, choices=SPRING_LAYOUTS,
                    help="where the elastic joints sit (default: the preset's, uniform); see flexjax.spring_layout")
@@ -23,8 +26,9 @@ def run(args) -> int:
     import numpy as np
 
     from flexjax import convergence, io, params, timestep
+    from flexjax.commands.simulate import calibration_kwargs
 
-    kwargs = {}
+    kwargs = calibration_kwargs(args.preset, args.calibrated)
     if args.segments is not None:
         kwargs["segments"] = args.segments
     if args.joint_type is not None:
@@ -35,7 +39,8 @@ def run(args) -> int:
     freqs, _ = timestep.modal_frequencies(spec, prm, include_servo=True)
     choice = timestep.choose_timestep(spec, prm)
     nonzero = freqs[freqs > 1e-6]
-    print(f"{spec.name}: segments {spec.segments}, {spec.joint_type}, {spec.spring_layout} springs; "
+    label = {True: " (calibrated drives)", False: " (source drives, uncalibrated)"}.get(kwargs.get("calibrated"), "")
+    print(f"{spec.name}{label}: segments {spec.segments}, {spec.joint_type}, {spec.spring_layout} springs; "
           "lowest modes (servo locked, Hz): " + ", ".join(f"{f:.2f}" for f in nonzero[:8]))
     print(f"highest mode {choice.f_max_hz:.0f} Hz -> physics dt {choice.physics_dt * 1e6:.1f} us, "
           f"{choice.substeps} substeps per control step")
@@ -47,7 +52,7 @@ def run(args) -> int:
         tables.append(table)
     if args.out:
         path = io.write_json(pathlib.Path(args.out) / "modes.json", dict(
-            preset=args.preset, segments=spec.segments, joint_type=spec.joint_type,
+            preset=args.preset, calibrated=kwargs.get("calibrated"), segments=spec.segments, joint_type=spec.joint_type,
             spring_layout=spec.spring_layout, freqs_hz=np.asarray(freqs),
             physics_dt=choice.physics_dt, substeps=choice.substeps, convergence=tables))
         print(f"wrote {path}")

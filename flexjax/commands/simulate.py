@@ -64,6 +64,9 @@ def run(args) -> int:
         prm = prm.replace(tip_mass=np.asarray(args.tip_mass))
     moves = args.moves if args.moves is not None else ([0.0, 20.0, 30.0] if spec.n_joints == 3 else [20.0] * spec.n_joints)
     experiment = StepExperiment(moves=tuple(float(np.deg2rad(m)) for m in moves), hold=args.hold, back=args.back)
+    if "calibrated" in kwargs:
+        print("drives: " + ("calibrated to the published modes (--no-calibrated: the source's)" if kwargs["calibrated"]
+                            else "the source's 23 N m/rad, uncalibrated"), flush=True)
     result = run_step_experiment(spec, prm, experiment)
     out = pathlib.Path(args.out)
     series = {k: v for k, v in result.items() if k != "timing"}
