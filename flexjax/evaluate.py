@@ -111,7 +111,7 @@ def _run_meta(ckpt_path: pathlib.Path) -> dict:
         cfg = parent / "config.json"
         if cfg.is_file():
             job = json.loads(cfg.read_text()).get("job", {})
-            keys = ("env", "reward", "beta", "segments", "spring_layout", "episode_length", "action_mode",
+            keys = ("env", "reward", "beta", "segments", "spring_layout", "calibrated", "episode_length", "action_mode",
                     "randomize", "seed")
             return {"trainer": job.get("algo"), **{k: job[k] for k in keys if k in job and job[k] is not None}}
     return {}
@@ -206,6 +206,7 @@ def make_eval_env(meta: dict, env: str | None = None, segments: int | None = Non
 
     rc = ReachConfig(segments=int(segments or meta.get("segments", 5)),
                      spring_layout=meta.get("spring_layout", "uniform"),
+                     calibrated=bool(meta.get("calibrated", False)),
                      episode_length=int(meta.get("episode_length", 500)),
                      action_mode=meta.get("action_mode", "target_increment"),
                      reward=rw.RewardConfig(kind=meta.get("reward", "r14"), beta=float(meta.get("beta", 2.5e5))))

@@ -153,6 +153,30 @@ def test_eval_toy_matches_an_independent_numpy_rollout(toy_run, tmp_path, capsys
     assert "--held-out" in capsys.readouterr().err
 
 
+def test_calibrated_flag_reaches_the_env_and_the_eval_env():
+    # --calibrated -> TrainJobConfig -> ReachEnv's arm -> policy meta -> flexjax eval's env (nothing compiles)
+    from flexjax.commands import train as train_cmd
+    from flexjax.evaluate import make_eval_env
+    from flexjax.params import CALIBRATED_DRIVE_STIFFNESS
+    from flexjax.train import make_env, policy_meta
+
+    def drives(env):
+        return np.asarray(env.params.drive_stiffness)
+
+    parse = cli.build_parser(load="train").parse_args
+    job = train_cmd.resolve(parse(["train", "--calibrated", "--segments", "1", "--num-envs", "2"]))
+    env = make_env(job)
+    assert job.calibrated and env.config.calibrated
+    np.testing.assert_allclose(drives(env), CALIBRATED_DRIVE_STIFFNESS)
+    meta = policy_meta(job, env, steps=0)
+    assert meta["calibrated"] is True
+    np.testing.assert_allclose(drives(make_eval_env(meta)), CALIBRATED_DRIVE_STIFFNESS)
+    # default: the source's drives, also for a policy saved before the option existed
+    plain = make_env(train_cmd.resolve(parse(["train", "--segments", "1", "--num-envs", "2"])))
+    np.testing.assert_allclose(drives(plain), [23.0, 23.0, 23.0])
+    np.testing.assert_allclose(drives(make_eval_env({k: v for k, v in meta.items() if k != "calibrated"})), 23.0)
+
+
 @pytest.mark.slow
 def test_eval_reach_nominal_and_held_out_tiny(tmp_path):
     """An (untrained) policy on a 1-segment arm, 20-step episodes: exercises held-out arms + strain metrics."""

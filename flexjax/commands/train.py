@@ -40,10 +40,10 @@ import pathlib
 from flexjax.spring_layout import SPRING_LAYOUTS
 
 # flag dest -> TrainJobConfig field (same names); used to name the flag in errors
-_FIELDS = ("algo", "env", "reward", "beta", "num_envs", "timesteps", "segments", "spring_layout", "episode_length",
-           "unroll_length", "seed", "out", "resume", "checkpoint_every", "randomize", "action_mode", "num_devices",
-           "ppo_preset", "agent", "float64", "tensorboard", "coordinator", "num_processes", "process_id", "quiet",
-           "time_budget_s")
+_FIELDS = ("algo", "env", "reward", "beta", "num_envs", "timesteps", "segments", "spring_layout", "calibrated",
+           "episode_length", "unroll_length", "seed", "out", "resume", "checkpoint_every", "randomize", "action_mode",
+           "num_devices", "ppo_preset", "agent", "float64", "tensorboard", "coordinator", "num_processes", "process_id",
+           "quiet", "time_budget_s")
 
 
 def _flag(field: str) -> str:
@@ -69,6 +69,8 @@ def add_parser(p: argparse.ArgumentParser):
     a("--segments", type=int, default=None, help="rigid segments per link of the arm (default 5)")
     a("--spring-layout", choices=SPRING_LAYOUTS, default=None,
       help="where the arm's elastic joints sit (default uniform; fitted: 3 modes within 0.6%% from 4 segments)")
+    a("--calibrated", action="store_true", default=None,
+      help="the arm's drives identified against the published modes (default: the source's 23 N m/rad)")
     a("--episode-length", type=int, default=None, help="control steps per episode (default: reach 500, toy 50)")
     a("--unroll-length", type=int, default=None, help="rollout steps per iteration (TRPO) / per unroll (PPO)")
     a("--seed", type=int, default=None, help="PRNG seed (default 0)")

@@ -119,6 +119,10 @@ class ReachConfig:
         cost choice of DESIGN.md; 1 for fast tests).
       spring_layout: ``'uniform'`` or ``'fitted'`` (:mod:`flexjax.spring_layout`;
         fitted: three bending modes within 0.6 % from 4 segments).
+      calibrated: the default arm's drive springs and dampers: False, the
+        source's 23 N m/rad; True, those identified against the published
+        modes (``sasaki_two_link(calibrated=True)``; fitted in the upright
+        posture, see docs/physics.md).
       episode_length: control steps per episode (500 x 2 ms, the paper's).
       action_mode: ``'target_increment'`` or ``'torque'``.
       max_increment: rad per step at |a| = 1 (target-increment mode).
@@ -135,6 +139,7 @@ class ReachConfig:
 
     segments: int = 5
     spring_layout: str = "uniform"
+    calibrated: bool = False
     episode_length: int = 500
     action_mode: str = "target_increment"
     max_increment: float = 0.005
@@ -151,6 +156,8 @@ class ReachConfig:
     def __post_init__(self):
         validate.integer("segments", self.segments, 1, 64)
         spring_layout(self.spring_layout, self.segments)  # ValueError naming the field and range
+        if not isinstance(self.calibrated, bool):
+            raise ValueError(f"calibrated: must be True or False, got {self.calibrated!r}")
         validate.integer("episode_length", self.episode_length, 1)
         validate.choice("action_mode", self.action_mode, ACTION_MODES)
         validate.in_range("max_increment", self.max_increment, 0.0, 0.5, lo_open=True)
@@ -212,7 +219,8 @@ class ReachEnv(_EnvBase):
 
     Args:
       config: :class:`ReachConfig` (default :func:`default_config`).
-      spec, params: the arm; default ``sasaki_two_link(segments=config.segments)``.
+      spec, params: the arm; default ``sasaki_two_link`` with the config's
+        ``segments``, ``spring_layout`` and ``calibrated``.
         ``params`` is the nominal arm (randomisation perturbs it).
     """
 
@@ -221,7 +229,8 @@ class ReachEnv(_EnvBase):
         self.config = config or default_config()
         c = self.config
         if spec is None or params is None:
-            d_spec, d_params = sasaki_two_link(segments=c.segments, spring_layout=c.spring_layout)
+            d_spec, d_params = sasaki_two_link(segments=c.segments, spring_layout=c.spring_layout,
+                                               calibrated=c.calibrated)
             spec = spec or d_spec
             params = params if params is not None else d_params
         nj = spec.n_joints
