@@ -52,8 +52,8 @@ def run(args) -> int:
         tables.append(table)
     if args.out:
         path = io.write_json(pathlib.Path(args.out) / "modes.json", dict(
-            preset=args.preset, calibrated=kwargs.get("calibrated"), segments=spec.segments, joint_type=spec.joint_type,
-            spring_layout=spec.spring_layout, freqs_hz=np.asarray(freqs),
+            preset=args.preset, calibrated=kwargs.get("calibrated"), segments=spec.segments,
+            joint_type=spec.joint_type, spring_layout=spec.spring_layout, freqs_hz=np.asarray(freqs),
             physics_dt=choice.physics_dt, substeps=choice.substeps, convergence=tables))
         print(f"wrote {path}")
     return 0

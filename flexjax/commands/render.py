@@ -16,8 +16,8 @@ drawn rigid).
 
 from __future__ import annotations
 
-import json
 import argparse
+import json
 import pathlib
 import sys
 
@@ -86,7 +86,6 @@ def _spec_params(args, defaults: dict):
     import numpy as np
 
     from flexjax import params
-
     from flexjax.commands.simulate import calibration_kwargs
 
     preset = args.preset or defaults.get("preset", "sasaki_two_link")
