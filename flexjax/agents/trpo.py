@@ -21,9 +21,10 @@ Design choices
   ``env.reset`` per step under ``vmap``). When
   ``state.info['truncation']`` is 1 (time limit), the value of the true final
   observation is bootstrapped into the reward (``r += gamma * V(s_T)``).
-- Normaliser: updated with the rollout's observations *before* the update;
-  the "old" policy of the trust region is the current params under the updated
-  normaliser, so the surrogate ratio and KL compare like with like.
+- Normaliser: updated with the rollout's observations before the update. The
+  policy step (pi_old, surrogate ratio, KL) sees the observations as the
+  rollout normalised them, so pi_old is the policy that drew the actions; the
+  value function is fitted on the updated statistics.
 - Multi-device: with ``num_devices > 1`` the iteration is ``pmap``-ed over
   local devices, each with ``num_envs / num_devices`` envs; every reduction
   (normaliser statistics, advantage moments, gradients, Fisher-vector
