@@ -112,7 +112,6 @@ def stack_params(params_list):
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *params_list)
 
 
-
 def rollout_in_chunks(
     plant,
     params: Any,

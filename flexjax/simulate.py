@@ -103,7 +103,8 @@ def run_step_experiment(
                   f"~{elapsed * (total - done) / done:.0f} s left", flush=True)
 
     # in chunks of one compiled program, so that a long CPU run reports progress
-    ys = rollout_in_chunks(observed, params, plant.init(params), targets, on_compiled=report_compiled, on_chunk=report_progress)
+    ys = rollout_in_chunks(observed, params, plant.init(params), targets,
+                           on_compiled=report_compiled, on_chunk=report_progress)
     t1 = times["compiled"]
     t2 = time.perf_counter()
     if not np.all(np.isfinite(ys["q"])):

@@ -146,8 +146,7 @@ class TrainJobConfig:
             from flexjax.spring_layout import spring_layout
 
             spring_layout(self.spring_layout, self.segments)
-        if not isinstance(self.calibrated, bool):
-            raise ValueError(f"calibrated: must be true or false, got {self.calibrated!r}")
+        validate.boolean("calibrated", self.calibrated)
         if self.episode_length is not None:
             validate.integer("episode_length", self.episode_length, 1)
         if self.unroll_length is not None:

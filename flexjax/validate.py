@@ -62,6 +62,12 @@ def integer(name: str, value: Any, lo: int, hi: int | float = math.inf) -> None:
         raise ValueError(f"{name}: must be an integer in [{lo}, {hi}], got {value!r}")
 
 
+def boolean(name: str, value: Any) -> None:
+    """Require True or False (not 0 / 1 or a string such as "false")."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name}: must be True or False, got {value!r}")
+
+
 def choice(name: str, value: Any, allowed: tuple) -> None:
     """Require value in a fixed set."""
     if value not in allowed:

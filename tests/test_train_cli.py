@@ -175,6 +175,15 @@ def test_calibrated_flag_reaches_the_env_and_the_eval_env():
     plain = make_env(train_cmd.resolve(parse(["train", "--segments", "1", "--num-envs", "2"])))
     np.testing.assert_allclose(drives(plain), [23.0, 23.0, 23.0])
     np.testing.assert_allclose(drives(make_eval_env({k: v for k, v in meta.items() if k != "calibrated"})), 23.0)
+    # a config file's "false" string or a 0 / 1 is an error naming the field, not a truthy value
+    from flexjax.envs.reach import ReachConfig
+    from flexjax.train import TrainJobConfig
+
+    for bad in ("false", 1):
+        with pytest.raises(ValueError, match="calibrated: must be True or False"):
+            TrainJobConfig(calibrated=bad)
+        with pytest.raises(ValueError, match="calibrated: must be True or False"):
+            ReachConfig(calibrated=bad)
 
 
 @pytest.mark.slow

@@ -156,8 +156,7 @@ class ReachConfig:
     def __post_init__(self):
         validate.integer("segments", self.segments, 1, 64)
         spring_layout(self.spring_layout, self.segments)  # ValueError naming the field and range
-        if not isinstance(self.calibrated, bool):
-            raise ValueError(f"calibrated: must be True or False, got {self.calibrated!r}")
+        validate.boolean("calibrated", self.calibrated)
         validate.integer("episode_length", self.episode_length, 1)
         validate.choice("action_mode", self.action_mode, ACTION_MODES)
         validate.in_range("max_increment", self.max_increment, 0.0, 0.5, lo_open=True)
