@@ -15,8 +15,8 @@ from flexjax.agents import trpo
 from flexjax.envs.toy import PointMassReach
 from flexjax.export import NumpyPolicy, export_policy
 
-# small nets so that 40 iterations visibly learn on CPU (test_trpo's normaliser regression test trains the
-# same config); a larger trust region (max_kl 0.05) made it seed-sensitive (seeds 2, 4 and 8 declined)
+# small nets so that 40 iterations visibly learn on CPU (tests/test_trpo.py's TOY: two more runs of the same
+# compiled iteration); a larger trust region (max_kl 0.05) made it seed-sensitive (seeds 2, 4 and 8 declined)
 AGENT = {"policy_hidden": [32, 32], "value_hidden": [32, 32], "value_lr": 3e-3}
 
 

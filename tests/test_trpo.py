@@ -193,18 +193,24 @@ def test_config_validation():
     assert (cfg.max_backtracks, cfg.max_kl, cfg.entropy_coef, cfg.policy_hidden) == (10, 0.01, 0.0, (200, 200))
 
 
+# The small toy config that tests/test_train_cli.py's toy run trains (seed 0) and the normaliser
+# regression test below (seed 4): one compiled iteration serves the three. At max_kl 0.01 it learned
+# on all of seeds 0-11 (mean return of the last 3 of 40 iterations > 30, from ~20).
+TOY = dict(num_envs=16, unroll_length=50, policy_hidden=(32, 32), value_hidden=(32, 32), value_lr=3e-3)
+
+
+@pytest.mark.xdist_group("trpo_toy_learn")
 def test_trpo_improves_toy_return():
     env = PointMassReach()
-    # 20 envs x 100 steps per update, max_kl 0.01: improves on every seed tried (0, 1, 2, 4, 6)
-    cfg = trpo.TRPOConfig(num_envs=20, unroll_length=100, policy_hidden=(64, 64), value_hidden=(64, 64))
+    cfg = trpo.TRPOConfig(**TOY)
     seen = []
-    snap, metrics = trpo.train(env, cfg, num_timesteps=20 * cfg.batch_size, seed=0, progress_fn=seen.append)
+    snap, metrics = trpo.train(env, cfg, num_timesteps=40 * cfg.batch_size, seed=1, progress_fn=seen.append)
     hist = metrics["history"]
-    assert len(seen) == len(hist) == 20
+    assert len(seen) == len(hist) == 40
     for key in ("steps", "steps_per_sec", "episode_return", "kl", "entropy", "value_loss",
                 "surrogate_improvement", "wall_time"):
         assert all(math.isfinite(m[key]) for m in hist), key
-    assert [m["steps"] for m in hist] == [2000 * (i + 1) for i in range(20)]
+    assert [m["steps"] for m in hist] == [800 * (i + 1) for i in range(40)]
     assert all(m["kl"] <= cfg.max_kl + 1e-9 for m in hist)
     first = hist[0]["episode_return"]
     last = np.mean([m["episode_return"] for m in hist[-3:]])
@@ -220,7 +226,7 @@ def test_policy_step_uses_the_rollouts_observation_normaliser():
     # Regression: the surrogate's pi_old once saw observations normalised with statistics updated
     # by the new batch, not the policy that drew the actions; with this config and seed the
     # return then fell 24 -> 11 over 40 iterations (the mass drifted away from its targets).
-    cfg = trpo.TRPOConfig(num_envs=16, unroll_length=50, policy_hidden=(32, 32), value_hidden=(32, 32), value_lr=3e-3)
+    cfg = trpo.TRPOConfig(**TOY)
     assert cfg.normalize_observations
     _, metrics = trpo.train(PointMassReach(), cfg, num_timesteps=40 * cfg.batch_size, seed=4)
     ret = [m["episode_return"] for m in metrics["history"]]
