@@ -1,4 +1,4 @@
-"""MJX arm: agreement with C MuJoCo, vmap over params, gradients vs finite differences."""
+"""MJX arm: agreement with C MuJoCo (target mode, servo law in numpy), vmap over params, gradients vs finite differences."""
 
 import jax
 import jax.numpy as jnp
@@ -11,54 +11,73 @@ from flexjax.plants.mjx_arm import ArmPlant
 from flexjax.mjcf import build_model
 from flexjax.rollout import rollout, rollout_batch, stack_params
 
-TIP_MASSES = (None, 0.3)  # None: the arm's own tip mass
+T_SERVO = 400  # control steps (0.8 s): the 5 deg step settles, and >= 500 physics steps
+STEP_TARGET = np.deg2rad([0.0, 5.0, 5.0])
+
+
+def _sine_targets(t):
+    """Motor-side targets [T, 3] rad: large enough that the servo saturates at times."""
+    return np.deg2rad([20.0, 30.0, 10.0]) * np.sin(2 * np.pi * np.array([3.0, 2.0, 5.0]) * t)
 
 
 @pytest.fixture(scope="module")
-def sine_rollout():
-    """One compiled program for the C-MuJoCo checks: a vmapped >= 500-physics-step
-    torque rollout of the 1-segment two-link arm over two tip masses."""
+def servo_rollout():
+    """One compiled program for the C-MuJoCo and servo checks: a vmapped target-mode
+    rollout of the 1-segment two-link arm over three cases, sine targets with the
+    arm's own tip mass and with 0.3 kg, and a constant 5 deg step."""
     spec, prm = P.sasaki_two_link(segments=1)
-    # light joint damping so that modest torques give large motion
-    prm = prm.replace(joint_damping=np.array([5.0, 5.0, 5.0]))
-    plant = ArmPlant(spec, prm, action_mode="torque")
-    plist = [prm if m is None else prm.replace(tip_mass=np.asarray(m)) for m in TIP_MASSES]
-    n_control = -(-500 // plant.substeps)
-    t = np.arange(n_control)[:, None] * plant.control_dt
-    actions = np.array([20.0, 30.0, 10.0]) * np.sin(2 * np.pi * np.array([3.0, 2.0, 5.0]) * t)
+    plant = ArmPlant(spec, prm, action_mode="target")
+    t = np.arange(T_SERVO)[:, None] * plant.control_dt
+    sine, step = _sine_targets(t), np.tile(STEP_TARGET, (T_SERVO, 1))
+    plist = [prm, prm.replace(tip_mass=np.asarray(0.3)), prm]
+    targets = np.stack([sine, sine, step])
     batch = stack_params(plist)
     states = jax.vmap(plant.init)(batch)
     run = jax.jit(lambda p, s, a: rollout_batch(plant, p, s, a))
-    final, ys = run(batch, states, jnp.stack([jnp.asarray(actions)] * len(plist)))
-    return plant, plist, actions, final, ys
+    final, ys = run(batch, states, jnp.asarray(targets))
+    return plant, plist, targets, final, ys
 
 
-def c_mujoco_run(plant, prm, actions):
-    """C MuJoCo over the same control steps; sensordata before each step (as ``rollout``'s ys)."""
+def c_mujoco_servo_run(plant, prm, targets):
+    """C MuJoCo with the servo law written out in numpy (SPEC §1: PI on the motor angle with
+    velocity feedback; output clipped to the torque limit, integrator frozen while saturated),
+    evaluated every physics step; sensordata before each control step (as ``rollout``'s ys)."""
     m = build_model(plant.spec, prm, timestep=plant.physics_dt)
     d = mujoco.MjData(m)
-    sensors = []
-    for a in actions:
+    q_idx, v_idx = np.array(plant.layout.motor_qpos()), np.array(plant.layout.motor_dofs())
+    kp, ki, kd, limit = (np.asarray(x) for x in (prm.servo_kp, prm.servo_ki, prm.servo_kd, prm.torque_limit))
+    integral = np.zeros(len(q_idx))
+    sensors, saturated = [], False
+    for target in targets:
         mujoco.mj_forward(m, d)
         sensors.append(d.sensordata.copy())
-        d.ctrl[:] = np.clip(a, -prm.torque_limit, prm.torque_limit)
         for _ in range(plant.substeps):
+            error = target - d.qpos[q_idx]
+            raw = kp * error + ki * (integral + error * plant.physics_dt) - kd * d.qvel[v_idx]
+            d.ctrl[:] = np.clip(raw, -limit, limit)
+            over = np.abs(raw) > limit
+            saturated |= bool(over.any())
+            integral = np.where(over, integral, integral + error * plant.physics_dt)
             mujoco.mj_step(m, d)
-    return m, d, np.array(sensors)
+    return m, d, np.array(sensors), saturated
 
 
-@pytest.mark.xdist_group("mjx_sine_rollout")  # one worker builds the module fixture once
-def test_matches_c_mujoco_over_500_physics_steps(sine_rollout):
-    plant, plist, actions, final, ys = sine_rollout
+@pytest.mark.xdist_group("mjx_servo_rollout")  # one worker builds the module fixture once
+def test_matches_c_mujoco_over_2000_physics_steps(servo_rollout):
+    plant, plist, targets, final, ys = servo_rollout
     prm = plist[0]
-    m, d, sensors = c_mujoco_run(plant, prm, actions)
-    assert len(actions) * plant.substeps >= 500
+    m, d, sensors, saturated = c_mujoco_servo_run(plant, prm, targets[0])
+    assert T_SERVO * plant.substeps >= 500
+    assert saturated  # the torque limit and the anti-windup branch are exercised
     # the rollout is of the arm the plant was built for
     assert m.nbody == plant.mj_model.nbody and np.allclose(m.body_mass, plant.mj_model.body_mass)
     # sizeable motion, so agreement is not trivial
     assert np.abs(d.qpos).max() > 0.05
     np.testing.assert_allclose(np.asarray(final.data.qpos[0]), d.qpos, atol=1e-6, rtol=1e-5)
     np.testing.assert_allclose(np.asarray(final.data.qvel[0]), d.qvel, atol=1e-5, rtol=1e-5)
+    # the last applied torques are C's and within the limit
+    np.testing.assert_allclose(np.asarray(final.data.ctrl[0]), d.ctrl, atol=1e-4, rtol=1e-5)
+    assert np.all(np.abs(np.asarray(final.data.ctrl)) <= np.asarray(prm.torque_limit) + 1e-12)
     # sensors at the last recorded state equal C MuJoCo's
     nl = plant.spec.n_links
     last = sensors[-1]
@@ -67,14 +86,25 @@ def test_matches_c_mujoco_over_500_physics_steps(sine_rollout):
     assert np.all(np.isfinite(np.asarray(ys["strain"])))
 
 
-@pytest.mark.xdist_group("mjx_sine_rollout")
-def test_vmap_over_tip_mass_equals_individual_runs(sine_rollout):
-    plant, plist, actions, final, _ = sine_rollout
-    for b in range(len(plist)):
-        _, d, _ = c_mujoco_run(plant, plist[b], actions)
+@pytest.mark.xdist_group("mjx_servo_rollout")
+def test_vmap_over_tip_mass_equals_individual_runs(servo_rollout):
+    plant, plist, targets, final, _ = servo_rollout
+    for b in range(2):
+        _, d, _, _ = c_mujoco_servo_run(plant, plist[b], targets[b])
         np.testing.assert_allclose(np.asarray(final.data.qpos[b]), d.qpos, atol=1e-6, rtol=1e-5)
     # the heavier tip changes the motion
     assert np.abs(np.asarray(final.data.qpos[0] - final.data.qpos[1])).max() > 1e-3
+
+
+@pytest.mark.xdist_group("mjx_servo_rollout")
+def test_target_mode_servo_settles_on_a_step(servo_rollout):
+    plant, plist, targets, final, ys = servo_rollout
+    q_motor = np.asarray(ys["q_motor"][2])
+    assert np.all(np.isfinite(q_motor))
+    np.testing.assert_allclose(q_motor[-1], STEP_TARGET, atol=2e-3)
+    assert np.abs(q_motor[0] - STEP_TARGET).max() > 0.05  # it started away from the target
+    _, d, _, _ = c_mujoco_servo_run(plant, plist[2], targets[2])
+    np.testing.assert_allclose(np.asarray(final.data.qpos[2]), d.qpos, atol=1e-6, rtol=1e-5)
 
 
 def test_gradients_match_finite_differences():
@@ -116,12 +146,3 @@ def test_gradients_match_finite_differences():
         np.testing.assert_allclose(float(g), float(f), rtol=1e-4)
 
 
-def test_target_mode_servo_tracks_and_respects_torque_limit():
-    spec, prm = P.sasaki_two_link(segments=1)
-    plant = ArmPlant(spec, prm, action_mode="target")
-    target = jnp.deg2rad(jnp.array([0.0, 5.0, 5.0]))
-    T = 400
-    _, ys = jax.jit(lambda s: rollout(plant, prm, s, jnp.tile(target, (T, 1))))(plant.init(prm))
-    q_motor = np.asarray(ys["q_motor"])
-    assert np.all(np.isfinite(q_motor))
-    np.testing.assert_allclose(q_motor[-1], np.asarray(target), atol=2e-3)
