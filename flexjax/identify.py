@@ -192,6 +192,7 @@ class ArmLinearisation:
       axis: axis label per kept dof ('x' | 'y' | 'z' | 'ball').
       kind: joint kind per kept dof ('motor' | 'drive' | 'spring').
       joint: joint index (in ``Layout.joints``) per kept dof.
+      qpos: [nq] the posture linearised about (qpos0, or the static equilibrium).
     """
 
     dofs: tuple[int, ...]
@@ -200,10 +201,18 @@ class ArmLinearisation:
     axis: tuple[str, ...]
     kind: tuple[str, ...]
     joint: tuple[int, ...]
+    qpos: np.ndarray
 
 
-def linearise(spec, params, lock_motors: bool = True, gravity: bool = True) -> ArmLinearisation:
-    """Mass matrix and gravity stiffness at qpos0 from C MuJoCo (not traced)."""
+def linearise(spec, params, lock_motors: bool = True, gravity: bool = True, posture=None) -> ArmLinearisation:
+    """Mass matrix and gravity stiffness from C MuJoCo (not traced).
+
+    About the upright reference posture (qpos0) by default. ``posture``: motor
+    angles [nj] rad; the arm is then linearised about its static equilibrium
+    there, with the motors held at ``posture`` (``lock_motors`` must be on) and
+    the drive and segment springs deflected under gravity (Newton on
+    ``K (q - q_spring) + G(q) = 0`` over the free dofs).
+    """
     import mujoco
 
     from flexjax.layout import Layout
@@ -212,35 +221,72 @@ def linearise(spec, params, lock_motors: bool = True, gravity: bool = True) -> A
 
     model = build_model(spec, jax.tree_util.tree_map(np.asarray, params), timestep=spec.control_dt)
     layout = Layout.of(spec)
-    M = mass_matrix(model)
-    Kg = np.zeros_like(M)
-    if gravity:
+    if gravity and spec.joint_type == "ball":
+        raise ValueError("gravity: geometric stiffness needs hinge joints (joint_type 'hinge2'/'hinge3'), got 'ball'")
+    qpos = model.qpos0.copy()
+    if posture is not None:
+        posture = np.asarray(posture, dtype=float)
+        if posture.shape != (spec.n_joints,) or not np.all(np.isfinite(posture)):
+            raise ValueError(f"posture: must be {spec.n_joints} finite motor angles (rad), got {posture!r}")
+        if not lock_motors:
+            raise ValueError("posture: needs lock_motors=True (with free motors the arm has no equilibrium off upright)")
         if spec.joint_type == "ball":
-            raise ValueError("gravity: geometric stiffness needs hinge joints (joint_type 'hinge2'/'hinge3'), got 'ball'")
-        data = mujoco.MjData(model)
-        h = 1e-6
-        for i in range(model.nv):
-            cols = []
-            for s in (1.0, -1.0):
-                data.qpos[:] = model.qpos0
-                data.qpos[i] += s * h
-                data.qvel[:] = 0.0
-                mujoco.mj_forward(model, data)
-                cols.append(data.qfrc_bias.copy())
-            Kg[:, i] = (cols[0] - cols[1]) / (2 * h)
-        Kg = 0.5 * (Kg + Kg.T)
-    axis, kind, joint, dofs = [], [], [], []
+            raise ValueError("posture: needs hinge joints (joint_type 'hinge2'/'hinge3'), got 'ball'")
+        qpos[np.array(layout.motor_qpos())] = posture
+    motor_dofs = {layout.dof_index(n) for n, j in enumerate(layout.joints) if j.kind == "motor"}
+    free = np.array([i for i in range(model.nv) if not (lock_motors and i in motor_dofs)])
+    data = mujoco.MjData(model)
+    if gravity and posture is not None:
+        qpos = _static_equilibrium(model, data, qpos, free)
+    data.qpos[:] = qpos
+    M = mass_matrix(model, qpos)
+    Kg = _gravity_stiffness(model, data, qpos) if gravity else np.zeros_like(M)
+    axis, kind, joint = [], [], []
     for n, j in enumerate(layout.joints):
-        d0 = layout.dof_index(n)
-        for d in range(3 if j.axis == "ball" else 1):
+        for _ in range(3 if j.axis == "ball" else 1):
             if lock_motors and j.kind == "motor":
                 continue
-            dofs.append(d0 + d)
             axis.append(j.axis)
             kind.append(j.kind)
             joint.append(n)
-    idx = np.array(dofs)
-    return ArmLinearisation(tuple(dofs), M[np.ix_(idx, idx)], Kg[np.ix_(idx, idx)], tuple(axis), tuple(kind), tuple(joint))
+    idx = free
+    return ArmLinearisation(tuple(int(i) for i in idx), M[np.ix_(idx, idx)], Kg[np.ix_(idx, idx)], tuple(axis),
+                            tuple(kind), tuple(joint), qpos)
+
+
+def _bias_at_rest(model, data, qpos):
+    """qfrc_bias at zero velocity (= the gravity force) [nv]."""
+    import mujoco
+
+    data.qpos[:] = qpos
+    data.qvel[:] = 0.0
+    mujoco.mj_forward(model, data)
+    return data.qfrc_bias.copy()
+
+
+def _gravity_stiffness(model, data, qpos, h: float = 1e-6):
+    """d(gravity force)/dq [nv, nv] by central differences (hinge joints: qpos and dofs align), symmetrised."""
+    Kg = np.zeros((model.nv, model.nv))
+    for i in range(model.nv):
+        e = np.zeros(model.nq)
+        e[i] = h
+        Kg[:, i] = (_bias_at_rest(model, data, qpos + e) - _bias_at_rest(model, data, qpos - e)) / (2 * h)
+    return 0.5 * (Kg + Kg.T)
+
+
+def _static_equilibrium(model, data, qpos, free, tol: float = 1e-10, max_iter: int = 30):
+    """qpos with the ``free`` dofs moved to where the joint springs balance gravity (Newton)."""
+    q = qpos.copy()
+    k = np.asarray(model.jnt_stiffness, dtype=float)  # one dof per (hinge) joint
+    for _ in range(max_iter):
+        residual = (k * (q - model.qpos_spring) + _bias_at_rest(model, data, q))[free]
+        if np.max(np.abs(residual)) < tol:
+            return q
+        tangent = (np.diag(k) + _gravity_stiffness(model, data, q))[np.ix_(free, free)]
+        q[free] -= np.linalg.solve(tangent, residual)
+    raise ValueError(
+        f"posture: no static equilibrium found within {max_iter} Newton steps (residual "
+        f"{np.max(np.abs(residual)):.3g} N m): the springs cannot hold the arm there")
 
 
 def arm_modes(spec, params, lin: ArmLinearisation):

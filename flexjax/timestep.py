@@ -56,11 +56,13 @@ def stiffness_matrix(spec: ArmSpec, params: ArmParams, model, include_servo: boo
     return np.diag(k)
 
 
-def mass_matrix(model) -> np.ndarray:
-    """Joint-space mass matrix [nv, nv] at qpos0 (armature included)."""
+def mass_matrix(model, qpos=None) -> np.ndarray:
+    """Joint-space mass matrix [nv, nv] at ``qpos`` (default qpos0; armature included)."""
     import mujoco
 
     data = mujoco.MjData(model)
+    if qpos is not None:
+        data.qpos[:] = qpos
     mujoco.mj_forward(model, data)
     full = np.zeros((model.nv, model.nv))
     mujoco.mj_fullM(model, data, full)

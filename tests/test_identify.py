@@ -104,3 +104,50 @@ def test_mjx_tip_mass_identification_from_short_strain_series():
         if abs(float(g1)) < 1e-14:
             break
     assert abs(float(jnp.exp(z)) / 2.453e-2 - 1) < 0.02, float(jnp.exp(z))
+
+
+def test_posture_linearisation_matches_c_mujoco_dynamics():
+    # Reference: C MuJoCo's own forward dynamics with the motors held by very stiff joint springs
+    # at the posture; at the equilibrium qacc vanishes, and the eigenvalues of -d(qacc)/dq by central
+    # differences are omega^2 of the held arm (the stiff motor modes lie far above).
+    import mujoco
+
+    from flexjax.layout import Layout
+    from flexjax.mjcf import build_model
+
+    spec, prm = sasaki_two_link(segments=1, calibrated=True)
+    posture = np.deg2rad([30.0, 20.0, 40.0])
+    lin = idf.linearise(spec, prm, posture=posture)
+    modes = idf.arm_modes(spec, prm, lin)
+    m = build_model(spec, jax.tree_util.tree_map(np.asarray, prm), timestep=spec.control_dt)
+    motor = np.array(Layout.of(spec).motor_qpos())
+    m.jnt_stiffness[motor] = 1e9  # hinge joints: joint index == qpos index
+    m.qpos_spring[motor] = posture
+    m.dof_damping[:] = 0.0
+    d = mujoco.MjData(m)
+
+    def qacc(q):
+        d.qpos[:], d.qvel[:] = q, 0.0
+        mujoco.mj_forward(m, d)
+        return d.qacc.copy()
+
+    q_eq = lin.qpos
+    np.testing.assert_allclose(q_eq[motor], posture, atol=1e-12)
+    free = np.array(lin.dofs)
+    assert np.max(np.abs(q_eq[free])) > 1e-3  # gravity deflects the drives: the equilibrium is not trivial
+    qacc(q_eq)  # C's spring forces balance gravity on the free dofs
+    np.testing.assert_allclose(d.qfrc_passive[free], d.qfrc_bias[free], atol=1e-9)
+    # the motors' holding torques, applied, make q_eq a rest state of the whole arm
+    d.qfrc_applied[motor] = d.qfrc_bias[motor] - d.qfrc_passive[motor]
+    assert np.max(np.abs(qacc(q_eq))) < 1e-6
+    h = 1e-7
+    J = np.stack([(qacc(q_eq + h * e) - qacc(q_eq - h * e)) / (2 * h) for e in np.eye(m.nv)], axis=1)
+    w2 = np.sort(np.linalg.eigvals(-J).real)[: len(free)]
+    np.testing.assert_allclose(np.asarray(modes["omega"]) ** 2, w2, rtol=1e-4)
+    # tilting lowers the yaw mode: the calibrated yaw spring (0.48 N m/rad) against the tilted arm's inertia
+    upright = idf.arm_modes(spec, prm, idf.linearise(spec, prm))
+    assert float(modes["freq_hz"][0]) < 0.5 * float(upright["freq_hz"][0])
+    with pytest.raises(ValueError, match="posture"):
+        idf.linearise(spec, prm, posture=[0.0, 0.1])
+    with pytest.raises(ValueError, match="posture"):
+        idf.linearise(spec, prm, lock_motors=False, posture=posture)

@@ -53,3 +53,28 @@ def test_modes_cli_uses_the_calibrated_drives_by_default(tmp_path):
     for target in (3.0, 10.0, 20.0):
         assert np.min(np.abs(lowest[True] - target)) < 0.05 * target, lowest[True][:8]
     assert abs(lowest[False][0] - 1.59) < 0.02, lowest[False][:8]
+
+
+def test_modes_cli_posture_reports_the_tilted_arm(tmp_path, capsys):
+    import json
+
+    from flexjax.cli import main
+
+    # upright, the held arm keeps the calibration's 3 / 10 / 20 Hz; tilted 20 / 20 deg, the yaw
+    # drive's soft spring (0.48 N m/rad, identified upright) meets the leaning arm's inertia
+    found = {}
+    for posture in (["0", "0", "0"], ["0", "20", "20"]):
+        out = tmp_path / "_".join(posture)
+        assert main(["modes", "--posture", *posture, "--convergence", "--out", str(out)]) == 0
+        saved = json.loads((out / "modes.json").read_text())
+        assert saved["posture_deg"] == [float(x) for x in posture]
+        found[posture[1]] = (np.asarray(saved["posture_modes"]["freqs_hz"]), saved["posture_modes"]["axes"])
+    assert "gravity included" in capsys.readouterr().out
+    f, axes = found["0"]
+    for target in (3.0, 10.0, 20.0):
+        assert np.min(np.abs(f - target)) < 0.05 * target, f[:8]
+    assert axes[int(np.argmin(np.abs(f - 20.0)))] == "z" and axes[0] == "x"
+    f, axes = found["20"]
+    assert axes[0] == "z" and f[0] < 1.0, (f[:4], axes[:4])
+    assert main(["modes", "--posture", "0", "20", "--convergence"]) == 2
+    assert "--posture: needs 3 motor angles" in capsys.readouterr().err

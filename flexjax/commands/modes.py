@@ -17,6 +17,9 @@ def add_parser(p):
     p.add_argument("--joint-type", default=None, choices=["hinge2", "hinge3", "ball"])
     p.add_argument("--spring-layout", default=None, choices=SPRING_LAYOUTS,
                    help="where the elastic joints sit (default: the preset's, uniform); see flexjax.spring_layout")
+    p.add_argument("--posture", type=float, nargs="+", default=None, metavar="DEG",
+                   help="also the modes about the static equilibrium at these motor angles (deg, one per joint): "
+                        "motors held, gravity's stiffness and the springs' sag included")
     p.add_argument("--convergence", type=int, nargs="*", default=[2, 3, 4, 5, 6, 8, 11, 16, 24],
                    help="segment counts for the clamped-link convergence table")
     p.add_argument("--out", default=None, help="write modes.json here")
@@ -44,6 +47,14 @@ def run(args) -> int:
           "lowest modes (servo locked, Hz): " + ", ".join(f"{f:.2f}" for f in nonzero[:8]))
     print(f"highest mode {choice.f_max_hz:.0f} Hz -> physics dt {choice.physics_dt * 1e6:.1f} us, "
           f"{choice.substeps} substeps per control step")
+    at_posture = None
+    if args.posture is not None:
+        if len(args.posture) != spec.n_joints:
+            raise ValueError(f"--posture: needs {spec.n_joints} motor angles in degrees (one per joint), "
+                             f"got {len(args.posture)}")
+        at_posture = posture_modes(spec, prm, np.deg2rad(args.posture))
+        print(f"about the equilibrium at motor angles {tuple(args.posture)} deg (motors held, gravity included), Hz: "
+              + ", ".join(f"{f:.2f} ({a})" for f, a in zip(at_posture["freqs_hz"][:8], at_posture["axes"][:8])))
     tables = []
     for link in range(spec.n_links):
         table = convergence.convergence_table(spec, prm, link, tuple(args.convergence), joint_type=args.joint_type)
@@ -54,6 +65,26 @@ def run(args) -> int:
         path = io.write_json(pathlib.Path(args.out) / "modes.json", dict(
             preset=args.preset, calibrated=kwargs.get("calibrated"), segments=spec.segments,
             joint_type=spec.joint_type, spring_layout=spec.spring_layout, freqs_hz=np.asarray(freqs),
-            physics_dt=choice.physics_dt, substeps=choice.substeps, convergence=tables))
+            physics_dt=choice.physics_dt, substeps=choice.substeps, convergence=tables,
+            posture_deg=args.posture, posture_modes=at_posture))
         print(f"wrote {path}")
     return 0
+
+
+def posture_modes(spec, prm, posture) -> dict:
+    """Modes about the static equilibrium at motor angles ``posture`` [nj] rad (motors held).
+
+    Returns ``freqs_hz`` [n] ascending and ``axes`` [n]: the joint axis ('x' pitch, 'y'
+    out of plane, 'z' yaw/torsion) holding most of each mode's kinetic energy.
+    """
+    import jax
+    import numpy as np
+
+    from flexjax import identify
+
+    with jax.enable_x64(True):  # the stiffnesses span five decades: float32 eigenvalues are off by ~5 %
+        modes = identify.arm_modes(spec, prm, identify.linearise(spec, prm, posture=posture))
+        modes = jax.tree.map(np.asarray, modes)
+    axes = sorted(modes["share"])
+    share = np.stack([np.asarray(modes["share"][a]) for a in axes])
+    return dict(freqs_hz=np.asarray(modes["freq_hz"]), axes=[axes[i] for i in np.argmax(share, axis=0)])
