@@ -16,7 +16,8 @@ from flexjax.envs.toy import PointMassReach
 from flexjax.export import NumpyPolicy, export_policy
 
 # small nets so that 40 iterations visibly learn on CPU (tests/test_trpo.py's TOY: two more runs of the same
-# compiled iteration); a larger trust region (max_kl 0.05) made it seed-sensitive (seeds 2, 4 and 8 declined)
+# compiled iteration); a larger trust region (max_kl 0.05) made it seed-sensitive at this batch (8 of seeds 0-11
+# learned; 12 of 12 with 32 or 64 envs: docs/train.md)
 AGENT = {"policy_hidden": [32, 32], "value_hidden": [32, 32], "value_lr": 3e-3}
 
 
