@@ -229,7 +229,8 @@ def linearise(spec, params, lock_motors: bool = True, gravity: bool = True, post
         if posture.shape != (spec.n_joints,) or not np.all(np.isfinite(posture)):
             raise ValueError(f"posture: must be {spec.n_joints} finite motor angles (rad), got {posture!r}")
         if not lock_motors:
-            raise ValueError("posture: needs lock_motors=True (with free motors the arm has no equilibrium off upright)")
+            raise ValueError("posture: needs lock_motors=True "
+                             "(with free motors the arm has no equilibrium off upright)")
         if spec.joint_type == "ball":
             raise ValueError("posture: needs hinge joints (joint_type 'hinge2'/'hinge3'), got 'ball'")
         qpos[np.array(layout.motor_qpos())] = posture
@@ -238,7 +239,6 @@ def linearise(spec, params, lock_motors: bool = True, gravity: bool = True, post
     data = mujoco.MjData(model)
     if gravity and posture is not None:
         qpos = _static_equilibrium(model, data, qpos, free)
-    data.qpos[:] = qpos
     M = mass_matrix(model, qpos)
     Kg = _gravity_stiffness(model, data, qpos) if gravity else np.zeros_like(M)
     axis, kind, joint = [], [], []
@@ -249,8 +249,7 @@ def linearise(spec, params, lock_motors: bool = True, gravity: bool = True, post
             axis.append(j.axis)
             kind.append(j.kind)
             joint.append(n)
-    idx = free
-    return ArmLinearisation(tuple(int(i) for i in idx), M[np.ix_(idx, idx)], Kg[np.ix_(idx, idx)], tuple(axis),
+    return ArmLinearisation(tuple(int(i) for i in free), M[np.ix_(free, free)], Kg[np.ix_(free, free)], tuple(axis),
                             tuple(kind), tuple(joint), qpos)
 
 

@@ -86,5 +86,5 @@ def posture_modes(spec, prm, posture) -> dict:
         modes = identify.arm_modes(spec, prm, identify.linearise(spec, prm, posture=posture))
         modes = jax.tree.map(np.asarray, modes)
     axes = sorted(modes["share"])
-    share = np.stack([np.asarray(modes["share"][a]) for a in axes])
-    return dict(freqs_hz=np.asarray(modes["freq_hz"]), axes=[axes[i] for i in np.argmax(share, axis=0)])
+    share = np.stack([modes["share"][a] for a in axes])
+    return dict(freqs_hz=modes["freq_hz"], axes=[axes[i] for i in np.argmax(share, axis=0)])
