@@ -70,7 +70,8 @@ def add_parser(p: argparse.ArgumentParser):
     a("--spring-layout", choices=SPRING_LAYOUTS, default=None,
       help="where the arm's elastic joints sit (default uniform; fitted: 3 modes within 0.6%% from 4 segments)")
     a("--calibrated", action="store_true", default=None,
-      help="the arm's drives identified against the published modes (default: the source's 23 N m/rad)")
+      help="the arm's drives identified against the published (upright) modes; tilted, its soft yaw drive "
+           "gives a 0.3-0.6 Hz yaw mode (flexjax modes --posture) (default: the source's 23 N m/rad)")
     a("--episode-length", type=int, default=None, help="control steps per episode (default: reach 500, toy 50)")
     a("--unroll-length", type=int, default=None, help="rollout steps per iteration (TRPO) / per unroll (PPO)")
     a("--seed", type=int, default=None, help="PRNG seed (default 0)")
