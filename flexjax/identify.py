@@ -234,23 +234,24 @@ def linearise(spec, params, lock_motors: bool = True, gravity: bool = True, post
         if spec.joint_type == "ball":
             raise ValueError("posture: needs hinge joints (joint_type 'hinge2'/'hinge3'), got 'ball'")
         qpos[np.array(layout.motor_qpos())] = posture
-    motor_dofs = {layout.dof_index(n) for n, j in enumerate(layout.joints) if j.kind == "motor"}
-    free = np.array([i for i in range(model.nv) if not (lock_motors and i in motor_dofs)])
+    axis, kind, joint, dofs = [], [], [], []
+    for n, j in enumerate(layout.joints):
+        d0 = layout.dof_index(n)
+        for d in range(3 if j.axis == "ball" else 1):
+            if lock_motors and j.kind == "motor":
+                continue
+            dofs.append(d0 + d)
+            axis.append(j.axis)
+            kind.append(j.kind)
+            joint.append(n)
+    free = np.array(dofs)
     data = mujoco.MjData(model)
     if gravity and posture is not None:
         qpos = _static_equilibrium(model, data, qpos, free)
     M = mass_matrix(model, qpos)
     Kg = _gravity_stiffness(model, data, qpos) if gravity else np.zeros_like(M)
-    axis, kind, joint = [], [], []
-    for n, j in enumerate(layout.joints):
-        for _ in range(3 if j.axis == "ball" else 1):
-            if lock_motors and j.kind == "motor":
-                continue
-            axis.append(j.axis)
-            kind.append(j.kind)
-            joint.append(n)
-    return ArmLinearisation(tuple(int(i) for i in free), M[np.ix_(free, free)], Kg[np.ix_(free, free)], tuple(axis),
-                            tuple(kind), tuple(joint), qpos)
+    return ArmLinearisation(tuple(dofs), M[np.ix_(free, free)], Kg[np.ix_(free, free)], tuple(axis), tuple(kind),
+                            tuple(joint), qpos)
 
 
 def _bias_at_rest(model, data, qpos):
