@@ -392,7 +392,8 @@ def bench_physics(cfg: BenchConfig, log: Callable[[str], None], deadline: float 
         res["rows"].append(row)
         largest = b
         log(f"  physics batch {b:>6}: compile {row['compile_s']:.1f} s, {row['median_s'] * 1e3:.1f} ms, "
-            f"{row['control_steps_per_s']:.3g} control steps/s, {row['physics_steps_per_s']:.3g} physics steps/s")
+            f"{row['control_steps_per_s']:.3g} control steps/s, {row['physics_steps_per_s']:.3g} physics steps/s"
+            + ("" if row["finite"] else "  NON-FINITE STATE: this throughput is of a diverged simulation"))
     res["largest_batch"] = largest
     res["comparisons"] = []
     if cfg.compare_batch and largest is not None:
@@ -638,7 +639,8 @@ def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
         }
         res["rows"].append(row)
         log(f"  grad batch {b:>5}: compile {compile_s:.1f} s, {timing['median_s']:.3f} s per grad, "
-            f"temp {((row['memory'] or {}).get('temp_size_in_bytes') or 0) / 2**20:.0f} MiB")
+            f"temp {((row['memory'] or {}).get('temp_size_in_bytes') or 0) / 2**20:.0f} MiB, cost {row['cost']:.4g}"
+            + ("" if row["grad_finite"] else "  NON-FINITE GRADIENT"))
         del compiled, states, actions, box
         gc.collect()
     return res
@@ -847,6 +849,8 @@ def summarize(result: dict) -> dict:
         best = max(rows, key=lambda r: r["physics_steps_per_s"])
         s["mjx_largest_batch"] = phys.get("largest_batch")
         s["mjx_best"] = {k: best[k] for k in ("batch", "physics_steps_per_s", "control_steps_per_s")}
+        # a diverged (NaN) simulation runs at full speed: never report its throughput unflagged
+        s["mjx_all_finite"] = all(r["finite"] for r in rows)
     if rows and c.get("rows"):
         c_best = max(r["physics_steps_per_s"] for r in c["rows"])
         s["c_best_physics_steps_per_s"] = c_best
@@ -916,11 +920,11 @@ def format_table(result: dict) -> str:
                      f"{p.get('spring_layout', 'uniform')} springs, {p['substeps']} substeps "
                      f"of {p['physics_dt'] * 1e6:.1f} us per 2 ms control step")
         lines.append(f"{'batch':>7} {'obs':>4} {'pparam':>6} {'compile s':>9} {'run ms':>9} {'ctrl steps/s':>13} "
-                     f"{'phys steps/s':>13} {'sim s/s':>9}")
+                     f"{'phys steps/s':>13} {'sim s/s':>9} {'finite':>6}")
         for r in p["rows"] + [c for c in p.get("comparisons", []) if "physics_steps_per_s" in c]:
             lines.append(f"{r['batch']:>7} {str(r['observe'])[0]:>4} {str(r['per_env_params'])[0]:>6} "
                          f"{r['compile_s']:>9.1f} {r['median_s'] * 1e3:>9.1f} {r['control_steps_per_s']:>13.4g} "
-                         f"{r['physics_steps_per_s']:>13.4g} {r['sim_s_per_wall_s']:>9.4g}")
+                         f"{r['physics_steps_per_s']:>13.4g} {r['sim_s_per_wall_s']:>9.4g} {str(r['finite']):>6}")
         if p.get("oom"):
             lines.append(f"  out of memory at batch {p['oom']['batch']}; largest that fit: {p['largest_batch']}")
     if "mujoco" in sec:

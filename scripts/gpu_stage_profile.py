@@ -23,6 +23,9 @@ from mujoco.mjx._src import smooth as S
 from flexjax import params as P
 from flexjax.plants.mjx_arm import ArmPlant
 
+# the plant's products run at full float32 precision (flexjax/precision.py); time the same here
+jax.config.update("jax_default_matmul_precision", "highest")
+
 seg = int(os.environ.get("SEG", "5"))
 B = int(os.environ.get("BATCH", "16384"))
 REPS = int(os.environ.get("REPS", "22"))

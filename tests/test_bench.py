@@ -41,7 +41,7 @@ def test_bench_tiny_cpu_run_writes_expected_json(tmp_path):
     assert [(r["spring_layout"], r["segments"]) for r in modal["rows"]] == [
         ("uniform", 2), ("uniform", 3), ("fitted", 2), ("fitted", 3)]
     assert all(len(r["bending_hz"]) >= 2 and r["substeps"] >= 1 for r in modal["rows"])
-    assert "mjx_best" in data["summary"]
+    assert "mjx_best" in data["summary"] and data["summary"]["mjx_all_finite"] is True
     assert "MJX physics" in bench.format_table(result)
 
 

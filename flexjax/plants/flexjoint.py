@@ -48,6 +48,7 @@ from flax import struct
 
 from flexjax import validate
 from flexjax.plants.linear import LinearState, fold_if_concrete, is_concrete, zoh
+from flexjax.precision import exact_matmuls
 
 
 @struct.dataclass
@@ -178,6 +179,7 @@ class FlexJointPlant:
         """Lab-rig class values of SPEC section 5 (see module docstring)."""
         return FlexJointParams()
 
+    @exact_matmuls
     def init(self, params: FlexJointParams, key: jax.Array, x0: jax.Array | None = None) -> LinearState:
         """Rest state (or ``x0`` [4]); ``key`` is unused."""
         check_params(params)
@@ -196,12 +198,14 @@ class FlexJointPlant:
         # Folded to constants when params are (an experiment's fixed arm): see fold_if_concrete.
         return fold_if_concrete(_discretize, params, self.control_dt)
 
+    @exact_matmuls
     def step(self, params: FlexJointParams, state: LinearState, action: jax.Array) -> LinearState:
         """Advance one control period, voltage ``action`` [1] [V] held constant."""
         Ad, Bd = self.discretize(params)
         u = jnp.reshape(action, (1,))
         return LinearState(x=Ad @ state.x + Bd @ u, t=state.t + self.control_dt)
 
+    @exact_matmuls
     def observe(self, params: FlexJointParams, state: LinearState, action: jax.Array | None = None):
         """Sensors: theta, alpha [rad], rates [rad/s], link_angle theta+alpha [rad],
         tip arc displacement length*(theta+alpha) [m], and, if ``action`` (voltage) is

@@ -34,6 +34,7 @@ from flexjax.layout import Layout, model_arrays
 from flexjax.mjcf import SENSORS_PER_LINK, build_model
 from flexjax.mjx_import import import_mjx
 from flexjax.params import ArmParams, section_moduli, validate_params
+from flexjax.precision import exact_matmuls
 from flexjax.spec import ArmSpec
 from flexjax.timestep import TimestepChoice, choose_timestep
 
@@ -135,6 +136,7 @@ class ArmPlant:
         )
 
     # --- the step API ----------------------------------------------------------------
+    @exact_matmuls
     def init(self, params: ArmParams, key: jax.Array | None = None, qpos=None) -> ArmState:
         """Rest state at the reference posture (all joint angles zero) or ``qpos``."""
         mjx = import_mjx()
@@ -169,6 +171,7 @@ class ArmPlant:
         saturated = jnp.abs(raw) > params.torque_limit
         return torque, jnp.where(saturated, integral, new_integral)
 
+    @exact_matmuls
     def step(self, params: ArmParams, state: ArmState, action: jax.Array) -> ArmState:
         """Advance one control period: ``substeps`` MJX steps with a held action [nj]."""
         mjx = import_mjx()
@@ -188,6 +191,7 @@ class ArmPlant:
         (data, integral), _ = jax.lax.scan(substep, (state.data, state.servo_integral), None, length=self.substeps)
         return ArmState(data=data, servo_integral=integral, time=state.time + self.control_dt)
 
+    @exact_matmuls
     def observe(self, params: ArmParams, state: ArmState) -> dict[str, jax.Array]:
         """Sensors at the current state.
 

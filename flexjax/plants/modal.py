@@ -67,6 +67,7 @@ from flax import struct
 
 from flexjax import validate
 from flexjax.plants.linear import LinearState, fold_if_concrete, is_concrete, zoh
+from flexjax.precision import exact_matmuls
 
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(48)
 # Gauss-Legendre nodes/weights mapped to [0, 1]; 48 nodes integrate the
@@ -406,6 +407,7 @@ class ModalBeamPlant:
         """SPEC section 4 values (see :class:`ModalBeamParams`)."""
         return ModalBeamParams()
 
+    @exact_matmuls
     def init(self, params: ModalBeamParams, key: jax.Array, x0: jax.Array | None = None) -> LinearState:
         """Rest state (or ``x0`` [2 + 2n]); ``key`` is unused (deterministic start)."""
         check_params(params)
@@ -427,6 +429,7 @@ class ModalBeamPlant:
         # Folded to constants when params are (an experiment's fixed arm): see fold_if_concrete.
         return fold_if_concrete(_step_matrices, params, self.n_modes, self.control_dt)
 
+    @exact_matmuls
     def step(self, params: ModalBeamParams, state: LinearState, action: jax.Array) -> LinearState:
         """Advance one control period with the torque held constant.
 
@@ -437,6 +440,7 @@ class ModalBeamPlant:
         u = jnp.reshape(action, (1,))
         return LinearState(x=Ad @ state.x + Bd @ u, t=state.t + self.control_dt)
 
+    @exact_matmuls
     def observe(self, params: ModalBeamParams, state: LinearState) -> dict[str, jax.Array]:
         """Sensors: x, tip [m], tip_vel [m/s], hub_angle [rad], hub_rate [rad/s], strain [-], t [s]."""
         C, G, Cs, H, Hd = self._matrices(params)[2:]

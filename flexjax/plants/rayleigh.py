@@ -74,6 +74,7 @@ from flax import struct
 
 from flexjax import validate
 from flexjax.plants.linear import fold_if_concrete, is_concrete, run_compiled
+from flexjax.precision import exact_matmuls
 
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(6)
 _GL_X = 0.5 * (_GL_X + 1.0)
@@ -445,6 +446,7 @@ class RayleighChordPlant:
         """See :func:`default_params`."""
         return default_params(self.n_links)
 
+    @exact_matmuls
     def init(self, params: RayleighParams, key: jax.Array, q0=None, qd0=None) -> RayleighState:
         """Rest state (or ``q0``, ``qd0`` [3 n_links]); ``key`` unused.
 
@@ -467,6 +469,7 @@ class RayleighChordPlant:
 
         return RayleighState(q=vec("q0", q0), qd=vec("qd0", qd0), t=jnp.zeros((), dtype))
 
+    @exact_matmuls
     def step(self, params: RayleighParams, state: RayleighState, action: jax.Array) -> RayleighState:
         """RK4 over ``substeps`` substeps with the torques [n_links] [N m] held."""
         tau = jnp.reshape(action, (self.n_links,))
@@ -486,6 +489,7 @@ class RayleighChordPlant:
         """(kinetic, potential) energy [J]."""
         return kinetic_energy(params, state.q, state.qd), potential_energy(params, state.q)
 
+    @exact_matmuls
     def observe(self, params: RayleighParams, state: RayleighState) -> dict[str, jax.Array]:
         """Sensors (SI, radians).
 
