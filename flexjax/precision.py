@@ -6,10 +6,10 @@ a 10-bit mantissa (relative error ~5e-4) before the multiply. That is the usual
 trade for neural networks; for the segment arm it is fatal. Its stiff segment
 springs are integrated near the explicit step's stability limit, and an
 inertia or Jacobian product wrong by 5e-4 of a large term injects energy:
-measured on the CPU with :func:`emulated_tf32` (4 fitted segments per link,
-batch 16, a servo step to random targets), 8 of 16 envs were NaN after the
-first 2 ms control step, against 16 of 16 finite and ``max |qpos|`` 0.26 rad
-with exact products. The H100 (2026-12-13) and H200 (2026-12-17) benchmark runs
+measured on the CPU with :func:`emulated_tf32` (``scripts/tf32_probe.py``: 4
+fitted segments per link, batch 16, a servo step to random targets), all 16
+envs were NaN from the first 2 ms control step, against 16 of 16 finite with
+exact products. The H100 (2026-12-13) and H200 (2026-12-17) benchmark runs
 had non-finite states for the same reason.
 
 So every plant's ``init`` / ``step`` / ``observe`` is traced under
