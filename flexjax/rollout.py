@@ -9,8 +9,11 @@
 
 Gradient memory is an explicit choice (as diffrax's ``adjoint=``):
 ``remat="none"`` stores every intermediate of every substep; ``"step"`` wraps
-each control step in ``jax.checkpoint`` so the backward pass stores only the
-state between control steps and recomputes the substeps.
+each control step (observation included) in ``jax.checkpoint`` so the backward
+pass stores only the state between control steps and recomputes the rest. A
+plant may say which part of its state that is (``minimal_state`` /
+``restore_state``, see :func:`checkpoint_body`): the MJX arm with 4 segments per
+link keeps 52 numbers per control step instead of its ~2900-number ``mjx.Data``.
 """
 
 from __future__ import annotations
@@ -26,11 +29,32 @@ from flexjax import validate
 REMAT_MODES = ("none", "step")
 
 
-def _step_fn(plant, params, remat: str):
-    def body(state, action):
-        return plant.step(params, state, action)
+def checkpoint_body(plant, params, body: Callable, state_index: int | None = None) -> Callable:
+    """``jax.checkpoint`` of a scan ``body(carry, x)`` whose carry is (or holds) a plant state.
 
-    return jax.checkpoint(body) if remat == "step" else body
+    A checkpoint saves its inputs for the backward pass. When the plant has
+    ``minimal_state(state)`` and ``restore_state(params, minimal)`` (what its
+    ``step`` and ``observe`` actually read, and the state rebuilt from it), only
+    the minimal part is saved and the body runs on the restored state; outputs
+    and gradients are unchanged. ``state_index``: the plant state's position
+    when the carry is a tuple (e.g. ``(plant_state, controller_state)``).
+    """
+    if not (hasattr(plant, "minimal_state") and hasattr(plant, "restore_state")):
+        return jax.checkpoint(body)
+
+    def split(carry):
+        return carry if state_index is None else carry[state_index]
+
+    def join(carry, state):
+        if state_index is None:
+            return state
+        return carry[:state_index] + (state,) + carry[state_index + 1:]
+
+    @jax.checkpoint
+    def from_minimal(carry_minimal, x):
+        return body(join(carry_minimal, plant.restore_state(params, split(carry_minimal))), x)
+
+    return lambda carry, x: from_minimal(join(carry, plant.minimal_state(split(carry))), x)
 
 
 def rollout(
@@ -59,7 +83,6 @@ def rollout(
       ``(final_state, ys)`` with ``ys`` a dict of arrays ``[T, ...]``.
     """
     validate.choice("remat", remat, REMAT_MODES)
-    step = _step_fn(plant, params, remat)
     if callable(actions_or_policy):
         if T is None:
             raise ValueError("T: required when a policy is given")
@@ -68,9 +91,9 @@ def rollout(
 
         def body(s, _):
             y = plant.observe(params, s)
-            return step(s, policy(y)), y
+            return plant.step(params, s, policy(y)), y
 
-        return jax.lax.scan(body, state, None, length=T)
+        return jax.lax.scan(_maybe_checkpoint(plant, params, body, remat), state, None, length=T)
 
     actions = jnp.asarray(actions_or_policy)
     if actions.ndim != 2 or actions.shape[1] != plant.action_size:
@@ -80,9 +103,13 @@ def rollout(
 
     def body(s, a):
         y = plant.observe(params, s) if observe else None
-        return step(s, a), y
+        return plant.step(params, s, a), y
 
-    return jax.lax.scan(body, state, actions)
+    return jax.lax.scan(_maybe_checkpoint(plant, params, body, remat), state, actions)
+
+
+def _maybe_checkpoint(plant, params, body, remat: str):
+    return checkpoint_body(plant, params, body) if remat == "step" else body
 
 
 BATCH_METHODS = ("vmap", "map")

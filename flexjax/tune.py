@@ -49,6 +49,7 @@ from flexjax import costs, validate
 from flexjax.control.base import closed_loop_step, compose
 from flexjax.control.dsfb import DSFBConfig, DSFBParams, dsfb
 from flexjax.control.servo import ServoConfig, ServoParams, pid_servo
+from flexjax.rollout import checkpoint_body
 from flexjax.xla_flags import FUSION_ON
 
 GRADIENTS = ("full", "remat", "truncated")
@@ -256,7 +257,7 @@ def closed_loop(plant, params, controller, cparams, pstate, refs, gradient: str 
     step = closed_loop_step(plant, controller)
     body = lambda carry, ref: step(params, cparams, carry, ref)  # noqa: E731
     if gradient == "remat":
-        body = jax.checkpoint(body)
+        body = checkpoint_body(plant, params, body, state_index=0)
     carry = (pstate, controller.init(cparams))
     T = refs.shape[0]
     if gradient != "truncated":

@@ -146,3 +146,37 @@ def test_gradients_match_finite_differences():
         np.testing.assert_allclose(float(g), float(f), rtol=1e-4)
 
 
+
+
+def test_minimal_state_is_all_that_step_and_observe_read():
+    # Gradient checkpoints save ArmPlant.minimal_state per control step (flexjax.rollout);
+    # the state rebuilt from it must step and observe exactly as the full one.
+    spec, prm = P.sasaki_two_link(segments=1)
+    plant = ArmPlant(spec, prm, action_mode="target")
+    step, observe = jax.jit(plant.step), jax.jit(plant.observe)
+    state = plant.init(prm)
+    for _ in range(3):  # moving, torques non-zero
+        state = step(prm, state, jnp.array([0.2, -0.1, 0.15]))
+    restored = plant.restore_state(prm, plant.minimal_state(state))
+    assert float(jnp.max(jnp.abs(state.data.ctrl))) > 1.0
+    assert not np.array_equal(np.asarray(restored.data.xpos), np.asarray(state.data.xpos))  # derived fields dropped
+    a = jnp.array([0.1, 0.3, -0.2])
+    for want, got in zip(jax.tree_util.tree_leaves(step(prm, state, a)), jax.tree_util.tree_leaves(step(prm, restored, a))):
+        np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
+    y_want, y_got = observe(prm, state), observe(prm, restored)
+    for k in y_want:
+        np.testing.assert_array_equal(np.asarray(y_got[k]), np.asarray(y_want[k]), err_msg=k)
+
+    # and a remat="step" rollout keeps only that (plus the action) per control step
+    T = 11  # no index constant of the layout has this length
+    actions = jnp.full((T, 3), 0.1)
+
+    def loss(kp):
+        p = prm.replace(servo_kp=kp)
+        _, ys = rollout(plant, p, plant.init(p), actions, remat="step")
+        return jnp.sum(ys["strain"])
+
+    leaves = jax.tree_util.tree_leaves(jax.eval_shape(lambda k: jax.vjp(loss, k)[1], jnp.asarray(prm.servo_kp)))
+    per_step = sum(int(np.prod(x.shape)) * x.dtype.itemsize for x in leaves if x.shape[:1] == (T,)) / T
+    minimal = sum(x.nbytes for x in jax.tree_util.tree_leaves(plant.minimal_state(state)))
+    assert per_step <= minimal + actions[0].nbytes, (per_step, minimal)  # before: ~16 kB (float32), the observation outside the checkpoint

@@ -1,10 +1,11 @@
-"""rollout_in_chunks against one unchunked rollout (a cheap linear plant)."""
+"""rollout_in_chunks against one unchunked rollout; remat="step" and its minimal state (cheap plants)."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from flexjax.rollout import rollout, rollout_in_chunks
+from flexjax.rollout import checkpoint_body, rollout, rollout_in_chunks
 
 
 class _Oscillator:
@@ -41,3 +42,64 @@ def test_chunks_give_the_same_observations_as_one_rollout():
     np.testing.assert_allclose(rollout_in_chunks(plant, params, state, actions, chunk_steps=100)["x"], want["x"])
     with pytest.raises(ValueError, match="chunk_steps"):
         rollout_in_chunks(plant, params, state, actions, chunk_steps=0)
+
+
+class _OscillatorWithCache(_Oscillator):
+    """The oscillator with a derived field in its state (as mjx.Data has): state [x, v, t, x^2].
+
+    ``minimal_state`` drops the derived field; ``restore_state`` puts back a
+    stale placeholder, which step and observe never read.
+    """
+
+    def step(self, params, state, action):
+        nxt = super().step(params, state[:3], action)
+        return jnp.concatenate([nxt, nxt[:1] ** 2])
+
+    def minimal_state(self, state):
+        return state[:3]
+
+    def restore_state(self, params, minimal):
+        return jnp.concatenate([minimal, jnp.full(1, -1.0)])
+
+
+def _residual_bytes_with_leading_axis(f, x, T):
+    """Bytes that jax.vjp(f, x) keeps for the backward pass in arrays stacked over T steps."""
+    leaves = jax.tree_util.tree_leaves(jax.eval_shape(lambda y: jax.vjp(f, y)[1], x))
+    return sum(int(np.prod(a.shape)) * a.dtype.itemsize for a in leaves if a.shape[:1] == (T,))
+
+
+def test_remat_step_saves_only_the_minimal_state_and_keeps_the_gradient():
+    plant, T = _OscillatorWithCache(), 40
+    state = jnp.array([0.2, 0.0, 0.0, 0.04])
+    actions = jnp.asarray(np.random.default_rng(1).normal(size=(T, 1)))
+
+    def loss(w2, remat):
+        params = {"w2": w2, "c": jnp.asarray(0.3)}
+        final, ys = rollout(plant, params, state, actions, remat=remat)
+        return jnp.sum(ys["x"]) + final[3]  # linear in ys: the loss itself saves nothing
+
+    for remat in ("step", "none"):
+        assert np.isfinite(float(loss(jnp.asarray(40.0), remat)))
+    g_none = jax.grad(loss)(jnp.asarray(40.0), "none")
+    g_step = jax.grad(loss)(jnp.asarray(40.0), "step")
+    np.testing.assert_allclose(g_step, g_none, rtol=1e-12)
+    np.testing.assert_allclose(loss(jnp.asarray(40.0), "step"), loss(jnp.asarray(40.0), "none"), rtol=1e-14)
+    # per step: the 3-number minimal state and the action (float64), not the 4-number state
+    per_step = _residual_bytes_with_leading_axis(lambda w: loss(w, "step"), jnp.asarray(40.0), T) / T
+    assert per_step == (3 + 1) * 8, per_step
+
+
+def test_checkpoint_body_reaches_the_plant_state_inside_a_tuple_carry():
+    plant, params = _OscillatorWithCache(), {"w2": jnp.asarray(40.0), "c": jnp.asarray(0.3)}
+
+    def body(carry, a):  # (plant state, a running sum) as a controller loop carries
+        s, total = carry
+        return (plant.step(params, s, a), total + s[0]), s[0]
+
+    ck = checkpoint_body(plant, params, body, state_index=0)
+    carry = (jnp.array([0.2, 0.1, 0.0, 0.04]), jnp.asarray(0.0))
+    actions = jnp.ones((5, 1))
+    want = jax.lax.scan(body, carry, actions)
+    got = jax.lax.scan(ck, carry, actions)
+    for w, g in zip(jax.tree_util.tree_leaves(want), jax.tree_util.tree_leaves(got)):
+        np.testing.assert_array_equal(np.asarray(g), np.asarray(w))

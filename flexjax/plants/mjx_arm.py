@@ -50,6 +50,18 @@ class ArmState:
     time: jax.Array
 
 
+@struct.dataclass
+class ArmMinimalState:
+    """The part of an :class:`ArmState` that determines its future (see ``ArmPlant.minimal_state``)."""
+
+    qpos: jax.Array
+    qvel: jax.Array
+    ctrl: jax.Array
+    data_time: jax.Array
+    servo_integral: jax.Array
+    time: jax.Array
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class ArmPlant:
     """MJX flexible arm (see module docstring).
@@ -150,6 +162,27 @@ class ArmPlant:
             data = data.replace(qpos=jnp.asarray(qpos, data.qpos.dtype))
         nj = self.spec.n_joints
         return ArmState(data=data, servo_integral=jnp.zeros(nj, data.qpos.dtype), time=jnp.zeros((), data.qpos.dtype))
+
+    # --- the state a gradient checkpoint saves (flexjax.rollout) -----------------------
+    def minimal_state(self, state: ArmState) -> ArmMinimalState:
+        """What ``step`` and ``observe`` read from a state: positions, velocities, the last
+        torques (``observe``'s forward pass applies them), times and the servo integrator.
+
+        Every other ``mjx.Data`` field (frames, inertias, the mass matrix, ...)
+        is recomputed from these by the next ``mjx.forward``; saving only this
+        per control step is what keeps a rollout's gradient memory small.
+        """
+        d = state.data
+        return ArmMinimalState(qpos=d.qpos, qvel=d.qvel, ctrl=d.ctrl, data_time=d.time,
+                               servo_integral=state.servo_integral, time=state.time)
+
+    @exact_matmuls
+    def restore_state(self, params: ArmParams, m: ArmMinimalState) -> ArmState:
+        """The state that :meth:`minimal_state` came from, as far as ``step`` and ``observe`` see it."""
+        mjx = import_mjx()
+
+        data = mjx.make_data(self.model(params)).replace(qpos=m.qpos, qvel=m.qvel, ctrl=m.ctrl, time=m.data_time)
+        return ArmState(data=data, servo_integral=m.servo_integral, time=m.time)
 
     def motor_angles(self, data) -> jax.Array:
         return data.qpos[jnp.array(self.layout.motor_qpos())]
