@@ -5,6 +5,8 @@
 #   REWARD=r14 bash scripts/gpu_session.sh ppo   # PPO training run + eval (one reward per call;
 #                                                 SEG=4 LAYOUT=fitted for the cheaper accurate arm)
 #   bash scripts/gpu_session.sh trpo      # TRPO R14 training run + eval
+#   bash scripts/gpu_session.sh fixed     # after the precision fix: TF32 probe on the card, 4 fitted vs C,
+#                                         # 2 s gradient x 1024 (the first call of the next session)
 #   bash scripts/gpu_session.sh gradrl    # 2 s gradient x 1024 + clean PPO/TRPO env-steps/s (4 fitted seg)
 #   bash scripts/gpu_session.sh fastest   # fitted 4 seg vs C MuJoCo up to the largest batch + stage profile
 #   BUDGET=330 bash scripts/gpu_session.sh rl   # experiment rl_rewards: 7 training jobs side by side + evals
@@ -69,6 +71,15 @@ grad)  # gradient of a 2 s closed-loop rollout x 1024; physics with CUDA-graph w
     --compare-batch 0 --out "$OUT/cmdbuf.json"
   stage bigbatch 120 $FJ bench --sections physics --segments 5 --batch-sizes 131072,262144 --steps 20 --repeats 2 \
     --compare-batch 0 --out "$OUT/bigbatch.json"
+  ;;
+fixed)  # re-measure with full-precision physics (PERF_NOTES entry 11): is every state finite now?
+  stage tf32 150 python3 scripts/tf32_probe.py --segments 4 --spring-layout fitted --batch 1024 --steps 50 \
+    --out "$OUT/tf32_probe.json"
+  stage fitted4 200 $FJ bench --sections mujoco,physics --segments 4 --spring-layout fitted \
+    --batch-sizes 4096,65536,131072,262144 --mujoco-batch-sizes 4096 --steps 50 --repeats 2 \
+    --compare-batch 0 --time-budget 170 --out "$OUT/fitted4.json"
+  stage grad4f "${GRAD_LIMIT:-200}" $FJ bench --sections grad --segments 4 --spring-layout fitted \
+    --grad-batch-sizes 1024 --grad-steps 1000 --repeats 1 --out "$OUT/grad4f.json"
   ;;
 gradrl)  # alone on the GPU: the 4-fitted-segment arm's 2 s gradient x 1024, then PPO / TRPO throughput
   # (GRAD_LIMIT / RL_LIMIT: stage limits in s; RL_LIMIT=0 skips the training throughput)

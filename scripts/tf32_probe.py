@@ -2,10 +2,12 @@
 
     python3 scripts/tf32_probe.py --segments 4 --spring-layout fitted --batch 16 --steps 50 --out tf32.json
 
-Three float32 runs of the same servo step to random targets (batch x steps control steps):
-``exact`` (products in float32), ``tf32`` (the plant's products rounded as a GPU's TF32 mode does,
-by :func:`flexjax.precision.emulated_tf32`, with the plant's full-precision guard switched off),
-and ``tf32_guarded`` (the same rounding, guard on: what flexjax does). Prints a table, writes JSON.
+Four float32 runs of the same servo step to random targets (batch x steps control steps):
+``exact`` (what flexjax does: products at "highest" precision), ``unguarded`` (the plant's
+full-precision guard switched off: on a GPU, the hardware's default TF32 products; on a CPU the
+same as exact), ``tf32`` (guard off, products rounded as TF32 by
+:func:`flexjax.precision.emulated_tf32`: the GPU's behaviour reproduced on any backend) and
+``tf32_guarded`` (the same rounding, guard on). Prints a table, writes JSON.
 """
 import argparse
 import json
@@ -31,11 +33,11 @@ def run(plant, params, batch, steps, mode):
     targets = jax.random.uniform(jax.random.PRNGKey(0), (batch, 1, plant.action_size), jnp.float32, -0.3, 0.3)
     actions = jnp.broadcast_to(targets, (batch, steps, plant.action_size))
     guard = precision.PHYSICS_MATMUL_PRECISION
-    precision.PHYSICS_MATMUL_PRECISION = None if mode == "tf32" else guard
+    precision.PHYSICS_MATMUL_PRECISION = None if mode in ("tf32", "unguarded") else guard
     try:
         fn = jax.jit(jax.vmap(lambda s, a: rollout(plant, p, s, a)))  # a fresh jit: traced in this mode
         t0 = time.perf_counter()
-        if mode == "exact":
+        if mode in ("exact", "unguarded"):
             final, ys = fn(states, actions)
         else:
             with precision.emulated_tf32():
@@ -64,7 +66,7 @@ def main():
     a = ap.parse_args()
     spec, prm = sasaki_two_link(segments=a.segments, spring_layout=a.spring_layout)
     plant = ArmPlant(spec, prm, action_mode="target")
-    rows = [run(plant, prm, a.batch, a.steps, m) for m in ("exact", "tf32", "tf32_guarded")]
+    rows = [run(plant, prm, a.batch, a.steps, m) for m in ("exact", "unguarded", "tf32", "tf32_guarded")]
     ref = rows[0]["strain"]
     print(f"{a.segments} segments ({a.spring_layout}), batch {a.batch}, {a.steps} control steps, "
           f"device {jax.devices()[0].device_kind}")
