@@ -9,8 +9,9 @@ inertia or Jacobian product wrong by 5e-4 of a large term injects energy:
 measured on the CPU with :func:`emulated_tf32` (``scripts/tf32_probe.py``: 4
 fitted segments per link, batch 16, a servo step to random targets), all 16
 envs were NaN from the first 2 ms control step, against 16 of 16 finite with
-exact products. The H100 (2026-12-13) and H200 (2026-12-17) benchmark runs
-had non-finite states for the same reason.
+exact products. The GPU benchmark runs before this module (H100 2026-12-13:
+every MJX physics row non-finite; H200 2026-12-17: a NaN gradient) fit that
+diagnosis; ``scripts/gpu_session.sh fixed`` checks it on the card.
 
 So every plant's ``init`` / ``step`` / ``observe`` is traced under
 :func:`exact_matmuls`, which asks for ``"highest"`` precision (true float32 on
@@ -27,6 +28,7 @@ from typing import Callable, TypeVar
 import jax
 import jax.numpy as jnp
 
+# read at trace time; None gives JAX's default back (for diagnostics such as scripts/tf32_probe.py)
 PHYSICS_MATMUL_PRECISION = "highest"
 
 F = TypeVar("F", bound=Callable)
