@@ -43,7 +43,7 @@ bench)
     --mujoco-batch-sizes 1024 --steps 20 --repeats 2 --compare-batch 0 --time-budget 60 --out "$OUT/bench8.json"
   ;;
 fitted)  # the fitted spring layout: 4 segments within 0.5 % on three modes (5: 0.2 %), PERF_NOTES entry 7
-  stage fitted4 200 $FJ bench --sections mujoco,physics --segments 4 --spring-layout fitted \
+  stage fitted4 170 $FJ bench --sections mujoco,physics --segments 4 --spring-layout fitted \
     --batch-sizes 4096,16384,65536 --mujoco-batch-sizes 4096 --steps 50 --repeats 3 --compare-batch 0 \
     --time-budget 150 --out "$OUT/fitted4.json"
   stage fitted5 200 $FJ bench --sections mujoco,physics --segments 5 --spring-layout fitted \
@@ -73,12 +73,12 @@ grad)  # gradient of a 2 s closed-loop rollout x 1024; physics with CUDA-graph w
     --compare-batch 0 --out "$OUT/bigbatch.json"
   ;;
 fixed)  # re-measure with full-precision physics (PERF_NOTES entry 11): is every state finite now?
-  stage tf32 150 python3 scripts/tf32_probe.py --segments 4 --spring-layout fitted --batch 1024 --steps 50 \
+  stage tf32 120 python3 scripts/tf32_probe.py --segments 4 --spring-layout fitted --batch 1024 --steps 50 \
     --out "$OUT/tf32_probe.json"
-  stage fitted4 200 $FJ bench --sections mujoco,physics --segments 4 --spring-layout fitted \
+  stage fitted4 170 $FJ bench --sections mujoco,physics --segments 4 --spring-layout fitted \
     --batch-sizes 4096,65536,131072,262144 --mujoco-batch-sizes 4096 --steps 50 --repeats 2 \
-    --compare-batch 0 --time-budget 170 --out "$OUT/fitted4.json"
-  stage grad4f "${GRAD_LIMIT:-200}" $FJ bench --sections grad --segments 4 --spring-layout fitted \
+    --compare-batch 0 --time-budget 140 --out "$OUT/fitted4.json"
+  stage grad4f "${GRAD_LIMIT:-240}" $FJ bench --sections grad --segments 4 --spring-layout fitted \
     --grad-batch-sizes 1024 --grad-steps 1000 --repeats 1 --out "$OUT/grad4f.json"
   ;;
 gradrl)  # alone on the GPU: the 4-fitted-segment arm's 2 s gradient x 1024, then PPO / TRPO throughput

@@ -10,20 +10,16 @@ same as exact), ``tf32`` (guard off, products rounded as TF32 by
 ``tf32_guarded`` (the same rounding, guard on). Prints a table, writes JSON.
 """
 import argparse
-import json
-import os
 import time
 
-os.environ.setdefault("JAX_PLATFORMS", "cpu")
+import jax
+import jax.numpy as jnp
+import numpy as np
 
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
-
-from flexjax import io, precision  # noqa: E402
-from flexjax.params import sasaki_two_link  # noqa: E402
-from flexjax.plants.mjx_arm import ArmPlant  # noqa: E402
-from flexjax.rollout import rollout  # noqa: E402
+from flexjax import io, precision
+from flexjax.params import sasaki_two_link
+from flexjax.plants.mjx_arm import ArmPlant
+from flexjax.rollout import rollout
 
 
 def run(plant, params, batch, steps, mode):
