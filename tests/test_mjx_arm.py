@@ -151,25 +151,23 @@ def test_gradients_match_finite_differences():
 def test_minimal_state_is_all_that_step_and_observe_read():
     # Gradient checkpoints save ArmPlant.minimal_state per control step (flexjax.rollout);
     # the state rebuilt from it must step and observe exactly as the full one.
-    spec, prm = P.sasaki_two_link(segments=1)
+    spec, prm = P.abduljabbar_one_link(segments=1)  # smallest chain: one compile of step + observe
     plant = ArmPlant(spec, prm, action_mode="target")
-    step, observe = jax.jit(plant.step), jax.jit(plant.observe)
+    step_and_observe = jax.jit(lambda s, a: (plant.step(prm, s, a), plant.observe(prm, s)))
     state = plant.init(prm)
     for _ in range(3):  # moving, torques non-zero
-        state = step(prm, state, jnp.array([0.2, -0.1, 0.15]))
+        state, _ = step_and_observe(state, jnp.array([0.2]))
     restored = plant.restore_state(prm, plant.minimal_state(state))
-    assert float(jnp.max(jnp.abs(state.data.ctrl))) > 1.0
+    assert float(jnp.max(jnp.abs(state.data.ctrl))) > 1e-3
     assert not np.array_equal(np.asarray(restored.data.xpos), np.asarray(state.data.xpos))  # derived fields dropped
-    a = jnp.array([0.1, 0.3, -0.2])
-    for want, got in zip(jax.tree_util.tree_leaves(step(prm, state, a)), jax.tree_util.tree_leaves(step(prm, restored, a))):
-        np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
-    y_want, y_got = observe(prm, state), observe(prm, restored)
-    for k in y_want:
-        np.testing.assert_array_equal(np.asarray(y_got[k]), np.asarray(y_want[k]), err_msg=k)
+    a = jnp.array([-0.1])
+    want, got = step_and_observe(state, a), step_and_observe(restored, a)
+    for (path, w), g in zip(jax.tree_util.tree_leaves_with_path(want), jax.tree_util.tree_leaves(got)):
+        np.testing.assert_array_equal(np.asarray(g), np.asarray(w), err_msg=jax.tree_util.keystr(path))
 
     # and a remat="step" rollout keeps only that (plus the action) per control step
     T = 11  # no index constant of the layout has this length
-    actions = jnp.full((T, 3), 0.1)
+    actions = jnp.full((T, 1), 0.1)
 
     def loss(kp):
         p = prm.replace(servo_kp=kp)

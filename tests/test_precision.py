@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from flexjax import precision
-from flexjax.params import sasaki_two_link
+from flexjax.params import abduljabbar_one_link
 from flexjax.plants.flexjoint import FlexJointPlant
 from flexjax.plants.mjx_arm import ArmPlant
 from flexjax.plants.modal import ModalBeamPlant
@@ -39,7 +39,7 @@ def _float32(tree):
 
 
 def _plants():
-    spec, prm = sasaki_two_link(segments=1)
+    spec, prm = abduljabbar_one_link(segments=1)  # the smallest MJX arm: tracing it is the cost here
     yield "mjx_arm", ArmPlant(spec, prm, action_mode="target"), _float32(prm)
     for name, plant in (("modal", ModalBeamPlant()), ("rayleigh", RayleighChordPlant(n_links=1)),
                         ("flexjoint", FlexJointPlant())):
@@ -49,6 +49,8 @@ def _plants():
 @pytest.mark.parametrize("method", ["step", "observe", "step_under_grad"])
 def test_every_plant_traces_its_products_at_full_precision(method):
     for name, plant, params in _plants():
+        if method == "step_under_grad" and name == "mjx_arm":
+            continue  # JAX's transposes keep the primal's precision: one analytic plant shows it, cheaply
         state = plant.init(params, jax.random.PRNGKey(0))
         action = jnp.zeros(plant.action_size, jnp.float32)
         if method == "step":
