@@ -50,7 +50,7 @@ def _plants():
 def test_every_plant_traces_its_products_at_full_precision(method):
     for name, plant, params in _plants():
         if method == "step_under_grad" and name == "mjx_arm":
-            continue  # JAX's transposes keep the primal's precision: one analytic plant shows it, cheaply
+            continue  # JAX's transposes keep the primal's precision: the analytic plants show it, cheaply
         state = plant.init(params, jax.random.PRNGKey(0))
         action = jnp.zeros(plant.action_size, jnp.float32)
         if method == "step":
