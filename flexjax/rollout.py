@@ -13,7 +13,7 @@ each control step (observation included) in ``jax.checkpoint`` so the backward
 pass stores only the state between control steps and recomputes the rest. A
 plant may say which part of its state that is (``minimal_state`` /
 ``restore_state``, see :func:`checkpoint_body`): the MJX arm with 4 segments per
-link keeps about 50 numbers per control step instead of its ~2900-number ``mjx.Data``.
+link keeps about 50 numbers per control step (PERF_NOTES.md entry 12).
 """
 
 from __future__ import annotations

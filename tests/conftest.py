@@ -11,6 +11,8 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
 import flexjax  # noqa: E402,F401  (sets the CPU XLA flags before JAX starts: flexjax/xla_flags.py)
 import jax  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
 
 # FLEXJAX_TEST_CACHE: another cache folder (e.g. an empty one, to time cold compiles)
 _CACHE = pathlib.Path(os.environ.get("FLEXJAX_TEST_CACHE") or pathlib.Path(__file__).resolve().parent.parent / ".jax_cache")
@@ -22,3 +24,15 @@ jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(_CACHE))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
+
+
+@pytest.fixture
+def saved_bytes_per_step():
+    """``f(loss, x, T)``: bytes per step that ``jax.vjp(loss, x)`` keeps for the backward pass in
+    arrays stacked over ``T`` steps (traced with ``jax.eval_shape``, nothing runs)."""
+
+    def measure(loss, x, T: int) -> float:
+        leaves = jax.tree_util.tree_leaves(jax.eval_shape(lambda y: jax.vjp(loss, y)[1], x))
+        return sum(int(np.prod(a.shape)) * a.dtype.itemsize for a in leaves if a.shape[:1] == (T,)) / T
+
+    return measure

@@ -148,7 +148,7 @@ def test_gradients_match_finite_differences():
 
 
 
-def test_minimal_state_is_all_that_step_and_observe_read():
+def test_minimal_state_is_all_that_step_and_observe_read(saved_bytes_per_step):
     # Gradient checkpoints save ArmPlant.minimal_state per control step (flexjax.rollout);
     # the state rebuilt from it must step and observe exactly as the full one.
     spec, prm = P.abduljabbar_one_link(segments=1)  # smallest chain: one compile of step + observe
@@ -174,7 +174,6 @@ def test_minimal_state_is_all_that_step_and_observe_read():
         _, ys = rollout(plant, p, plant.init(p), actions, remat="step")
         return jnp.sum(ys["strain"])
 
-    leaves = jax.tree_util.tree_leaves(jax.eval_shape(lambda k: jax.vjp(loss, k)[1], jnp.asarray(prm.servo_kp)))
-    per_step = sum(int(np.prod(x.shape)) * x.dtype.itemsize for x in leaves if x.shape[:1] == (T,)) / T
+    per_step = saved_bytes_per_step(loss, jnp.asarray(prm.servo_kp), T)
     minimal = sum(x.nbytes for x in jax.tree_util.tree_leaves(plant.minimal_state(state)))
     assert per_step <= minimal + actions[0].nbytes, (per_step, minimal)  # before: ~16 kB (float32), the observation outside the checkpoint

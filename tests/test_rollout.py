@@ -62,13 +62,7 @@ class _OscillatorWithCache(_Oscillator):
         return jnp.concatenate([minimal, jnp.full(1, -1.0)])
 
 
-def _residual_bytes_with_leading_axis(f, x, T):
-    """Bytes that jax.vjp(f, x) keeps for the backward pass in arrays stacked over T steps."""
-    leaves = jax.tree_util.tree_leaves(jax.eval_shape(lambda y: jax.vjp(f, y)[1], x))
-    return sum(int(np.prod(a.shape)) * a.dtype.itemsize for a in leaves if a.shape[:1] == (T,))
-
-
-def test_remat_step_saves_only_the_minimal_state_and_keeps_the_gradient():
+def test_remat_step_saves_only_the_minimal_state_and_keeps_the_gradient(saved_bytes_per_step):
     plant, T = _OscillatorWithCache(), 40
     state = jnp.array([0.2, 0.0, 0.0, 0.04])
     actions = jnp.asarray(np.random.default_rng(1).normal(size=(T, 1)))
@@ -85,7 +79,7 @@ def test_remat_step_saves_only_the_minimal_state_and_keeps_the_gradient():
     np.testing.assert_allclose(g_step, g_none, rtol=1e-12)
     np.testing.assert_allclose(loss(jnp.asarray(40.0), "step"), loss(jnp.asarray(40.0), "none"), rtol=1e-14)
     # per step: the 3-number minimal state and the action (float64), not the 4-number state
-    per_step = _residual_bytes_with_leading_axis(lambda w: loss(w, "step"), jnp.asarray(40.0), T) / T
+    per_step = saved_bytes_per_step(lambda w: loss(w, "step"), jnp.asarray(40.0), T)
     assert per_step == (3 + 1) * 8, per_step
 
 

@@ -176,12 +176,9 @@ class ArmPlant:
         return ArmMinimalState(qpos=d.qpos, qvel=d.qvel, ctrl=d.ctrl, data_time=d.time,
                                servo_integral=state.servo_integral, time=state.time)
 
-    @exact_matmuls
     def restore_state(self, params: ArmParams, m: ArmMinimalState) -> ArmState:
         """The state that :meth:`minimal_state` came from, as far as ``step`` and ``observe`` see it."""
-        mjx = import_mjx()
-
-        data = mjx.make_data(self.model(params)).replace(qpos=m.qpos, qvel=m.qvel, ctrl=m.ctrl, time=m.data_time)
+        data = self.init(params).data.replace(qpos=m.qpos, qvel=m.qvel, ctrl=m.ctrl, time=m.data_time)
         return ArmState(data=data, servo_integral=m.servo_integral, time=m.time)
 
     def motor_angles(self, data) -> jax.Array:
