@@ -7,6 +7,8 @@
 #   bash scripts/gpu_session.sh trpo      # TRPO R14 training run + eval
 #   bash scripts/gpu_session.sh fixed     # after the precision fix: TF32 probe on the card, 4 fitted vs C,
 #                                         # 2 s gradient x 1024 (the first call of the next session)
+#   bash scripts/gpu_session.sh compile   # XLA flag variants' compile / run time, then PPO throughput with
+#                                         # every compile logged (why PPO compiles for > 330 s)
 #   bash scripts/gpu_session.sh gradrl    # 2 s gradient x 1024 + clean PPO/TRPO env-steps/s (4 fitted seg)
 #   bash scripts/gpu_session.sh fastest   # fitted 4 seg vs C MuJoCo up to the largest batch + stage profile
 #   BUDGET=330 bash scripts/gpu_session.sh rl   # experiment rl_rewards: 7 training jobs side by side + evals
@@ -80,6 +82,13 @@ fixed)  # re-measure with full-precision physics (PERF_NOTES entry 11): is every
     --compare-batch 0 --time-budget 140 --out "$OUT/fitted4.json"
   stage grad4f "${GRAD_LIMIT:-240}" $FJ bench --sections grad --segments 4 --spring-layout fitted \
     --grad-batch-sizes 1024 --grad-steps 1000 --repeats 1 --out "$OUT/grad4f.json"
+  ;;
+compile)  # GPU compile time: flag variants on the physics rollout; PPO's programs one by one (JAX_LOG_COMPILES)
+  stage compile_probe "${PROBE_LIMIT:-230}" python3 scripts/gpu_compile_probe.py --segments 4 --spring-layout fitted \
+    --batch 4096 --steps 20 --out "$OUT/compile_probe.json"
+  JAX_LOG_COMPILES=1 XLA_FLAGS="${PPO_XLA_FLAGS:-}" stage ppo4f "${PPO_LIMIT:-330}" $FJ bench --sections ppo \
+    --segments 4 --spring-layout fitted --rl-num-envs 4096 --rl-iterations 2 --out "$OUT/ppo4f.json"
+  grep -E "Finished (XLA compilation|tracing|jaxpr)|Compiling" "$OUT/ppo4f.log" | tail -n 40
   ;;
 gradrl)  # alone on the GPU: the 4-fitted-segment arm's 2 s gradient x 1024, then PPO / TRPO throughput
   # (GRAD_LIMIT / RL_LIMIT: stage limits in s; RL_LIMIT=0 skips the training throughput)
