@@ -23,6 +23,7 @@ Writes into ``out_dir``: one folder per job (the training outputs, ``eval/``),
 Options (``flexjax experiment rl_rewards --set KEY=VALUE``): ``budget_s``
 (per job, default 900; quick 60), ``parallel`` (jobs at a time, default 1),
 ``segments`` / ``spring_layout`` (default 4 / fitted: 3 modes within 0.6 %),
+``dynamics`` (``mjx``, or ``chain``: the articulated-body step, same physics),
 ``ppo_envs`` (1024), ``trpo_envs`` (512), ``episodes`` / ``held_out`` (eval,
 64 / 8). Quick: two PPO jobs (R12, R14) and TRPO R14 on the 1-segment arm with
 a handful of envs: checks the pipeline, not learning.
@@ -73,15 +74,16 @@ def job_list(quick: bool) -> list[Job]:
 
 def defaults(quick: bool) -> dict:
     if quick:
-        return dict(budget_s=60.0, parallel=1, segments=1, spring_layout="fitted", ppo_envs=16, trpo_envs=4,
-                    episodes=4, held_out=2)
-    return dict(budget_s=900.0, parallel=1, segments=4, spring_layout="fitted", ppo_envs=1024, trpo_envs=512,
-                episodes=64, held_out=8)
+        return dict(budget_s=60.0, parallel=1, segments=1, spring_layout="fitted", dynamics="mjx", ppo_envs=16,
+                    trpo_envs=4, episodes=4, held_out=2)
+    return dict(budget_s=900.0, parallel=1, segments=4, spring_layout="fitted", dynamics="mjx", ppo_envs=1024,
+                trpo_envs=512, episodes=64, held_out=8)
 
 
 def train_command(job: Job, out: pathlib.Path, s: dict, quick: bool) -> list[str]:
     cmd = [sys.executable, "-m", "flexjax.cli", "train", "--algo", job.algo, "--reward", job.reward,
            "--beta", repr(job.beta), "--segments", str(s["segments"]), "--spring-layout", s["spring_layout"],
+           "--dynamics", s["dynamics"],
            "--time-budget", repr(float(s["budget_s"])), "--checkpoint-every", "5", "--out", str(out)]
     if job.algo == "ppo":
         n = int(s["ppo_envs"])

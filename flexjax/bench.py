@@ -61,6 +61,8 @@ class BenchConfig:
       segments: segments per link of the ``sasaki_two_link`` preset.
       joint_type: elastic joint type (``hinge2``, ``hinge3``, ``ball``).
       spring_layout: ``uniform`` or ``fitted`` (:mod:`flexjax.spring_layout`).
+      dynamics: how the MJX-model sections step the arm: ``mjx`` (``mjx.step``)
+        or ``chain`` (:mod:`flexjax.plants.chain_dynamics`); physics, grad, trpo, ppo.
       batch_sizes: MJX physics sweep, ascending; stops at the first OOM.
       steps: control steps (2 ms each) per timed rollout.
       repeats: timed runs after the warm-up (the median is reported).
@@ -95,6 +97,7 @@ class BenchConfig:
     segments: int = 5
     joint_type: str = "hinge2"
     spring_layout: str = "uniform"
+    dynamics: str = "mjx"
     batch_sizes: tuple[int, ...] = (1, 64, 1024, 4096, 16384, 65536)
     steps: int = 100
     repeats: int = 3
@@ -130,6 +133,9 @@ class BenchConfig:
         from flexjax.spring_layout import SPRING_LAYOUTS, spring_layout
 
         spring_layout(self.spring_layout, self.segments)  # ValueError naming the field and range
+        from flexjax.plants.mjx_arm import DYNAMICS
+
+        validate.choice("dynamics", self.dynamics, DYNAMICS)
         for layout in self.modal_spring_layouts:
             validate.choice("modal_spring_layouts", layout, SPRING_LAYOUTS)
         for name in ("batch_sizes", "grad_batch_sizes", "modal_segments"):
@@ -371,9 +377,10 @@ def bench_physics(cfg: BenchConfig, log: Callable[[str], None], deadline: float 
     from flexjax.plants.mjx_arm import ArmPlant
 
     spec, prm = _arm(cfg.segments, cfg.joint_type, cfg.spring_layout)
-    plant = ArmPlant(spec, prm, action_mode="target")
+    plant = ArmPlant(spec, prm, action_mode="target", dynamics=cfg.dynamics)
     res: dict[str, Any] = {
         "segments": cfg.segments, "joint_type": cfg.joint_type, "spring_layout": cfg.spring_layout,
+        "dynamics": cfg.dynamics,
         "action_mode": "target",
         "substeps": plant.substeps, "physics_dt": plant.physics_dt, "control_dt": plant.control_dt,
         "nq": int(plant.mj_model.nq), "nv": int(plant.mj_model.nv), "per_env_params": cfg.per_env_params,
@@ -579,7 +586,7 @@ def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
     from flexjax.rollout import rollout
 
     spec, prm = _arm(cfg.segments, cfg.joint_type, cfg.spring_layout)
-    plant = ArmPlant(spec, prm, action_mode="target")
+    plant = ArmPlant(spec, prm, action_mode="target", dynamics=cfg.dynamics)
     dtype = jnp.result_type(float)
     params_j = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), prm)
     steps = cfg.grad_steps
@@ -601,8 +608,8 @@ def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
 
     grad_fn = jax.jit(jax.value_and_grad(cost))
     res: dict[str, Any] = {
-        "segments": cfg.segments, "joint_type": cfg.joint_type, "steps": steps, "substeps": plant.substeps,
-        "remat": "step", "wrt": cfg.grad_wrt,
+        "segments": cfg.segments, "joint_type": cfg.joint_type, "dynamics": cfg.dynamics, "steps": steps,
+        "substeps": plant.substeps, "remat": "step", "wrt": cfg.grad_wrt,
         "cost": "mean over envs of sum_t (1e6 strain)^2 * dt, strain [n_links, 2] at the link roots; "
                 "servo step to a random held target in [-0.3, 0.3] rad",
         "rows": [], "oom": None, "skipped": [],
@@ -648,17 +655,17 @@ def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
 
 # ------------------------------------------------------------------ RL
 
-def _reach_env(segments: int, spring_layout: str):
+def _reach_env(segments: int, spring_layout: str, dynamics: str):
     from flexjax.envs.reach import ReachConfig, ReachEnv
 
-    return ReachEnv(ReachConfig(segments=segments, spring_layout=spring_layout))
+    return ReachEnv(ReachConfig(segments=segments, spring_layout=spring_layout, dynamics=dynamics))
 
 
 def bench_trpo(cfg: BenchConfig, log: Callable[[str], None], deadline: float | None) -> dict:
     from flexjax.agents import trpo
 
     segments = cfg.rl_segments or cfg.segments
-    env = _reach_env(segments, cfg.spring_layout)
+    env = _reach_env(segments, cfg.spring_layout, cfg.dynamics)
     config = trpo.TRPOConfig(num_envs=cfg.rl_num_envs, unroll_length=cfg.rl_unroll_length,
                              value_batch_size=min(cfg.trpo_value_batch, cfg.rl_num_envs * cfg.rl_unroll_length),
                              num_devices=1)
@@ -673,7 +680,7 @@ def bench_trpo(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
     sps = len(timed) * config.batch_size / wall
     log(f"  trpo: first iteration (compile + run) {first:.1f} s; {sps:.3g} env steps/s over {len(timed)} iterations")
     return {
-        "segments": segments, "spring_layout": cfg.spring_layout, "num_envs": config.num_envs,
+        "segments": segments, "spring_layout": cfg.spring_layout, "dynamics": cfg.dynamics, "num_envs": config.num_envs,
         "unroll_length": config.unroll_length,
         "env_steps_per_iteration": config.batch_size, "value_batch_size": config.value_batch_size,
         "value_epochs": config.value_epochs, "cg_iters": config.cg_iters, "substeps": env.plant.substeps,
@@ -687,7 +694,7 @@ def bench_ppo(cfg: BenchConfig, log: Callable[[str], None], deadline: float | No
     from flexjax.agents import ppo
 
     segments = cfg.rl_segments or cfg.segments
-    env = _reach_env(segments, cfg.spring_layout)
+    env = _reach_env(segments, cfg.spring_layout, cfg.dynamics)
     n = cfg.rl_num_envs
     # batch_size * num_minibatches = num_envs: one unroll of every env per SGD pass
     minibatches = 16 if n % 16 == 0 else 1
@@ -709,7 +716,7 @@ def bench_ppo(cfg: BenchConfig, log: Callable[[str], None], deadline: float | No
     log(f"  ppo: compile + first epoch {history[1]['t'] - t_start:.1f} s; {sps_wall:.3g} env steps/s "
         f"(incl. eval), brax training/sps {brax_sps}")
     return {
-        "segments": segments, "spring_layout": cfg.spring_layout, "num_envs": n,
+        "segments": segments, "spring_layout": cfg.spring_layout, "dynamics": cfg.dynamics, "num_envs": n,
         "unroll_length": config.unroll_length,
         "batch_size": config.batch_size, "num_minibatches": config.num_minibatches,
         "num_updates_per_batch": config.num_updates_per_batch, "num_eval_envs": config.num_eval_envs,
@@ -916,7 +923,7 @@ def format_table(result: dict) -> str:
     sec = result["sections"]
     if "physics" in sec:
         p = sec["physics"]
-        lines.append(f"\nMJX physics: {p['segments']} segments/link, {p['joint_type']}, "
+        lines.append(f"\nMJX physics ({p.get('dynamics', 'mjx')} dynamics): {p['segments']} segments/link, {p['joint_type']}, "
                      f"{p.get('spring_layout', 'uniform')} springs, {p['substeps']} substeps "
                      f"of {p['physics_dt'] * 1e6:.1f} us per 2 ms control step")
         lines.append(f"{'batch':>7} {'obs':>4} {'pparam':>6} {'compile s':>9} {'run ms':>9} {'ctrl steps/s':>13} "

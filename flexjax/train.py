@@ -80,6 +80,8 @@ class TrainJobConfig:
         iteration boundary at or past it).
       segments: rigid segments per link of the reach arm.
       spring_layout: ``'uniform'`` or ``'fitted'`` springs of the reach arm.
+      dynamics: ``'mjx'`` or ``'chain'``: how the reach arm is stepped
+        (:class:`~flexjax.envs.reach.ReachConfig`).
       calibrated: the reach arm's drives identified against the published modes
         (:class:`~flexjax.envs.reach.ReachConfig`); False: the source's.
       episode_length: control steps per episode; None: the env's (reach 500, toy 50).
@@ -113,6 +115,7 @@ class TrainJobConfig:
     timesteps: int = 1_000_000
     segments: int = 5
     spring_layout: str = "uniform"
+    dynamics: str = "mjx"
     calibrated: bool = False
     episode_length: int | None = None
     unroll_length: int | None = None
@@ -146,6 +149,9 @@ class TrainJobConfig:
             from flexjax.spring_layout import spring_layout
 
             spring_layout(self.spring_layout, self.segments)
+        from flexjax.plants.mjx_arm import DYNAMICS
+
+        validate.choice("dynamics", self.dynamics, DYNAMICS)
         validate.boolean("calibrated", self.calibrated)
         if self.episode_length is not None:
             validate.integer("episode_length", self.episode_length, 1)
@@ -211,7 +217,8 @@ def make_env(config: TrainJobConfig):
     from flexjax.envs.reach import ReachConfig, ReachEnv
 
     kw = {} if config.episode_length is None else {"episode_length": config.episode_length}
-    rc = ReachConfig(segments=config.segments, spring_layout=config.spring_layout, calibrated=config.calibrated,
+    rc = ReachConfig(segments=config.segments, spring_layout=config.spring_layout, dynamics=config.dynamics,
+                     calibrated=config.calibrated,
                      reward=rw.RewardConfig(kind=config.reward, beta=config.beta),
                      randomize=config.randomize, action_mode=config.action_mode, **kw)
     return ReachEnv(rc)
@@ -397,7 +404,8 @@ def policy_meta(config: TrainJobConfig, env, steps: int) -> dict:
             "reward": config.reward, "beta": config.beta, "randomize": config.randomize,
             "obs_size": int(env.observation_size)}
     if config.env == "reach":
-        meta.update(segments=config.segments, spring_layout=config.spring_layout, calibrated=config.calibrated,
+        meta.update(segments=config.segments, spring_layout=config.spring_layout, dynamics=config.dynamics,
+                    calibrated=config.calibrated,
                     episode_length=env.config.episode_length,
                     action_mode=config.action_mode)
     else:

@@ -35,6 +35,8 @@ def add_parser(p):
     p.add_argument("--joint-type", default="hinge2", choices=["hinge2", "hinge3", "ball"])
     p.add_argument("--spring-layout", default="uniform", choices=SPRING_LAYOUTS,
                    help="where the elastic joints sit (fitted: three bending modes within 0.6%% from 4 segments)")
+    p.add_argument("--dynamics", default="mjx", choices=["mjx", "chain"],
+                   help="how the arm is stepped: mjx.step, or flexjax's articulated-body chain step (same physics)")
     p.add_argument("--batch-sizes", default=d["batch_sizes"], help="MJX physics sweep; stops at the first OOM")
     p.add_argument("--steps", type=int, default=100, help="control steps (2 ms) per timed rollout (default 100)")
     p.add_argument("--repeats", type=int, default=3, help="timed runs after a warm-up; median reported")
@@ -70,7 +72,7 @@ def run(args) -> int:
 
     cfg = bench.BenchConfig(
         sections=_strs(args.sections), segments=args.segments, joint_type=args.joint_type,
-        spring_layout=args.spring_layout,
+        spring_layout=args.spring_layout, dynamics=args.dynamics,
         batch_sizes=_ints(args.batch_sizes), steps=args.steps, repeats=args.repeats,
         per_env_params=args.per_env_params, compare_batch=args.compare_batch,
         mujoco_batch_sizes=_ints(args.mujoco_batch_sizes) if args.mujoco_batch_sizes else None,

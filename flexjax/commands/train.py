@@ -40,7 +40,7 @@ import pathlib
 from flexjax.spring_layout import SPRING_LAYOUTS
 
 # flag dest -> TrainJobConfig field (same names); used to name the flag in errors
-_FIELDS = ("algo", "env", "reward", "beta", "num_envs", "timesteps", "segments", "spring_layout", "calibrated",
+_FIELDS = ("algo", "env", "reward", "beta", "num_envs", "timesteps", "segments", "spring_layout", "dynamics", "calibrated",
            "episode_length", "unroll_length", "seed", "out", "resume", "checkpoint_every", "randomize", "action_mode",
            "num_devices", "ppo_preset", "agent", "float64", "tensorboard", "coordinator", "num_processes", "process_id",
            "quiet", "time_budget_s")
@@ -69,6 +69,9 @@ def add_parser(p: argparse.ArgumentParser):
     a("--segments", type=int, default=None, help="rigid segments per link of the arm (default 5)")
     a("--spring-layout", choices=SPRING_LAYOUTS, default=None,
       help="where the arm's elastic joints sit (default uniform; fitted: 3 modes within 0.6%% from 4 segments)")
+    a("--dynamics", choices=["mjx", "chain"], default=None,
+      help="how the arm is stepped: mjx.step (default) or flexjax's articulated-body chain step (same physics, "
+           "checked against C MuJoCo; faster)")
     a("--calibrated", action="store_true", default=None,
       help="the arm's drives identified against the published (upright) modes; tilted, its soft yaw drive "
            "gives a 0.3-0.6 Hz yaw mode (flexjax modes --posture) (default: the source's 23 N m/rad)")

@@ -66,7 +66,7 @@ from flexjax.envs import rewards as rw
 from flexjax.mjx_import import import_mjx
 from flexjax.params import ArmParams, sasaki_two_link
 from flexjax.spring_layout import spring_layout
-from flexjax.plants.mjx_arm import ArmPlant, ArmState
+from flexjax.plants.mjx_arm import DYNAMICS, ArmPlant, ArmState
 from flexjax.spec import ArmSpec
 
 try:  # brax is the optional 'rl' extra; its State / Env are the interface we match
@@ -119,6 +119,9 @@ class ReachConfig:
         cost choice of DESIGN.md; 1 for fast tests).
       spring_layout: ``'uniform'`` or ``'fitted'`` (:mod:`flexjax.spring_layout`;
         fitted: three bending modes within 0.6 % from 4 segments).
+      dynamics: ``'mjx'`` (``mjx.step``) or ``'chain'`` (the articulated-body
+        step of :mod:`flexjax.plants.chain_dynamics`; same physics, checked
+        against C MuJoCo).
       calibrated: the default arm's drive springs and dampers: False, the
         source's 23 N m/rad; True, those identified against the published
         modes (``sasaki_two_link(calibrated=True)``; fitted in the upright
@@ -139,6 +142,7 @@ class ReachConfig:
 
     segments: int = 5
     spring_layout: str = "uniform"
+    dynamics: str = "mjx"
     calibrated: bool = False
     episode_length: int = 500
     action_mode: str = "target_increment"
@@ -156,6 +160,7 @@ class ReachConfig:
     def __post_init__(self):
         validate.integer("segments", self.segments, 1, 64)
         spring_layout(self.spring_layout, self.segments)  # ValueError naming the field and range
+        validate.choice("dynamics", self.dynamics, DYNAMICS)
         validate.boolean("calibrated", self.calibrated)
         validate.integer("episode_length", self.episode_length, 1)
         validate.choice("action_mode", self.action_mode, ACTION_MODES)
@@ -239,7 +244,8 @@ class ReachEnv(_EnvBase):
             raise ValueError(f"reward.strain_link: must be < n_links = {spec.n_links}, got {c.reward.strain_link}")
         self.spec = spec
         self.params = params
-        self.plant = ArmPlant(spec, params, action_mode="target" if c.action_mode == "target_increment" else "torque")
+        self.plant = ArmPlant(spec, params, action_mode="target" if c.action_mode == "target_increment" else "torque",
+                              dynamics=c.dynamics)
         self._use_command = c.include_command and c.action_mode == "target_increment"
 
     # --- Brax Env interface -----------------------------------------------------

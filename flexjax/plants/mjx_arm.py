@@ -17,6 +17,16 @@ Action modes:
   * ``"target"``: motor-side target angles [nj] in rad, tracked by the built-in
     PI servo with velocity feedback, evaluated every physics substep
     (conditional-integration anti-windup, torque clipped to ``torque_limit``).
+
+Dynamics (how a substep is computed; ``observe`` always uses MJX's sensors):
+  * ``"mjx"``: ``mjx.step``.
+  * ``"chain"``: :mod:`flexjax.plants.chain_dynamics`, MuJoCo's Euler step for
+    a serial hinge chain by the articulated-body algorithm, on the same
+    ``mjx.Model`` (same numbers, checked against C MuJoCo). Only ``qpos``,
+    ``qvel``, ``ctrl`` and ``time`` of ``state.data`` advance; its derived fields
+    (frames, mass matrix, ...) are those of the state that came in, so read
+    them from ``observe`` or ``mjx.forward``, as after ``mjx.step`` (whose
+    derived fields are one substep old) one should anyway.
 """
 
 from __future__ import annotations
@@ -34,11 +44,13 @@ from flexjax.layout import Layout, model_arrays
 from flexjax.mjcf import SENSORS_PER_LINK, build_model
 from flexjax.mjx_import import import_mjx
 from flexjax.params import ArmParams, section_moduli, validate_params
+from flexjax.plants import chain_dynamics
 from flexjax.precision import exact_matmuls
 from flexjax.spec import ArmSpec
 from flexjax.timestep import TimestepChoice, choose_timestep
 
 ACTION_MODES = ("torque", "target")
+DYNAMICS = ("mjx", "chain")
 
 
 @struct.dataclass
@@ -72,15 +84,18 @@ class ArmPlant:
         and the compiled model's defaults. Per-call params override all values.
       action_mode: ``"torque"`` or ``"target"``.
       margin: stability margin of the chosen step (omega_max dt <= 2 margin).
+      dynamics: ``"mjx"`` or ``"chain"`` (module docstring).
     """
 
     spec: ArmSpec
     params: ArmParams
     action_mode: str = "target"
     margin: float = 0.5
+    dynamics: str = "mjx"
 
     def __post_init__(self):
         validate.choice("action_mode", self.action_mode, ACTION_MODES)
+        validate.choice("dynamics", self.dynamics, DYNAMICS)
         validate_params(self.spec, self.params)
         if self.spec.clamped:
             raise ValueError("spec.clamped: a clamped link has no actuated joints; use it for modal analysis only")
@@ -96,13 +111,14 @@ class ArmPlant:
         step_model = sensor_model.replace(
             opt=sensor_model.opt.replace(disableflags=sensor_model.opt.disableflags | mujoco.mjtDisableBit.mjDSBL_SENSOR)
         )
+        chain = chain_dynamics.chain_structure(mj_model) if self.dynamics == "chain" else None
         site_ids = {
             "tip": mj_model.site("tip").id,
             "gauge": [mj_model.site(f"link{i}_gauge").id for i in range(self.spec.n_links)],
         }
         for name, value in dict(
             timestep_choice=choice, mj_model=mj_model, layout=layout, _sensor_model=sensor_model,
-            _step_model=step_model, _site_ids=site_ids,
+            _step_model=step_model, _site_ids=site_ids, _chain=chain,
         ).items():
             object.__setattr__(self, name, value)
 
@@ -209,16 +225,31 @@ class ArmPlant:
         model = self.model(params)
         action = jnp.asarray(action, state.data.qpos.dtype)
 
-        def substep(carry, _):
-            data, integral = carry
+        def torque_of(data, integral):
             if self.action_mode == "torque":
-                torque = jnp.clip(action, -params.torque_limit, params.torque_limit)
-            else:
-                torque, integral = self._servo(params, integral, action, data)
-            data = mjx.step(model, data.replace(ctrl=torque))
-            return (data, integral), None
+                return jnp.clip(action, -params.torque_limit, params.torque_limit), integral
+            return self._servo(params, integral, action, data)
 
-        (data, integral), _ = jax.lax.scan(substep, (state.data, state.servo_integral), None, length=self.substeps)
+        if self.dynamics == "chain":
+            # only what the chain step reads and writes is carried through the substeps
+            def substep(carry, _):
+                qpos, qvel, _, t, integral = carry
+                torque, integral = torque_of(state.data.replace(qpos=qpos, qvel=qvel), integral)
+                qpos, qvel, t = chain_dynamics.euler_step(model, self._chain, qpos, qvel, torque, t)
+                return (qpos, qvel, torque, t, integral), None
+
+            d = state.data
+            (qpos, qvel, ctrl, t, integral), _ = jax.lax.scan(
+                substep, (d.qpos, d.qvel, d.ctrl, d.time, state.servo_integral), None, length=self.substeps)
+            data = d.replace(qpos=qpos, qvel=qvel, ctrl=ctrl, time=t)
+        else:
+            def substep(carry, _):
+                data, integral = carry
+                torque, integral = torque_of(data, integral)
+                data = mjx.step(model, data.replace(ctrl=torque))
+                return (data, integral), None
+
+            (data, integral), _ = jax.lax.scan(substep, (state.data, state.servo_integral), None, length=self.substeps)
         return ArmState(data=data, servo_integral=integral, time=state.time + self.control_dt)
 
     @exact_matmuls

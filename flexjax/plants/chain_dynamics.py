@@ -1,0 +1,245 @@
+"""MuJoCo's Euler step for a serial chain of hinge joints, by the articulated-body algorithm.
+
+Why: ``mjx.step`` is written for any kinematic tree. It walks the arm's body
+chain level by level several times per substep (kinematics, com_pos, crb,
+com_vel, rne), forms the dense mass matrix and factors it; on a GPU each level
+is a handful of small kernels with gathers between them (PERF_NOTES entry 6:
+those passes are 70 % of the measured substep). The segment arm is a single
+chain of hinges with no contacts, limits or constraints, for which Featherstone's
+articulated-body algorithm computes the same accelerations in three sweeps of
+straight-line code that XLA can fuse.
+
+What it computes is MuJoCo's ``mj_step`` with ``integrator="Euler"`` for such a
+model (the reference the tests hold it to: C MuJoCo and ``mjx.step``):
+
+  * forces: motors ``gear * ctrl``, joint springs ``-k (q - q_spring)``, joint
+    damping ``-d qd``, gravity and the velocity-product (bias) forces;
+  * accelerations: ``(M + diag(armature) + h diag(d)) qdd = f``, i.e. joint
+    damping integrated implicitly as MuJoCo's Euler integrator does (the
+    ``h d`` and the armature enter the articulated-body pivots ``D``, which is
+    exact for diagonal terms);
+  * semi-implicit Euler: ``qd += h qdd``, then ``q += h qd``, ``time += h``.
+
+Spatial vectors are in world ("ground") coordinates at the world origin,
+ordered ``[angular; linear]`` as in MuJoCo; each hinge is its own link of the
+chain, carrying its body's inertia if it is that body's last joint.
+:func:`chain_structure` reads the static structure from an ``mujoco.MjModel``
+and says exactly what a model has that this step does not support.
+:func:`euler_step` reads every number from the (traced) ``mjx.Model``, so
+params written into the model (masses, stiffness, damping, ...) flow through it
+and through ``jax.grad``.
+
+Small products are written as broadcast multiplies and sums, never
+``dot_general``: under ``vmap`` a 3x3 ``matmul`` becomes a batched GEMM call of
+its own on a GPU, while elementwise code fuses.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax.numpy as jnp
+import numpy as np
+
+
+@dataclasses.dataclass(frozen=True)
+class ChainStructure:
+    """Static structure of a hinge chain (from :func:`chain_structure`).
+
+    ``dof_body[k]``: the body joint ``k`` moves; ``joints_of_body[b]``: its hinge
+    indices in MuJoCo order; ``last_dof_of_body[b]``: the link that carries body
+    ``b``'s inertia (``-1``: the body does not move); ``actuator_dof[a]``: the dof
+    motor ``a`` drives.
+    """
+
+    nbody: int
+    nv: int
+    dof_body: tuple[int, ...]
+    joints_of_body: tuple[tuple[int, ...], ...]
+    last_dof_of_body: tuple[int, ...]
+    actuator_dof: tuple[int, ...]
+
+
+def unsupported(mj_model) -> list[str]:
+    """What ``mj_model`` has that :func:`euler_step` does not model (empty: supported)."""
+    import mujoco
+
+    m = mj_model
+    why = []
+    if m.opt.integrator != mujoco.mjtIntegrator.mjINT_EULER:
+        why.append(f"opt.integrator: must be Euler, got {mujoco.mjtIntegrator(m.opt.integrator).name}")
+    if m.njnt and not np.all(m.jnt_type == mujoco.mjtJoint.mjJNT_HINGE):
+        why.append("jnt_type: only hinge joints are supported (spec.joint_type 'ball' is not)")
+    parents = np.asarray(m.body_parentid[1:])
+    if not np.array_equal(parents, np.arange(m.nbody - 1)):
+        why.append("body_parentid: the bodies must form one serial chain")
+    if np.any(m.jnt_limited):
+        why.append("jnt_limited: joint limits are not supported")
+    if m.neq or m.ntendon:
+        why.append("equality constraints / tendons are not supported")
+    if np.any(np.asarray(m.dof_frictionloss) != 0):
+        why.append("dof_frictionloss: must be 0")
+    if not (m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT) and m.ngeom and np.any(m.geom_contype | m.geom_conaffinity):
+        why.append("contacts: must be disabled (flag contact='disable' or contype = conaffinity = 0)")
+    if m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_EULERDAMP:
+        why.append("opt.disableflags: eulerdamp must stay enabled")
+    if np.any(np.asarray(m.body_gravcomp) != 0):
+        why.append("body_gravcomp: must be 0")
+    if np.any(np.asarray(m.opt.wind) != 0) or m.opt.density != 0 or m.opt.viscosity != 0:
+        why.append("opt.wind / density / viscosity: fluid forces are not supported")
+    for a in range(m.nu):
+        if (m.actuator_trntype[a] != mujoco.mjtTrn.mjTRN_JOINT or m.actuator_dyntype[a] != mujoco.mjtDyn.mjDYN_NONE
+                or m.actuator_gaintype[a] != mujoco.mjtGain.mjGAIN_FIXED or m.actuator_biastype[a] != mujoco.mjtBias.mjBIAS_NONE
+                or m.actuator_ctrllimited[a] or m.actuator_forcelimited[a]):
+            why.append(f"actuator {a}: only unlimited joint motors (gear * ctrl) are supported")
+    return why
+
+
+def chain_structure(mj_model) -> ChainStructure:
+    """:class:`ChainStructure` of ``mj_model``; ``ValueError`` naming every unsupported feature."""
+    why = unsupported(mj_model)
+    if why:
+        raise ValueError("dynamics='chain' cannot step this model:\n  " + "\n  ".join(why))
+    m = mj_model
+    joints = [tuple(int(j) for j in np.flatnonzero(m.jnt_bodyid == b)) for b in range(m.nbody)]
+    last, current = [], -1
+    for b in range(m.nbody):
+        if joints[b]:
+            current = joints[b][-1]
+        last.append(current if b > 0 else -1)
+    return ChainStructure(
+        nbody=int(m.nbody), nv=int(m.nv), dof_body=tuple(int(b) for b in m.jnt_bodyid),
+        joints_of_body=tuple(joints), last_dof_of_body=tuple(last),
+        actuator_dof=tuple(int(m.jnt_dofadr[m.actuator_trnid[a, 0]]) for a in range(m.nu)),
+    )
+
+
+# ------------------------------------------------------------------ small linear algebra (fusable)
+
+def _mm(a, b):
+    return jnp.sum(a[..., :, :, None] * b[..., None, :, :], axis=-2)
+
+
+def _mv(a, v):
+    return jnp.sum(a * v[..., None, :], axis=-1)
+
+
+def _cross(a, b):
+    return jnp.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+def _skew(v):
+    z = jnp.zeros_like(v[0])
+    return jnp.stack([jnp.stack([z, -v[2], v[1]]), jnp.stack([v[2], z, -v[0]]), jnp.stack([-v[1], v[0], z])])
+
+
+def _quat_to_mat(q):
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    return jnp.stack([
+        jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)]),
+        jnp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)]),
+        jnp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]),
+    ])
+
+
+def _axis_angle(axis, angle):
+    """Rotation matrix about the unit ``axis`` by ``angle`` (Rodrigues)."""
+    k = _skew(axis)
+    return jnp.eye(3, dtype=angle.dtype) + jnp.sin(angle) * k + (1 - jnp.cos(angle)) * _mm(k, k)
+
+
+def _cross_motion(v, u):
+    """Spatial motion cross product ``v x u`` ([angular; linear])."""
+    return jnp.concatenate([_cross(v[:3], u[:3]), _cross(v[:3], u[3:]) + _cross(v[3:], u[:3])])
+
+
+def _cross_force(v, f):
+    """Spatial force cross product ``v x* f``."""
+    return jnp.concatenate([_cross(v[:3], f[:3]) + _cross(v[3:], f[3:]), _cross(v[:3], f[3:])])
+
+
+def _spatial_inertia(mass, com, inertia_c):
+    """6x6 inertia at the world origin of a body with ``mass``, world ``com`` and world inertia at the COM."""
+    c = _skew(com)
+    top = jnp.concatenate([inertia_c + mass * _mm(c, c.T), mass * c], axis=1)
+    bottom = jnp.concatenate([mass * c.T, mass * jnp.eye(3, dtype=mass.dtype)], axis=1)
+    return jnp.concatenate([top, bottom], axis=0)
+
+
+# ------------------------------------------------------------------ the step
+
+def joint_axes_world(model, structure: ChainStructure, qpos):
+    """Forward kinematics: each hinge's world motion axis [nv, 6] and each body's spatial inertia."""
+    rot = jnp.eye(3, dtype=qpos.dtype)
+    pos = jnp.zeros(3, qpos.dtype)
+    axes, inertias = [None] * structure.nv, [None] * structure.nbody
+    for b in range(1, structure.nbody):
+        pos = pos + _mv(rot, model.body_pos[b])
+        rot = _mm(rot, _quat_to_mat(model.body_quat[b]))
+        for j in structure.joints_of_body[b]:
+            anchor = pos + _mv(rot, model.jnt_pos[j])
+            axis = _mv(rot, model.jnt_axis[j])
+            axes[j] = jnp.concatenate([axis, _cross(anchor, axis)])
+            rot = _mm(rot, _axis_angle(model.jnt_axis[j], qpos[j]))
+            pos = anchor - _mv(rot, model.jnt_pos[j])
+        com = pos + _mv(rot, model.body_ipos[b])
+        r_i = _mm(rot, _quat_to_mat(model.body_iquat[b]))
+        inertia_c = _mm(r_i * model.body_inertia[b][None, :], r_i.T)
+        inertias[b] = _spatial_inertia(model.body_mass[b], com, inertia_c)
+    return axes, inertias
+
+
+def accelerations(model, structure: ChainStructure, qpos, qvel, ctrl, h):
+    """Joint accelerations of MuJoCo's Euler step (damping implicit with step ``h``) [nv]."""
+    nv = structure.nv
+    axes, body_inertia = joint_axes_world(model, structure, qpos)
+    dt = qpos.dtype
+    link_inertia = [jnp.zeros((6, 6), dt) for _ in range(nv)]
+    for b in range(1, structure.nbody):
+        k = structure.last_dof_of_body[b]
+        if k >= 0:  # a body with no joint of its own rides on its parent's last hinge
+            link_inertia[k] = link_inertia[k] + body_inertia[b]
+
+    damping = model.dof_damping
+    force = -model.jnt_stiffness * (qpos - model.qpos_spring) - damping * qvel
+    for a, k in enumerate(structure.actuator_dof):
+        force = force.at[k].add(model.actuator_gear[a, 0] * ctrl[a])
+
+    # outward: velocities and velocity-product accelerations
+    v = jnp.zeros(6, dt)
+    vels, bias_acc = [], []
+    for k in range(nv):
+        sqd = axes[k] * qvel[k]
+        bias_acc.append(_cross_motion(v, sqd))
+        v = v + sqd
+        vels.append(v)
+    # inward: articulated inertias and bias forces
+    u_vec, pivot, u_scalar = [None] * nv, [None] * nv, [None] * nv
+    ia_child = jnp.zeros((6, 6), dt)
+    pa_child = jnp.zeros(6, dt)
+    for k in reversed(range(nv)):
+        ia = link_inertia[k] + ia_child
+        pa = _cross_force(vels[k], _mv(link_inertia[k], vels[k])) + pa_child
+        u = _mv(ia, axes[k])
+        d = jnp.sum(axes[k] * u) + model.dof_armature[k] + h * damping[k]
+        us = force[k] - jnp.sum(axes[k] * pa)
+        u_vec[k], pivot[k], u_scalar[k] = u, d, us
+        ia_child = ia - u[:, None] * u[None, :] / d
+        pa_child = pa + _mv(ia_child, bias_acc[k]) + u * (us / d)
+    # outward: accelerations (gravity as an upward acceleration of the world)
+    a = jnp.concatenate([jnp.zeros(3, dt), -model.opt.gravity])
+    qacc = []
+    for k in range(nv):
+        a = a + bias_acc[k]
+        qdd = (u_scalar[k] - jnp.sum(u_vec[k] * a)) / pivot[k]
+        a = a + axes[k] * qdd
+        qacc.append(qdd)
+    return jnp.stack(qacc)
+
+
+def euler_step(model, structure: ChainStructure, qpos, qvel, ctrl, time):
+    """One MuJoCo Euler step of a hinge chain: ``(qpos, qvel, time)`` after ``model.opt.timestep``."""
+    h = model.opt.timestep
+    qacc = accelerations(model, structure, qpos, qvel, ctrl, h)
+    qvel = qvel + h * qacc
+    return qpos + h * qvel, qvel, time + h

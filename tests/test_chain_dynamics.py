@@ -1,0 +1,90 @@
+"""Chain dynamics (articulated-body Euler step): C MuJoCo's mj_step, the plant's servo loop, gradients vs FD."""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from flexjax import params as P
+from flexjax.mjx_import import import_mjx
+from flexjax.plants import chain_dynamics
+from flexjax.plants.mjx_arm import ArmPlant
+from mujoco_reference import c_mujoco_servo_run
+
+
+@pytest.mark.parametrize("segments, joint_type, layout", [
+    (1, "hinge2", "uniform"),  # the smallest two-link arm
+    (4, "hinge2", "fitted"),   # the benchmark's arm: 22 dofs, 11 bodies
+    (2, "hinge3", "uniform"),  # three hinges in one body (torsion)
+])
+def test_one_physics_step_equals_c_mujoco(segments, joint_type, layout):
+    spec, prm = P.sasaki_two_link(segments=segments, joint_type=joint_type, spring_layout=layout)
+    m = ArmPlant(spec, prm, action_mode="torque").mj_model
+    structure = chain_dynamics.chain_structure(m)
+    model = import_mjx().put_model(m)
+    rng = np.random.default_rng(segments)
+    n = 4  # far from rest: large angles and rates, so every velocity-product term matters
+    q0, v0, u0 = rng.uniform(-0.6, 0.6, (n, m.nq)), rng.uniform(-3, 3, (n, m.nv)), rng.uniform(-2, 2, (n, m.nu))
+    step = jax.jit(jax.vmap(lambda q, v, u: chain_dynamics.euler_step(model, structure, q, v, u, jnp.zeros(()))))
+    q1, v1, t1 = (np.asarray(x) for x in step(q0, v0, u0))
+    d = mujoco.MjData(m)
+    for i in range(n):
+        d.qpos[:], d.qvel[:], d.ctrl[:], d.time = q0[i], v0[i], u0[i], 0.0
+        mujoco.mj_step(m, d)
+        dv = np.abs(d.qvel - v0[i]).max()
+        assert dv > 1.0  # the step changes the velocities a lot, so agreement is not trivial
+        np.testing.assert_allclose(v1[i], d.qvel, rtol=0, atol=1e-11 * dv)
+        np.testing.assert_allclose(q1[i], d.qpos, rtol=0, atol=1e-11)
+        assert t1[i] == pytest.approx(d.time)
+
+
+def test_plant_servo_loop_matches_c_mujoco_over_2000_physics_steps():
+    # the plant's substep scan with the PI servo, against C MuJoCo with the servo in numpy;
+    # the payload on the gravity-loaded arm, and targets that saturate the torque
+    spec, prm = P.sasaki_two_link(segments=1)
+    plant = ArmPlant(spec, prm, action_mode="target", dynamics="chain")
+    T = 400
+    t = np.arange(T)[:, None] * plant.control_dt
+    targets = np.deg2rad([20.0, 30.0, 10.0]) * np.sin(2 * np.pi * np.array([3.0, 2.0, 5.0]) * t)
+    run = jax.jit(lambda s, a: jax.lax.scan(lambda s, a: (plant.step(prm, s, a), None), s, a)[0])
+    final = run(plant.init(prm), jnp.asarray(targets))
+    _, d, _, saturated = c_mujoco_servo_run(plant, prm, targets)
+    assert saturated and T * plant.substeps >= 2000 and np.abs(d.qpos).max() > 0.05
+    np.testing.assert_allclose(np.asarray(final.data.qpos), d.qpos, atol=1e-9)
+    np.testing.assert_allclose(np.asarray(final.data.qvel), d.qvel, atol=1e-7)
+    np.testing.assert_allclose(np.asarray(final.data.ctrl), d.ctrl, atol=1e-7)
+    assert float(final.data.time) == pytest.approx(d.time)
+    assert float(final.time) == pytest.approx(T * plant.control_dt)
+
+
+def test_gradients_match_finite_differences():
+    spec, prm = P.abduljabbar_one_link(segments=2)  # a hub, gravity off: the other preset's structure
+    plant = ArmPlant(spec, prm, action_mode="torque", dynamics="chain")
+    actions = jnp.tile(jnp.array([0.02]), (5, 1))
+
+    def loss(tip_mass, stiffness_scale, actions):
+        p = prm.replace(tip_mass=tip_mass, youngs_modulus=prm.youngs_modulus * stiffness_scale)
+        s = jax.lax.scan(lambda s, a: (plant.step(p, s, a), None), plant.init(p), actions)[0]
+        return jnp.sum(s.data.qvel ** 2) + 1e3 * jnp.sum(s.data.qpos ** 2)
+
+    value_and_grad = jax.jit(jax.value_and_grad(loss, argnums=(0, 1, 2)))
+    x0 = (jnp.asarray(0.1), jnp.asarray(1.0), actions)
+    _, grads = value_and_grad(*x0)
+    f = lambda *x: value_and_grad(*x)[0]  # noqa: E731
+    h = 1e-6
+    e = jnp.zeros_like(actions).at[2, 0].set(1.0)
+    fds = [(f(x0[0] + h, *x0[1:]) - f(x0[0] - h, *x0[1:])) / (2 * h),
+           (f(x0[0], x0[1] + h, x0[2]) - f(x0[0], x0[1] - h, x0[2])) / (2 * h),
+           (f(x0[0], x0[1], actions + h * e) - f(x0[0], x0[1], actions - h * e)) / (2 * h)]
+    for g, fd in zip((grads[0], grads[1], grads[2][2, 0]), fds):
+        assert abs(float(fd)) > 1e-8
+        np.testing.assert_allclose(float(g), float(fd), rtol=1e-6)
+
+
+def test_unsupported_model_names_what_is_missing():
+    spec, prm = P.sasaki_two_link(segments=1, joint_type="ball")
+    with pytest.raises(ValueError, match="jnt_type"):
+        ArmPlant(spec, prm, action_mode="torque", dynamics="chain")
+    with pytest.raises(ValueError, match="dynamics"):
+        ArmPlant(spec, prm, action_mode="torque", dynamics="featherstone")
