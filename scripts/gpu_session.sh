@@ -7,6 +7,8 @@
 #   bash scripts/gpu_session.sh trpo      # TRPO R14 training run + eval
 #   bash scripts/gpu_session.sh fixed     # after the precision fix: TF32 probe on the card, 4 fitted vs C,
 #                                         # 2 s gradient x 1024 (the first call of the next session)
+#   bash scripts/gpu_session.sh chain     # TF32 probe; 4 fitted vs C MuJoCo with mjx.step and with the chain
+#                                         # (articulated-body) step, same call; the chain step's 2 s gradient x 1024
 #   bash scripts/gpu_session.sh compile   # XLA flag variants' compile / run time, then PPO throughput with
 #                                         # every compile logged (why PPO compiles for > 330 s)
 #   bash scripts/gpu_session.sh gradrl    # 2 s gradient x 1024 + clean PPO/TRPO env-steps/s (4 fitted seg)
@@ -82,6 +84,18 @@ fixed)  # re-measure with full-precision physics (PERF_NOTES entry 11): is every
     --compare-batch 0 --time-budget 140 --out "$OUT/fitted4.json"
   stage grad4f "${GRAD_LIMIT:-240}" $FJ bench --sections grad --segments 4 --spring-layout fitted \
     --grad-batch-sizes 1024 --grad-steps 1000 --repeats 1 --out "$OUT/grad4f.json"
+  ;;
+chain)  # dynamics='chain' against mjx.step and C MuJoCo, each bench run with its own C baseline
+  stage tf32 "${TF32_LIMIT:-90}" python3 scripts/tf32_probe.py --segments 4 --spring-layout fitted --batch 1024 \
+    --steps 50 --out "$OUT/tf32_probe.json"
+  for d in mjx chain; do
+    [ "$d" = chain ] && batches=4096,65536,131072,262144,524288 || batches=4096,65536,131072
+    stage "fitted4_$d" 140 $FJ bench --sections mujoco,physics --segments 4 --spring-layout fitted --dynamics "$d" \
+      --batch-sizes "$batches" --mujoco-batch-sizes 4096 --steps 50 --repeats 2 --compare-batch 0 \
+      --time-budget 110 --out "$OUT/fitted4_$d.json"
+  done
+  stage grad4f_chain "${GRAD_LIMIT:-170}" $FJ bench --sections grad --segments 4 --spring-layout fitted \
+    --dynamics chain --grad-batch-sizes 1024 --grad-steps 1000 --repeats 1 --out "$OUT/grad4f_chain.json"
   ;;
 compile)  # GPU compile time: flag variants on the physics rollout; PPO's programs one by one (JAX_LOG_COMPILES)
   stage compile_probe "${PROBE_LIMIT:-230}" python3 scripts/gpu_compile_probe.py --segments 4 --spring-layout fitted \
