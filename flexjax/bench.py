@@ -311,6 +311,7 @@ def _physics_case(plant, params, batch: int, steps: int, repeats: int, observe: 
     import jax.numpy as jnp
 
     from flexjax.rollout import rollout
+    from flexjax.xla_flags import compiler_options
 
     dtype = jnp.result_type(float)
     params_j = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), params)
@@ -336,7 +337,8 @@ def _physics_case(plant, params, batch: int, steps: int, repeats: int, observe: 
     def one(p, s, a):
         return rollout(plant, p, s, a, observe=observe)
 
-    fn = jax.jit(jax.vmap(one, in_axes=(0 if per_env else None, 0, 0)), donate_argnums=(1,))
+    fn = jax.jit(jax.vmap(one, in_axes=(0 if per_env else None, 0, 0)), donate_argnums=(1,),
+                 compiler_options=compiler_options(plant))
     p, states, actions = make_inputs(jax.random.PRNGKey(seed), s0)
     _block(states)
     t0 = time.perf_counter()
@@ -584,6 +586,7 @@ def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
 
     from flexjax.plants.mjx_arm import ArmPlant
     from flexjax.rollout import rollout
+    from flexjax.xla_flags import compiler_options
 
     spec, prm = _arm(cfg.segments, cfg.joint_type, cfg.spring_layout)
     plant = ArmPlant(spec, prm, action_mode="target", dynamics=cfg.dynamics)
@@ -606,7 +609,7 @@ def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
 
         return jnp.mean(jax.vmap(one)(states, actions))
 
-    grad_fn = jax.jit(jax.value_and_grad(cost))
+    grad_fn = jax.jit(jax.value_and_grad(cost), compiler_options=compiler_options(plant))
     res: dict[str, Any] = {
         "segments": cfg.segments, "joint_type": cfg.joint_type, "dynamics": cfg.dynamics, "steps": steps,
         "substeps": plant.substeps, "remat": "step", "wrt": cfg.grad_wrt,

@@ -88,3 +88,28 @@ def test_unsupported_model_names_what_is_missing():
         ArmPlant(spec, prm, action_mode="torque", dynamics="chain")
     with pytest.raises(ValueError, match="dynamics"):
         ArmPlant(spec, prm, action_mode="torque", dynamics="featherstone")
+
+
+def test_observe_equals_c_mujoco_sensors():
+    # observe() of the chain plant computes the force / torque / frame sensors itself
+    spec, prm = P.sasaki_two_link(segments=2)
+    plant = ArmPlant(spec, prm, action_mode="torque", dynamics="chain")
+    m = plant.mj_model
+    rng = np.random.default_rng(3)
+    n = 3
+    q, v, u = rng.uniform(-0.6, 0.6, (n, m.nq)), rng.uniform(-3, 3, (n, m.nv)), rng.uniform(-2, 2, (n, m.nu))
+    s0 = plant.init(prm)
+    states = jax.vmap(lambda q, v, u: s0.replace(data=s0.data.replace(qpos=q, qvel=v, ctrl=u)))(q, v, u)
+    ys = jax.jit(jax.vmap(lambda s: plant.observe(prm, s)))(states)
+    d = mujoco.MjData(m)
+    nl = spec.n_links
+    for i in range(n):
+        d.qpos[:], d.qvel[:], d.ctrl[:] = q[i], v[i], u[i]
+        mujoco.mj_forward(m, d)  # its sensor stage runs mj_rnePostConstraint for the force / torque sensors
+        per_link = d.sensordata[: nl * 6].reshape(nl, 6)
+        scale = np.abs(per_link).max()
+        assert scale > 10.0  # far from rest: large forces
+        np.testing.assert_allclose(np.asarray(ys["force"][i]), per_link[:, :3], rtol=0, atol=1e-10 * scale)
+        np.testing.assert_allclose(np.asarray(ys["torque"][i]), per_link[:, 3:], rtol=0, atol=1e-10 * scale)
+        np.testing.assert_allclose(np.asarray(ys["tip"][i]), d.sensordata[nl * 6 : nl * 6 + 3], atol=1e-13)
+        np.testing.assert_allclose(np.asarray(ys["tip_vel"][i]), d.sensordata[nl * 6 + 3 : nl * 6 + 6], atol=1e-12)

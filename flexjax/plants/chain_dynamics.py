@@ -49,7 +49,7 @@ class ChainStructure:
     ``dof_body[k]``: the body joint ``k`` moves; ``joints_of_body[b]``: its hinge
     indices in MuJoCo order; ``last_dof_of_body[b]``: the link that carries body
     ``b``'s inertia (``-1``: the body does not move); ``actuator_dof[a]``: the dof
-    motor ``a`` drives.
+    motor ``a`` drives; ``site_body[s]``: the body site ``s`` is fixed in.
     """
 
     nbody: int
@@ -58,6 +58,7 @@ class ChainStructure:
     joints_of_body: tuple[tuple[int, ...], ...]
     last_dof_of_body: tuple[int, ...]
     actuator_dof: tuple[int, ...]
+    site_body: tuple[int, ...]
 
 
 def unsupported(mj_model) -> list[str]:
@@ -111,6 +112,7 @@ def chain_structure(mj_model) -> ChainStructure:
         nbody=int(m.nbody), nv=int(m.nv), dof_body=tuple(int(b) for b in m.jnt_bodyid),
         joints_of_body=tuple(joints), last_dof_of_body=tuple(last),
         actuator_dof=tuple(int(m.jnt_dofadr[m.actuator_trnid[a, 0]]) for a in range(m.nu)),
+        site_body=tuple(int(b) for b in m.site_bodyid),
     )
 
 
@@ -168,11 +170,13 @@ def _spatial_inertia(mass, com, inertia_c):
 
 # ------------------------------------------------------------------ the step
 
-def joint_axes_world(model, structure: ChainStructure, qpos):
-    """Forward kinematics: each hinge's world motion axis [nv, 6] and each body's spatial inertia."""
+def kinematics(model, structure: ChainStructure, qpos):
+    """Forward kinematics. Returns ``(axes, frames, inertias)``: each hinge's world motion axis
+    [6] (per dof), each body's world ``(rotation [3, 3], position [3])`` and spatial inertia [6, 6]
+    (per body; index 0, the world, is None)."""
     rot = jnp.eye(3, dtype=qpos.dtype)
     pos = jnp.zeros(3, qpos.dtype)
-    axes, inertias = [None] * structure.nv, [None] * structure.nbody
+    axes, frames, inertias = [None] * structure.nv, [None] * structure.nbody, [None] * structure.nbody
     for b in range(1, structure.nbody):
         pos = pos + _mv(rot, model.body_pos[b])
         rot = _mm(rot, _quat_to_mat(model.body_quat[b]))
@@ -182,17 +186,21 @@ def joint_axes_world(model, structure: ChainStructure, qpos):
             axes[j] = jnp.concatenate([axis, _cross(anchor, axis)])
             rot = _mm(rot, _axis_angle(model.jnt_axis[j], qpos[j]))
             pos = anchor - _mv(rot, model.jnt_pos[j])
+        frames[b] = (rot, pos)
         com = pos + _mv(rot, model.body_ipos[b])
         r_i = _mm(rot, _quat_to_mat(model.body_iquat[b]))
         inertia_c = _mm(r_i * model.body_inertia[b][None, :], r_i.T)
         inertias[b] = _spatial_inertia(model.body_mass[b], com, inertia_c)
-    return axes, inertias
+    return axes, frames, inertias
 
 
-def accelerations(model, structure: ChainStructure, qpos, qvel, ctrl, h):
-    """Joint accelerations of MuJoCo's Euler step (damping implicit with step ``h``) [nv]."""
+def articulated_body(model, structure: ChainStructure, qpos, qvel, ctrl, h):
+    """The articulated-body algorithm with joint damping implicit over a step ``h`` (0: MuJoCo's
+    ``mj_forward`` accelerations). Returns a dict: ``qacc`` [nv], per dof ``link_vel`` and
+    ``link_acc`` (spatial, gravity included as an upward world acceleration), and the
+    kinematics' ``axes``, ``frames`` and ``inertias``."""
     nv = structure.nv
-    axes, body_inertia = joint_axes_world(model, structure, qpos)
+    axes, frames, body_inertia = kinematics(model, structure, qpos)
     dt = qpos.dtype
     link_inertia = [jnp.zeros((6, 6), dt) for _ in range(nv)]
     for b in range(1, structure.nbody):
@@ -228,13 +236,20 @@ def accelerations(model, structure: ChainStructure, qpos, qvel, ctrl, h):
         pa_child = pa + _mv(ia_child, bias_acc[k]) + u * (us / d)
     # outward: accelerations (gravity as an upward acceleration of the world)
     a = jnp.concatenate([jnp.zeros(3, dt), -model.opt.gravity])
-    qacc = []
+    qacc, accs = [], []
     for k in range(nv):
         a = a + bias_acc[k]
         qdd = (u_scalar[k] - jnp.sum(u_vec[k] * a)) / pivot[k]
         a = a + axes[k] * qdd
         qacc.append(qdd)
-    return jnp.stack(qacc)
+        accs.append(a)
+    return dict(qacc=jnp.stack(qacc), link_vel=vels, link_acc=accs, axes=axes, frames=frames,
+                inertias=body_inertia)
+
+
+def accelerations(model, structure: ChainStructure, qpos, qvel, ctrl, h):
+    """Joint accelerations of MuJoCo's Euler step (damping implicit with step ``h``) [nv]."""
+    return articulated_body(model, structure, qpos, qvel, ctrl, h)["qacc"]
 
 
 def euler_step(model, structure: ChainStructure, qpos, qvel, ctrl, time):
@@ -243,3 +258,48 @@ def euler_step(model, structure: ChainStructure, qpos, qvel, ctrl, time):
     qacc = accelerations(model, structure, qpos, qvel, ctrl, h)
     qvel = qvel + h * qacc
     return qpos + h * qvel, qvel, time + h
+
+
+# ------------------------------------------------------------------ sensors
+
+def site_sensors(model, structure: ChainStructure, qpos, qvel, ctrl, site_ids):
+    """MuJoCo's ``force``, ``torque``, ``framepos`` and ``framelinvel`` sensors at sites.
+
+    As ``mj_forward`` + ``mj_rnePostConstraint`` compute them: the interaction
+    force that a site's body receives from its parent (the sum over the
+    subtree of ``I a + v x* I v``, gravity included, accelerations without
+    implicit damping), as force and torque about the site in the site frame;
+    the site's world position and linear velocity. Returns a dict of
+    ``force``, ``torque``, ``pos``, ``linvel``, each [len(site_ids), 3].
+    """
+    r = articulated_body(model, structure, qpos, qvel, ctrl, 0.0)
+    dt = qpos.dtype
+    zero6 = jnp.zeros(6, dt)
+    world_acc = jnp.concatenate([jnp.zeros(3, dt), -model.opt.gravity])
+    body_force = [zero6] * structure.nbody
+    body_vel = [zero6] * structure.nbody
+    for b in range(1, structure.nbody):
+        k = structure.last_dof_of_body[b]
+        v, a = (r["link_vel"][k], r["link_acc"][k]) if k >= 0 else (zero6, world_acc)
+        inertia = r["inertias"][b]
+        body_vel[b] = v
+        body_force[b] = _mv(inertia, a) + _cross_force(v, _mv(inertia, v))
+    # a serial chain: body b's subtree is bodies b .. nbody-1
+    subtree_force = [None] * structure.nbody
+    acc = zero6
+    for b in reversed(range(1, structure.nbody)):
+        acc = acc + body_force[b]
+        subtree_force[b] = acc
+    out = {"force": [], "torque": [], "pos": [], "linvel": []}
+    for s in site_ids:
+        b = structure.site_body[s]
+        rot_b, pos_b = r["frames"][b]
+        pos = pos_b + _mv(rot_b, model.site_pos[s])
+        rot = _mm(rot_b, _quat_to_mat(model.site_quat[s]))
+        f = subtree_force[b]
+        v = body_vel[b]
+        out["force"].append(_mv(rot.T, f[3:]))
+        out["torque"].append(_mv(rot.T, f[:3] - _cross(pos, f[3:])))
+        out["pos"].append(pos)
+        out["linvel"].append(v[3:] + _cross(v[:3], pos))
+    return {k: jnp.stack(v) for k, v in out.items()}

@@ -18,11 +18,13 @@ Action modes:
     PI servo with velocity feedback, evaluated every physics substep
     (conditional-integration anti-windup, torque clipped to ``torque_limit``).
 
-Dynamics (how a substep is computed; ``observe`` always uses MJX's sensors):
+Dynamics (how a substep and the sensors are computed):
   * ``"mjx"``: ``mjx.step``.
   * ``"chain"``: :mod:`flexjax.plants.chain_dynamics`, MuJoCo's Euler step for
     a serial hinge chain by the articulated-body algorithm, on the same
-    ``mjx.Model`` (same numbers, checked against C MuJoCo). Only ``qpos``,
+    ``mjx.Model`` (same numbers, checked against C MuJoCo); ``observe``
+    computes the same sensors from the same sweeps, so no MJX runs per step
+    (``init`` still builds the ``mjx.Data``). Only ``qpos``,
     ``qvel``, ``ctrl`` and ``time`` of ``state.data`` advance; its derived fields
     (frames, mass matrix, ...) are those of the state that came in, so read
     them from ``observe`` or ``mjx.forward``, as after ``mjx.step`` (whose
@@ -115,6 +117,7 @@ class ArmPlant:
         site_ids = {
             "tip": mj_model.site("tip").id,
             "gauge": [mj_model.site(f"link{i}_gauge").id for i in range(self.spec.n_links)],
+            "root": [mj_model.site(f"link{i}_root").id for i in range(self.spec.n_links)],
         }
         for name, value in dict(
             timestep_choice=choice, mj_model=mj_model, layout=layout, _sensor_model=sensor_model,
@@ -138,6 +141,12 @@ class ArmPlant:
     @property
     def action_size(self) -> int:
         return self.spec.n_joints
+
+    @property
+    def cpu_fusion(self) -> bool:
+        """Whether a jit of this plant's code may turn XLA's CPU fusion on (:func:`flexjax.xla_flags.compiler_options`):
+        the chain dynamics has no MJX tree scans, whose fusion is exponential in the chain depth."""
+        return self.dynamics == "chain"
 
     def default_params(self) -> ArmParams:
         return self.params
@@ -266,20 +275,26 @@ class ArmPlant:
           ``force`` [nl, 3] and ``torque`` [nl, 3] raw root sensors (site frame),
           ``tip`` [3] and ``tip_vel`` [3] (world, m and m/s), ``time`` [] s.
         """
-        mjx = import_mjx()
-
         model = self.model(params, with_sensors=True)
-        # mjx.forward returns before sensor_acc when there are no constraints,
-        # so the force/torque sensors are evaluated explicitly.
-        data = mjx.sensor_acc(model, mjx.forward(model, state.data))
+        data = state.data
         nl = self.spec.n_links
-        per_link = data.sensordata[: nl * SENSORS_PER_LINK].reshape(nl, SENSORS_PER_LINK)
-        force, torque = per_link[:, :3], per_link[:, 3:]
+        if self.dynamics == "chain":
+            ids = self._site_ids
+            r = chain_dynamics.site_sensors(model, self._chain, data.qpos, data.qvel, data.ctrl,
+                                            ids["gauge"] + ids["root"] + [ids["tip"]])
+            force, torque, tip, tip_vel = r["force"][:nl], r["torque"][nl : 2 * nl], r["pos"][-1], r["linvel"][-1]
+        else:
+            mjx = import_mjx()
+            # mjx.forward returns before sensor_acc when there are no constraints,
+            # so the force/torque sensors are evaluated explicitly.
+            sensordata = mjx.sensor_acc(model, mjx.forward(model, data)).sensordata
+            per_link = sensordata[: nl * SENSORS_PER_LINK].reshape(nl, SENSORS_PER_LINK)
+            force, torque = per_link[:, :3], per_link[:, 3:]
+            tip = sensordata[nl * SENSORS_PER_LINK : nl * SENSORS_PER_LINK + 3]
+            tip_vel = sensordata[nl * SENSORS_PER_LINK + 3 : nl * SENSORS_PER_LINK + 6]
         ez = params.youngs_modulus[:, None] * section_moduli(self.spec, params)
         strain = jnp.stack([torque[:, 0], torque[:, 1]], axis=-1) / ez
         strain_paper = force[:, 1] * params.strain_lever / ez[:, 0]
-        tip = data.sensordata[nl * SENSORS_PER_LINK : nl * SENSORS_PER_LINK + 3]
-        tip_vel = data.sensordata[nl * SENSORS_PER_LINK + 3 : nl * SENSORS_PER_LINK + 6]
         motor_dofs = jnp.array(self.layout.motor_dofs())
         qd = data.qvel[motor_dofs]
         if self.spec.drive_compliance:
