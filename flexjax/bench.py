@@ -586,7 +586,6 @@ def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
 
     from flexjax.plants.mjx_arm import ArmPlant
     from flexjax.rollout import rollout
-    from flexjax.xla_flags import compiler_options
 
     spec, prm = _arm(cfg.segments, cfg.joint_type, cfg.spring_layout)
     plant = ArmPlant(spec, prm, action_mode="target", dynamics=cfg.dynamics)
@@ -609,7 +608,9 @@ def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
 
         return jnp.mean(jax.vmap(one)(states, actions))
 
-    grad_fn = jax.jit(jax.value_and_grad(cost), compiler_options=compiler_options(plant))
+    # no CPU fusion here even for the chain step: its reverse pass compiled 3x slower fused (345 vs 114 s,
+    # 4 fitted segments) and ran no faster (PERF_NOTES entry 13)
+    grad_fn = jax.jit(jax.value_and_grad(cost))
     res: dict[str, Any] = {
         "segments": cfg.segments, "joint_type": cfg.joint_type, "dynamics": cfg.dynamics, "steps": steps,
         "substeps": plant.substeps, "remat": "step", "wrt": cfg.grad_wrt,
@@ -781,21 +782,22 @@ def bench_modal(cfg: BenchConfig, log: Callable[[str], None], deadline: float | 
 
 # ------------------------------------------------------------------ compile cache
 
-def _compile_probe(segments: int, joint_type: str) -> dict:
+def _compile_probe(segments: int, joint_type: str, dynamics: str = "mjx") -> dict:
     """In this process: time to build the plant and compile one ``jit(plant.step)``."""
     t_import = time.perf_counter()
     import jax
     import jax.numpy as jnp
 
     from flexjax.plants.mjx_arm import ArmPlant
+    from flexjax.xla_flags import compiler_options
 
     t0 = time.perf_counter()
     spec, prm = _arm(segments, joint_type)
-    plant = ArmPlant(spec, prm, action_mode="target")
+    plant = ArmPlant(spec, prm, action_mode="target", dynamics=dynamics)
     params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.result_type(float)), prm)
     state = plant.init(params)
     t1 = time.perf_counter()
-    step = jax.jit(plant.step)
+    step = jax.jit(plant.step, compiler_options=compiler_options(plant))
     lowered = step.lower(params, state, jnp.zeros(plant.action_size))
     t2 = time.perf_counter()
     compiled = lowered.compile()
@@ -811,14 +813,14 @@ def _compile_probe(segments: int, joint_type: str) -> dict:
 def bench_compile(cfg: BenchConfig, log: Callable[[str], None], deadline: float | None) -> dict:
     """Cold vs cached compile of one preset plant step, each in a fresh process."""
     segments = cfg.compile_segments or cfg.segments
-    res: dict[str, Any] = {"segments": segments, "joint_type": cfg.joint_type, "runs": []}
+    res: dict[str, Any] = {"segments": segments, "joint_type": cfg.joint_type, "dynamics": cfg.dynamics, "runs": []}
     with tempfile.TemporaryDirectory(prefix="flexjax-jax-cache-") as cache:
         env = dict(os.environ)
         env.update(JAX_COMPILATION_CACHE_DIR=cache, JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
                    JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0")
         if cfg.float64:
             env["JAX_ENABLE_X64"] = "1"
-        probe = json.dumps({"segments": segments, "joint_type": cfg.joint_type})
+        probe = json.dumps({"segments": segments, "joint_type": cfg.joint_type, "dynamics": cfg.dynamics})
         for label in ("cold", "cached"):
             t0 = time.perf_counter()
             proc = subprocess.run([sys.executable, "-m", "flexjax.bench", "--compile-probe", probe], env=env,

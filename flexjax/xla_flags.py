@@ -11,6 +11,13 @@ Measured on the 2-core CI-class CPU, jax 0.10.2, ``sasaki_two_link``:
   * one 2 ms control step (22 substeps) of the 5-segment arm: seconds per
     substep fused, 18 ms for all 22 unfused (3 segments: 5.5 s vs 26 ms).
 
+Second flag: ``--xla_cpu_enable_concurrency_optimized_scheduler=false``. With
+XLA:CPU's concurrency-optimised scheduler, running the MJX arm's rollout
+deadlocked at random (jax 0.10.2, 2-core CPU: every worker thread idle, the
+result never signalled; 6 of 6 runs of the 4-fitted-segment arm at batch 64
+hung, 0 of 5 with the flag, same run time). ``FLEXJAX_XLA_CPU_FUSION=1`` does
+not remove it; setting the flag yourself in ``XLA_FLAGS`` does.
+
 The GPU backends fuse with a cost model (priority fusion) and are not touched.
 ``apply()`` runs on ``import flexjax``; it sets the flag only when JAX will run
 on the CPU (``JAX_PLATFORMS=cpu``, or no GPU/TPU plugin installed) and its
@@ -30,6 +37,11 @@ import importlib.metadata
 import os
 
 CPU_DISABLED_PASSES = ("fusion",)
+# XLA:CPU's concurrency-optimised HLO scheduler: with it, jax 0.10.2 deadlocks at random while
+# running the MJX arm's rollout (every worker thread idle, the result never signalled; seen from
+# batch 64 with 4 fitted segments per link: 6 of 6 runs hung, 0 of 5 with the scheduler off, same
+# run time). Set whatever the fusion choice; a user's own setting of it wins.
+CPU_SCHEDULER_FLAG = "--xla_cpu_enable_concurrency_optimized_scheduler=false"
 _ACCELERATOR_PLUGINS = ("jax-cuda", "jax_cuda", "jax-rocm", "jax_rocm", "libtpu")
 
 
@@ -64,15 +76,21 @@ def compiler_options(plant=None) -> dict | None:
 
 
 def cpu_flags() -> str:
-    return "--xla_disable_hlo_passes=" + ",".join(CPU_DISABLED_PASSES)
+    return "--xla_disable_hlo_passes=" + ",".join(CPU_DISABLED_PASSES) + " " + CPU_SCHEDULER_FLAG
 
 
 def apply() -> bool:
-    """Add :func:`cpu_flags` to ``XLA_FLAGS`` if JAX will start on the CPU. Returns True if set."""
-    if os.environ.get("FLEXJAX_XLA_CPU_FUSION") == "1" or not will_run_on_cpu():
+    """Add :func:`cpu_flags` to ``XLA_FLAGS`` if JAX will start on the CPU. Returns True if any was set."""
+    if not will_run_on_cpu():
         return False
     flags = os.environ.get("XLA_FLAGS", "")
-    if "--xla_disable_hlo_passes" in flags:  # the user chose passes; theirs win
+    add = []
+    # the user's own choice of passes, or FLEXJAX_XLA_CPU_FUSION=1, keeps XLA's fusion
+    if os.environ.get("FLEXJAX_XLA_CPU_FUSION") != "1" and "--xla_disable_hlo_passes" not in flags:
+        add.append("--xla_disable_hlo_passes=" + ",".join(CPU_DISABLED_PASSES))
+    if CPU_SCHEDULER_FLAG.split("=")[0] not in flags:
+        add.append(CPU_SCHEDULER_FLAG)
+    if not add:
         return False
     try:
         from jax._src import xla_bridge  # private, but the only way to know
@@ -81,5 +99,5 @@ def apply() -> bool:
             return False  # too late: XLA parsed XLA_FLAGS already
     except (ImportError, AttributeError):
         pass
-    os.environ["XLA_FLAGS"] = f"{flags} {cpu_flags()}".strip()
+    os.environ["XLA_FLAGS"] = " ".join([flags, *add]).strip()
     return True

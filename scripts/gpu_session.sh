@@ -13,7 +13,8 @@
 #                                         # every compile logged (why PPO compiles for > 330 s)
 #   bash scripts/gpu_session.sh gradrl    # 2 s gradient x 1024 + clean PPO/TRPO env-steps/s (4 fitted seg)
 #   bash scripts/gpu_session.sh fastest   # fitted 4 seg vs C MuJoCo up to the largest batch + stage profile
-#   BUDGET=330 bash scripts/gpu_session.sh rl   # experiment rl_rewards: 7 training jobs side by side + evals
+#   BUDGET=330 DYN=chain bash scripts/gpu_session.sh rl   # experiment rl_rewards: 7 training jobs side by side
+#                                                          # + evals (DYN: the arm's dynamics, default mjx)
 #   bash scripts/gpu_session.sh grad      # 2 s gradient x 1024, CUDA-graph loops, largest batch
 #   SEG=5 BATCH=16384 python3 scripts/gpu_stage_profile.py   # per-stage cost of one substep
 # Measured on 2026-12-13 (H100): training jobs and the 1024 x 2 s gradient did not finish compiling within
@@ -101,7 +102,8 @@ compile)  # GPU compile time: flag variants on the physics rollout; PPO's progra
   stage compile_probe "${PROBE_LIMIT:-230}" python3 scripts/gpu_compile_probe.py --segments 4 --spring-layout fitted \
     --batch 4096 --steps 20 --out "$OUT/compile_probe.json"
   JAX_LOG_COMPILES=1 XLA_FLAGS="${PPO_XLA_FLAGS:-}" stage ppo4f "${PPO_LIMIT:-330}" $FJ bench --sections ppo \
-    --segments 4 --spring-layout fitted --rl-num-envs 4096 --rl-iterations 2 --out "$OUT/ppo4f.json"
+    --segments 4 --spring-layout fitted --dynamics "${DYN:-mjx}" --rl-num-envs 4096 --rl-iterations 2 \
+    --out "$OUT/ppo4f.json"
   grep -E "Finished (XLA compilation|tracing|jaxpr)|Compiling" "$OUT/ppo4f.log" | tail -n 40
   ;;
 gradrl)  # alone on the GPU: the 4-fitted-segment arm's 2 s gradient x 1024, then PPO / TRPO throughput
@@ -120,7 +122,7 @@ fastest)  # the accurate cheap arm (4 fitted, 0.6 %) against C MuJoCo, up to the
   ;;
 rl)  # SPEC §3 experiments: reward forms, beta sweep, TRPO vs PPO; 7 jobs share the GPU, BUDGET s each
   stage rl $(( ${BUDGET:-330} + 220 )) $FJ experiment rl_rewards --set budget_s=${BUDGET:-330} --set parallel=7 \
-    --out /tmp/rl
+    --set dynamics="${DYN:-mjx}" --out /tmp/rl
   mkdir -p "$OUT/rl"
   cp /tmp/rl/metrics.json /tmp/rl/*.png /tmp/rl/*.log "$OUT/rl/" 2>/dev/null
   for d in /tmp/rl/*/; do

@@ -58,5 +58,7 @@ def test_bench_physics_comparisons_per_env_params_and_observe(tmp_path):
 def test_bench_config_rejects_bad_input():
     with pytest.raises(ValueError, match="sections"):
         bench.BenchConfig(sections=("nope",))
+    with pytest.raises(ValueError, match="dynamics"):
+        bench.BenchConfig(dynamics="nope")
     with pytest.raises(ValueError, match="batch_sizes"):
         bench.BenchConfig(batch_sizes=(0,))

@@ -187,6 +187,26 @@ def test_calibrated_flag_reaches_the_env_and_the_eval_env():
             ReachConfig(calibrated=bad)
 
 
+
+def test_dynamics_flag_reaches_the_plant_and_the_eval_env():
+    # --dynamics chain -> TrainJobConfig -> ReachEnv's plant -> policy meta -> flexjax eval's env (nothing compiles)
+    from flexjax.commands import train as train_cmd
+    from flexjax.envs.reach import ReachConfig
+    from flexjax.evaluate import make_eval_env
+    from flexjax.train import TrainJobConfig, make_env, policy_meta
+
+    parse = cli.build_parser(load="train").parse_args
+    job = train_cmd.resolve(parse(["train", "--dynamics", "chain", "--segments", "1", "--num-envs", "2"]))
+    env = make_env(job)
+    assert env.plant.dynamics == "chain"
+    meta = policy_meta(job, env, steps=0)
+    assert make_eval_env(meta).plant.dynamics == "chain"
+    # a policy saved before the option existed was trained on mjx.step
+    assert make_eval_env({k: v for k, v in meta.items() if k != "dynamics"}).plant.dynamics == "mjx"
+    for make in (TrainJobConfig, ReachConfig):
+        with pytest.raises(ValueError, match="dynamics"):
+            make(dynamics="featherstone")
+
 @pytest.mark.slow
 def test_eval_reach_nominal_and_held_out_tiny(tmp_path):
     """An (untrained) policy on a 1-segment arm, 20-step episodes: exercises held-out arms + strain metrics."""

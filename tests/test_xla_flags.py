@@ -1,4 +1,4 @@
-"""flexjax.xla_flags: the CPU fusion flag is set on import, only when it is safe and wanted."""
+"""flexjax.xla_flags: the CPU fusion and scheduler flags are set on import, only when safe and wanted."""
 
 import os
 import subprocess
@@ -27,10 +27,14 @@ def test_import_sets_the_flag_and_jax_compiles_with_it():
 def test_user_choices_win():
     out = _fresh("import flexjax, os; print(os.environ['XLA_FLAGS'])", JAX_PLATFORMS="cpu",
                  XLA_FLAGS="--xla_disable_hlo_passes=foo")
-    assert out == "--xla_disable_hlo_passes=foo"
+    assert out == "--xla_disable_hlo_passes=foo " + xla_flags.CPU_SCHEDULER_FLAG
     out = _fresh("import flexjax, os; print(os.environ.get('XLA_FLAGS', ''))", JAX_PLATFORMS="cpu",
                  FLEXJAX_XLA_CPU_FUSION="1")
-    assert out == ""
+    assert out == xla_flags.CPU_SCHEDULER_FLAG  # the deadlock workaround stays
+    mine = "--xla_cpu_enable_concurrency_optimized_scheduler=true"
+    out = _fresh("import flexjax, os; print(os.environ.get('XLA_FLAGS', ''))", JAX_PLATFORMS="cpu",
+                 FLEXJAX_XLA_CPU_FUSION="1", XLA_FLAGS=mine)
+    assert out == mine
 
 
 def test_other_flags_are_kept():
@@ -54,7 +58,7 @@ def test_will_run_on_cpu_reads_jax_platforms(monkeypatch):
     assert not xla_flags.will_run_on_cpu()
 
 
-def test_fusion_on_for_analytic_plants_only_and_it_fuses():
+def test_fusion_on_for_analytic_plants_and_the_chain_step_and_it_fuses():
     import jax
     import jax.numpy as jnp
 
@@ -67,7 +71,11 @@ def test_fusion_on_for_analytic_plants_only_and_it_fuses():
         assert xla_flags.compiler_options(plant) == xla_flags.FUSION_ON
     assert xla_flags.compiler_options() == xla_flags.FUSION_ON
     assert xla_flags.compiler_options(object()) is None  # a plant that declares nothing: the process default
-    assert not hasattr(ArmPlant, "cpu_fusion")  # the MJX arm keeps fusion off (PERF_NOTES entry 5)
+    from flexjax.params import sasaki_two_link
+
+    spec, prm = sasaki_two_link(segments=1)
+    assert xla_flags.compiler_options(ArmPlant(spec, prm)) is None  # mjx.step keeps fusion off (PERF_NOTES entry 5)
+    assert xla_flags.compiler_options(ArmPlant(spec, prm, dynamics="chain")) == xla_flags.FUSION_ON  # entry 13
 
     # The session runs with fusion disabled (conftest imports flexjax first); FUSION_ON brings it back.
     f = lambda x: jnp.sum(jnp.sin(x) * jnp.cos(x) + x**2)  # noqa: E731
