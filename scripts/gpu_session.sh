@@ -99,8 +99,8 @@ chain)  # dynamics='chain' against mjx.step and C MuJoCo, each bench run with it
     --dynamics chain --grad-batch-sizes 1024 --grad-steps 1000 --repeats 1 --out "$OUT/grad4f_chain.json"
   ;;
 compile)  # GPU compile time: flag variants on the physics rollout; PPO's programs one by one (JAX_LOG_COMPILES)
-  stage compile_probe "${PROBE_LIMIT:-230}" python3 scripts/gpu_compile_probe.py --segments 4 --spring-layout fitted \
-    --batch 4096 --steps 20 --out "$OUT/compile_probe.json"
+  [ "${PROBE_LIMIT:-230}" -gt 0 ] && stage compile_probe "${PROBE_LIMIT:-230}" python3 scripts/gpu_compile_probe.py \
+    --segments 4 --spring-layout fitted --batch 4096 --steps 20 --out "$OUT/compile_probe.json"
   JAX_LOG_COMPILES=1 XLA_FLAGS="${PPO_XLA_FLAGS:-}" stage ppo4f "${PPO_LIMIT:-330}" $FJ bench --sections ppo \
     --segments 4 --spring-layout fitted --dynamics "${DYN:-mjx}" --rl-num-envs 4096 --rl-iterations 2 \
     --out "$OUT/ppo4f.json"
