@@ -46,15 +46,14 @@ import numpy as np
 class ChainStructure:
     """Static structure of a hinge chain (from :func:`chain_structure`).
 
-    ``dof_body[k]``: the body joint ``k`` moves; ``joints_of_body[b]``: its hinge
-    indices in MuJoCo order; ``last_dof_of_body[b]``: the link that carries body
+    Hinges only, so joint, dof and qpos indices coincide. ``joints_of_body[b]``:
+    body ``b``'s hinge indices in MuJoCo order; ``last_dof_of_body[b]``: the link that carries body
     ``b``'s inertia (``-1``: the body does not move); ``actuator_dof[a]``: the dof
     motor ``a`` drives; ``site_body[s]``: the body site ``s`` is fixed in.
     """
 
     nbody: int
     nv: int
-    dof_body: tuple[int, ...]
     joints_of_body: tuple[tuple[int, ...], ...]
     last_dof_of_body: tuple[int, ...]
     actuator_dof: tuple[int, ...]
@@ -109,7 +108,7 @@ def chain_structure(mj_model) -> ChainStructure:
             current = joints[b][-1]
         last.append(current if b > 0 else -1)
     return ChainStructure(
-        nbody=int(m.nbody), nv=int(m.nv), dof_body=tuple(int(b) for b in m.jnt_bodyid),
+        nbody=int(m.nbody), nv=int(m.nv),
         joints_of_body=tuple(joints), last_dof_of_body=tuple(last),
         actuator_dof=tuple(int(m.jnt_dofadr[m.actuator_trnid[a, 0]]) for a in range(m.nu)),
         site_body=tuple(int(b) for b in m.site_bodyid),
