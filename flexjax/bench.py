@@ -304,6 +304,18 @@ def _arm(segments: int, joint_type: str, spring_layout: str = "uniform"):
 
 # ------------------------------------------------------------------ physics (MJX)
 
+def servo_step_inputs(s0, batch: int, steps: int, action_size: int, key, dtype):
+    """``(states, actions)``: ``s0`` for ``batch`` envs and, per env, a step to a random target in
+    [-0.3, 0.3] rad held for ``steps`` control steps (the arm moves and rings). The benchmarks'
+    and probes' common workload (``scripts/tf32_probe.py``, ``scripts/gpu_compile_probe.py``)."""
+    import jax
+    import jax.numpy as jnp
+
+    states = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (batch,) + x.shape).copy(), s0)
+    targets = jax.random.uniform(key, (batch, 1, action_size), dtype, -0.3, 0.3)
+    return states, jnp.broadcast_to(targets, (batch, steps, action_size))
+
+
 def _physics_case(plant, params, batch: int, steps: int, repeats: int, observe: bool, per_env: bool,
                   seed: int = 0) -> dict:
     """jit(vmap(rollout)) of ``steps`` control steps for ``batch`` envs in target mode."""
@@ -322,10 +334,7 @@ def _physics_case(plant, params, batch: int, steps: int, repeats: int, observe: 
     @jax.jit
     def make_inputs(key, s0):
         k_act, k_mass = jax.random.split(key)
-        states = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (batch,) + x.shape).copy(), s0)
-        # a step to a random held target per env: the arm moves and rings
-        targets = jax.random.uniform(k_act, (batch, 1, nj), dtype, -0.3, 0.3)
-        actions = jnp.broadcast_to(targets, (batch, steps, nj))
+        states, actions = servo_step_inputs(s0, batch, steps, nj, k_act, dtype)
         if per_env:
             scale = jax.random.uniform(k_mass, (batch,), dtype, 0.5, 1.5)
             p = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (batch,) + x.shape), params_j)
@@ -623,10 +632,7 @@ def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
             res["skipped"].append({"batch": b, "why": "time budget"})
             continue
         try:
-            s0 = plant.init(params_j)
-            states = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (b,) + x.shape).copy(), s0)
-            targets = jax.random.uniform(jax.random.PRNGKey(1), (b, 1, nj), dtype, -0.3, 0.3)
-            actions = jnp.broadcast_to(targets, (b, steps, nj))
+            states, actions = servo_step_inputs(plant.init(params_j), b, steps, nj, jax.random.PRNGKey(1), dtype)
             t0 = time.perf_counter()
             compiled = grad_fn.lower(theta0, states, actions).compile()
             compile_s = time.perf_counter() - t0

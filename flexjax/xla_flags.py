@@ -42,6 +42,7 @@ CPU_DISABLED_PASSES = ("fusion",)
 # batch 64 with 4 fitted segments per link: 6 of 6 runs hung, 0 of 5 with the scheduler off, same
 # run time). Set whatever the fusion choice; a user's own setting of it wins.
 CPU_SCHEDULER_FLAG = "--xla_cpu_enable_concurrency_optimized_scheduler=false"
+CPU_FUSION_FLAG = "--xla_disable_hlo_passes=" + ",".join(CPU_DISABLED_PASSES)
 _ACCELERATOR_PLUGINS = ("jax-cuda", "jax_cuda", "jax-rocm", "jax_rocm", "libtpu")
 
 
@@ -76,7 +77,7 @@ def compiler_options(plant=None) -> dict | None:
 
 
 def cpu_flags() -> str:
-    return "--xla_disable_hlo_passes=" + ",".join(CPU_DISABLED_PASSES) + " " + CPU_SCHEDULER_FLAG
+    return CPU_FUSION_FLAG + " " + CPU_SCHEDULER_FLAG
 
 
 def apply() -> bool:
@@ -87,7 +88,7 @@ def apply() -> bool:
     add = []
     # the user's own choice of passes, or FLEXJAX_XLA_CPU_FUSION=1, keeps XLA's fusion
     if os.environ.get("FLEXJAX_XLA_CPU_FUSION") != "1" and "--xla_disable_hlo_passes" not in flags:
-        add.append("--xla_disable_hlo_passes=" + ",".join(CPU_DISABLED_PASSES))
+        add.append(CPU_FUSION_FLAG)
     if CPU_SCHEDULER_FLAG.split("=")[0] not in flags:
         add.append(CPU_SCHEDULER_FLAG)
     if not add:

@@ -31,6 +31,7 @@ def probe(segments: int, spring_layout: str, batch: int, steps: int) -> dict:
     import jax.numpy as jnp
     import numpy as np
 
+    from flexjax.bench import servo_step_inputs
     from flexjax.params import sasaki_two_link
     from flexjax.plants.mjx_arm import ArmPlant
     from flexjax.rollout import rollout
@@ -38,10 +39,8 @@ def probe(segments: int, spring_layout: str, batch: int, steps: int) -> dict:
     spec, prm = sasaki_two_link(segments=segments, spring_layout=spring_layout)
     plant = ArmPlant(spec, prm, action_mode="target")
     p = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float32), prm)
-    s0 = plant.init(p)
-    states = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (batch,) + x.shape).copy(), s0)
-    targets = jax.random.uniform(jax.random.PRNGKey(0), (batch, 1, plant.action_size), jnp.float32, -0.3, 0.3)
-    actions = jnp.broadcast_to(targets, (batch, steps, plant.action_size))
+    states, actions = servo_step_inputs(plant.init(p), batch, steps, plant.action_size, jax.random.PRNGKey(0),
+                                        jnp.float32)
     fn = jax.jit(jax.vmap(lambda s, a: rollout(plant, p, s, a)))
     t0 = time.perf_counter()
     lowered = fn.lower(states, actions)

@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from flexjax import io, precision
+from flexjax.bench import servo_step_inputs
 from flexjax.params import sasaki_two_link
 from flexjax.plants.mjx_arm import ArmPlant
 from flexjax.rollout import rollout
@@ -24,10 +25,8 @@ from flexjax.rollout import rollout
 
 def run(plant, params, batch, steps, mode):
     p = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float32), params)
-    s0 = plant.init(p)
-    states = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (batch,) + x.shape).copy(), s0)
-    targets = jax.random.uniform(jax.random.PRNGKey(0), (batch, 1, plant.action_size), jnp.float32, -0.3, 0.3)
-    actions = jnp.broadcast_to(targets, (batch, steps, plant.action_size))
+    states, actions = servo_step_inputs(plant.init(p), batch, steps, plant.action_size, jax.random.PRNGKey(0),
+                                        jnp.float32)
     guard = precision.PHYSICS_MATMUL_PRECISION
     precision.PHYSICS_MATMUL_PRECISION = None if mode in ("tf32", "unguarded") else guard
     try:
