@@ -9,6 +9,8 @@
 #                                         # 2 s gradient x 1024 (the first call of the next session)
 #   bash scripts/gpu_session.sh chain     # TF32 probe; 4 fitted vs C MuJoCo with mjx.step and with the chain
 #                                         # (articulated-body) step, same call; the chain step's 2 s gradient x 1024
+#   bash scripts/gpu_session.sh targets   # issue #6's three GPU targets on the chain step in one call: 4 fitted
+#                                         # vs C MuJoCo up to batch 524288, 2 s gradient x 1024, PPO/TRPO steps/s
 #   bash scripts/gpu_session.sh compile   # XLA flag variants' compile / run time, then PPO throughput with
 #                                         # every compile logged (why PPO compiles for > 330 s)
 #   bash scripts/gpu_session.sh gradrl    # 2 s gradient x 1024 + clean PPO/TRPO env-steps/s (4 fitted seg)
@@ -97,6 +99,16 @@ chain)  # dynamics='chain' against mjx.step and C MuJoCo, each bench run with it
   done
   stage grad4f_chain "${GRAD_LIMIT:-170}" $FJ bench --sections grad --segments 4 --spring-layout fitted \
     --dynamics chain --grad-batch-sizes 1024 --grad-steps 1000 --repeats 1 --out "$OUT/grad4f_chain.json"
+  ;;
+targets)  # the chain step against issue #6's targets, cheapest first, so a cut-short call keeps the most
+  stage fitted4_chain 130 $FJ bench --sections mujoco,physics --segments 4 --spring-layout fitted --dynamics chain \
+    --batch-sizes 4096,65536,262144,524288 --mujoco-batch-sizes 4096 --steps 50 --repeats 2 --compare-batch 0 \
+    --time-budget 100 --out "$OUT/fitted4_chain.json"
+  stage grad4f_chain "${GRAD_LIMIT:-160}" $FJ bench --sections grad --segments 4 --spring-layout fitted \
+    --dynamics chain --grad-batch-sizes 1024 --grad-steps 1000 --repeats 1 --out "$OUT/grad4f_chain.json"
+  JAX_LOG_COMPILES=1 stage rl4f_chain "${RL_LIMIT:-250}" $FJ bench --sections ppo,trpo --segments 4 \
+    --spring-layout fitted --dynamics chain --rl-num-envs 4096 --rl-iterations 2 --out "$OUT/rl4f_chain.json"
+  grep -cE "Finished XLA compilation" "$OUT/rl4f_chain.log"
   ;;
 compile)  # GPU compile time: flag variants on the physics rollout; PPO's programs one by one (JAX_LOG_COMPILES)
   [ "${PROBE_LIMIT:-230}" -gt 0 ] && stage compile_probe "${PROBE_LIMIT:-230}" python3 scripts/gpu_compile_probe.py \

@@ -1,5 +1,10 @@
 """Brax PPO wiring: runs on the toy env, and its export matches brax's inference."""
 
+import collections
+import contextlib
+import logging
+import re
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -20,13 +25,44 @@ _TOY_CONFIG = ppo.PPOConfig(num_envs=8, episode_length=50, unroll_length=10, bat
                             value_hidden=(16, 16), activation="swish")
 
 
+@contextlib.contextmanager
+def _lowerings():
+    """Count JAX's "Compiling <fn> with global shapes and types ..." messages by function and types.
+
+    They are logged at every lowering, also when the persistent cache then has the executable, so a
+    recompile shows up on a warm cache too. The shardings after "Argument mapping" are left out:
+    a jit that lowers twice for the same types is compiling again for a sharding or commitment change.
+    """
+    seen = collections.Counter()
+
+    class Handler(logging.Handler):
+        def emit(self, record):
+            m = re.match(r"Compiling (\S+) with global shapes and types (.*?)\. Argument mapping", record.getMessage())
+            if m:
+                seen[m.groups()] += 1
+
+    handler = Handler()
+    logger = logging.getLogger("jax")
+    logger.addHandler(handler)
+    try:
+        with jax.log_compiles(True):
+            yield seen
+    finally:
+        logger.removeHandler(handler)
+
+
 @pytest.mark.xdist_group("ppo_toy")  # one worker, one compile (README: --dist loadgroup)
 def test_train_ppo_and_export_match_brax_inference(tmp_path):
     env = PointMassReach()
     cfg = _TOY_CONFIG
     seen = []
-    snap, metrics, make_policy, params = ppo.train_ppo(env, cfg, num_timesteps=3000, seed=1,
-                                                       progress_fn=seen.append, return_brax=True)
+    with _lowerings() as lowered:
+        snap, metrics, make_policy, params = ppo.train_ppo(env, cfg, num_timesteps=3000, seed=1,
+                                                           progress_fn=seen.append, return_brax=True)
+    # brax_compat: neither the training epoch (pmap) nor the evaluator's unroll is compiled again on a
+    # later epoch / evaluation (4 evaluations and 3 epochs here)
+    assert sum(n for (fn, _), n in lowered.items() if fn == "jit(generate_eval_unroll)") == 1, lowered
+    assert all(n == 1 for (fn, _), n in lowered.items() if fn == "jit(_fun)"), lowered  # brax's pmaps
     assert seen and seen[-1]["steps"] >= 3000 and "eval/episode_reward" in metrics
     assert snap.action_transform == "tanh" and snap.action_size == 2 and snap.obs_size == 6
     path = export.export_policy(tmp_path / "ppo.npz", snap, meta={"trainer": "brax_ppo"})

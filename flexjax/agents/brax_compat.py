@@ -12,6 +12,23 @@ i.e. every leaf gets a new leading axis of size ``len(devices)`` whose slice
 ``i`` lives on ``devices[i]``: the layout ``jax.pmap`` expects for its mapped
 inputs (and what the removed function returned). ``install()`` is idempotent
 and never replaces a ``jax.device_put_replicated`` that already exists.
+
+Both shims also keep brax's jitted programs from compiling again on every call.
+A jit's cache key includes each argument's sharding, mesh axis names included,
+and on current JAX ``jax.pmap`` returns arrays sharded over a mesh whose axis is
+the pmap's ``axis_name``. So:
+
+* the replicated arrays use brax's axis name ``'i'``; with any other name the
+  first training epoch's inputs differ from the later ones (the previous
+  epoch's outputs) and PPO's whole training epoch compiles twice;
+* brax's ``_unpmap`` (device 0's slice of the pmapped training state, handed to
+  the evaluator) returns arrays that keep that mesh, while the evaluator's own
+  env state starts unsharded, so ``generate_eval_unroll`` compiled anew at
+  every evaluation. :func:`unpmap` puts the slice on its device as a plain
+  single-device array instead.
+
+Measured (2-core CPU, jax 0.10.2, toy env, 4 evaluations): the training epoch
+compiled 2 times and the eval unroll 4 times; once each with the shims.
 """
 
 from __future__ import annotations
@@ -23,7 +40,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-_AXIS = "_device_put_replicated"
+# brax's pmap axis name (_PMAP_AXIS_NAME in brax/training/agents/*/train.py): the replicated
+# arrays then carry the same sharding as the pmapped functions' outputs (see the module doc).
+_AXIS = "i"
 
 
 def device_put_replicated(x: Any, devices: Sequence[Any]) -> Any:
@@ -36,14 +55,34 @@ def device_put_replicated(x: Any, devices: Sequence[Any]) -> Any:
 
     def put(leaf):
         leaf = jnp.asarray(leaf)
+        leaf = leaf.astype(leaf.dtype)  # strong-typed, like the later epochs' (brax's _strip_weak_type)
         stacked = jnp.broadcast_to(leaf[None], (n,) + leaf.shape)
         return jax.device_put(stacked, sharding)
 
     return jax.tree.map(put, x)
 
 
+def unpmap(tree: Any) -> Any:
+    """Device 0's slice of a pmapped pytree as plain arrays (brax's ``_unpmap``, minus the mesh)."""
+
+    def first(leaf):
+        # Through the host: the result is an uncommitted array on the default device with no mesh in
+        # its type, like the evaluator's own env state (jax.jit(reset) of host keys). A device_put
+        # to the device commits it, and committed vs uncommitted arguments compile apart too.
+        # The params are small (~0.5 MB for the 2x200 nets) and brax blocks on them anyway.
+        return jnp.asarray(np.asarray(leaf.addressable_shards[0].data)[0])
+
+    return jax.tree.map(first, tree)
+
+
 def install() -> bool:
-    """Add ``jax.device_put_replicated`` if missing; True if it was added now."""
+    """Install the shims; True if ``jax.device_put_replicated`` was added now.
+
+    Replaces brax PPO's ``_unpmap`` with :func:`unpmap` (every call; idempotent).
+    """
+    from brax.training.agents.ppo import train as ppo_train
+
+    ppo_train._unpmap = unpmap
     if hasattr(jax, "device_put_replicated"):
         return False
     jax.device_put_replicated = device_put_replicated
