@@ -202,6 +202,11 @@ class TrainJobConfig:
         d["agent"] = dict(self.agent)
         return d
 
+    @property
+    def runs_mjx(self) -> bool:
+        """Whether the job's env steps through MJX (then XLA:CPU's fusion must stay off)."""
+        return self.env == "reach" and self.dynamics == "mjx"
+
 
 # --------------------------------------------------------------- pieces
 

@@ -80,6 +80,18 @@ def cpu_flags() -> str:
     return CPU_FUSION_FLAG + " " + CPU_SCHEDULER_FLAG
 
 
+_fusion_flag_set_by_apply = False  # so that fuse_this_process never removes a user's own flag
+
+
+def _backend_started() -> bool:
+    try:
+        from jax._src import xla_bridge  # private, but the only way to know
+
+        return xla_bridge.backends_are_initialized()
+    except (ImportError, AttributeError):
+        return False
+
+
 def apply() -> bool:
     """Add :func:`cpu_flags` to ``XLA_FLAGS`` if JAX will start on the CPU. Returns True if any was set."""
     if not will_run_on_cpu():
@@ -91,14 +103,29 @@ def apply() -> bool:
         add.append(CPU_FUSION_FLAG)
     if CPU_SCHEDULER_FLAG.split("=")[0] not in flags:
         add.append(CPU_SCHEDULER_FLAG)
-    if not add:
+    if not add or _backend_started():  # started: too late, XLA parsed XLA_FLAGS already
         return False
-    try:
-        from jax._src import xla_bridge  # private, but the only way to know
-
-        if xla_bridge.backends_are_initialized():
-            return False  # too late: XLA parsed XLA_FLAGS already
-    except (ImportError, AttributeError):
-        pass
     os.environ["XLA_FLAGS"] = " ".join([flags, *add]).strip()
+    global _fusion_flag_set_by_apply
+    _fusion_flag_set_by_apply = CPU_FUSION_FLAG in add
+    return True
+
+
+def fuse_this_process() -> bool:
+    """Take back the fusion flag that :func:`apply` set, if JAX's backend has not started yet.
+
+    For a process none of whose computations runs MJX, where jits that flexjax
+    does not own (brax PPO's) cannot be given :func:`compiler_options`: ``flexjax
+    train`` of the toy env or of the reach arm with ``dynamics='chain'``.
+    Measured on the 2-core CPU (brax PPO, reach arm with the chain step, 1
+    segment, 16 envs): training 951 -> 3560 env steps/s, compile + first epoch
+    75.6 -> 54.7 s. A fusion flag of the user's own is left alone. True if the
+    flag was removed.
+    """
+    global _fusion_flag_set_by_apply
+    flags = os.environ.get("XLA_FLAGS", "").split()
+    if not _fusion_flag_set_by_apply or CPU_FUSION_FLAG not in flags or _backend_started():
+        return False
+    os.environ["XLA_FLAGS"] = " ".join(f for f in flags if f != CPU_FUSION_FLAG)
+    _fusion_flag_set_by_apply = False
     return True

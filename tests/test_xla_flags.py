@@ -85,3 +85,32 @@ def test_fusion_on_for_analytic_plants_and_the_chain_step_and_it_fuses():
     assert "fused_computation" not in plain
     assert "fused_computation" in fused
     assert float(jax.jit(f, compiler_options=xla_flags.FUSION_ON)(x)) == pytest.approx(float(f(x)))
+
+
+def test_fuse_this_process_takes_back_only_its_own_flag_and_only_before_jax_starts():
+    out = _fresh("import flexjax, os; from flexjax import xla_flags as x; print(x.fuse_this_process()); "
+                 "print(os.environ['XLA_FLAGS']); print(x.fuse_this_process())", JAX_PLATFORMS="cpu")
+    assert out.splitlines() == ["True", xla_flags.CPU_SCHEDULER_FLAG, "False"]
+    mine = xla_flags.CPU_FUSION_FLAG
+    out = _fresh("import flexjax, os; from flexjax import xla_flags as x; print(x.fuse_this_process()); "
+                 "print(os.environ['XLA_FLAGS'])", JAX_PLATFORMS="cpu", XLA_FLAGS=mine)
+    assert out.splitlines() == ["False", mine + " " + xla_flags.CPU_SCHEDULER_FLAG]
+    out = _fresh("import flexjax, jax; jax.devices(); from flexjax import xla_flags as x; print(x.fuse_this_process())",
+                 JAX_PLATFORMS="cpu")
+    assert out == "False"
+
+
+# flexjax train: XLA_FLAGS as run_training sees them (stubbed: nothing trains or compiles)
+_TRAIN_FLAGS = ("import os, sys, flexjax, flexjax.train as t; "
+                "t.run_training = lambda c: print(os.environ.get('XLA_FLAGS', '')); "
+                "from flexjax import cli; sys.exit(cli.main(sys.argv[1:]))")
+
+
+@pytest.mark.parametrize("args, fused", [(["--env", "toy"], True), (["--dynamics", "chain"], True),
+                                         (["--dynamics", "mjx"], False)])
+def test_train_turns_fusion_on_for_jobs_without_mjx(tmp_path, args, fused):
+    full = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "FLEXJAX_XLA_CPU_FUSION")}
+    full["JAX_PLATFORMS"] = "cpu"
+    cmd = [sys.executable, "-c", _TRAIN_FLAGS, "train", *args, "--out", str(tmp_path / "run")]
+    out = subprocess.run(cmd, env=full, capture_output=True, text=True, check=True).stdout.strip()
+    assert (xla_flags.CPU_FUSION_FLAG not in out) == fused and xla_flags.CPU_SCHEDULER_FLAG in out

@@ -147,9 +147,12 @@ def _name_flag(msg: str) -> str:
 
 
 def run(args) -> int:
+    from flexjax import xla_flags
     from flexjax.train import run_training
 
     config = resolve(args)
+    if not config.runs_mjx:
+        xla_flags.fuse_this_process()  # brax's jits take no compiler_options; before JAX starts
     try:
         run_training(config)
     except ValueError as exc:
