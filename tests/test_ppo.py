@@ -64,6 +64,7 @@ def test_train_ppo_and_export_match_brax_inference(tmp_path):
     assert sum(n for (fn, _), n in lowered.items() if fn == "jit(generate_eval_unroll)") == 1, lowered
     assert all(n == 1 for (fn, _), n in lowered.items() if fn == "jit(_fun)"), lowered  # brax's pmaps
     assert seen and seen[-1]["steps"] >= 3000 and "eval/episode_reward" in metrics
+    assert seen[-1]["steps"] == ppo.brax_timesteps(cfg, 3000) == 3 * 4 * 320  # 3 epochs x 4 steps of 8*10*4
     assert snap.action_transform == "tanh" and snap.action_size == 2 and snap.obs_size == 6
     path = export.export_policy(tmp_path / "ppo.npz", snap, meta={"trainer": "brax_ppo"})
     pol = export.NumpyPolicy(path)

@@ -73,6 +73,18 @@ class PPOConfig:
             )
 
 
+def brax_timesteps(config: PPOConfig, num_timesteps: int) -> int:
+    """The env steps brax's ``ppo.train`` takes for ``num_timesteps``.
+
+    Brax trains in whole training steps of ``batch_size * unroll_length *
+    num_minibatches * action_repeat`` env steps, the same number in each of its
+    ``max(num_evals - 1, 1)`` epochs, rounding up: at least one training step
+    per epoch, however small ``num_timesteps`` is."""
+    per_step = config.batch_size * config.unroll_length * config.num_minibatches * config.action_repeat
+    epochs = max(config.num_evals - 1, 1)
+    return epochs * math.ceil(num_timesteps / (epochs * per_step)) * per_step
+
+
 def default_config() -> PPOConfig:
     return PPOConfig()
 
