@@ -14,18 +14,19 @@ inputs (and what the removed function returned). ``install()`` is idempotent
 and never replaces a ``jax.device_put_replicated`` that already exists.
 
 Both shims also keep brax's jitted programs from compiling again on every call.
-A jit's cache key includes each argument's sharding, mesh axis names included,
-and on current JAX ``jax.pmap`` returns arrays sharded over a mesh whose axis is
-the pmap's ``axis_name``. So:
+A jit's cache key includes each argument's sharding (mesh axis names
+included), whether it is committed to a device, and its weak type; on current
+JAX ``jax.pmap`` returns arrays sharded over a mesh whose axis is the pmap's
+``axis_name``. So:
 
-* the replicated arrays use brax's axis name ``'i'``; with any other name the
-  first training epoch's inputs differ from the later ones (the previous
+* the replicated arrays use brax's axis name ``'i'`` and are strong-typed; else
+  the first training epoch's inputs differ from the later ones (the previous
   epoch's outputs) and PPO's whole training epoch compiles twice;
 * brax's ``_unpmap`` (device 0's slice of the pmapped training state, handed to
-  the evaluator) returns arrays that keep that mesh, while the evaluator's own
-  env state starts unsharded, so ``generate_eval_unroll`` compiled anew at
-  every evaluation. :func:`unpmap` puts the slice on its device as a plain
-  single-device array instead.
+  the evaluator) returns committed arrays that keep that mesh in their type,
+  while the evaluator's own env state starts uncommitted and mesh-free, so
+  ``generate_eval_unroll`` compiled anew at every evaluation. :func:`unpmap`
+  returns the slice as uncommitted, mesh-free arrays instead.
 
 Measured (2-core CPU, jax 0.10.2, toy env, 4 evaluations): the training epoch
 compiled 2 times and the eval unroll 4 times; once each with the shims.
