@@ -55,3 +55,14 @@ def test_shim_makes_brax_ppo_train_run():
     assert float(np.max(np.abs(np.asarray(params[0].mean)))) > 0
     act, _ = make_policy(params, deterministic=True)(jnp.zeros((2, 6)), jax.random.PRNGKey(0))
     assert act.shape == (2, 2) and bool(jnp.all(jnp.abs(act) <= 1))
+
+
+def test_unpmap_gives_device_0s_slice_uncommitted_and_mesh_free():
+    x = {"a": jnp.arange(3.0), "b": jnp.asarray(0.5)}
+    y = brax_compat.unpmap(jax.pmap(lambda t: jax.tree.map(lambda v: v * 2, t), axis_name="i")(
+        brax_compat.device_put_replicated(x, jax.local_devices())))
+    np.testing.assert_array_equal(np.asarray(y["a"]), np.arange(3.0) * 2)
+    assert float(y["b"]) == 1.0 and not y["b"].weak_type
+    for leaf in jax.tree.leaves(y):
+        # what the evaluator's own env state is like, so brax's eval unroll compiles once (module doc)
+        assert not leaf.committed and leaf.aval.sharding.mesh.empty
