@@ -711,8 +711,8 @@ def bench_ppo(cfg: BenchConfig, log: Callable[[str], None], deadline: float | No
     config = ppo.PPOConfig(num_envs=n, unroll_length=cfg.rl_unroll_length, batch_size=n // minibatches,
                            num_minibatches=minibatches, num_updates_per_batch=4,
                            num_evals=cfg.rl_iterations + 2, num_eval_envs=min(16, n))
-    per_step = config.batch_size * config.unroll_length * config.num_minibatches
-    epochs = config.num_evals - 1  # brax: one initial eval, then one training epoch per eval
+    per_step = ppo.env_steps_per_training_step(config)
+    epochs = ppo.training_epochs(config)
     history = []
     t_start = time.perf_counter()
     ppo.train_ppo(env, config, num_timesteps=epochs * per_step, seed=0,

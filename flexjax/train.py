@@ -584,11 +584,10 @@ def _run_ppo(config, env, agent_cfg, ckpt_dir, report, writer, stop_fn):
         raise ValueError(f"timesteps: the checkpoint already has {steps_done} steps >= timesteps={config.timesteps}")
     planned = ppo.brax_timesteps(agent_cfg, remaining)
     if planned >= 2 * remaining and writer:
-        per_step = agent_cfg.batch_size * agent_cfg.unroll_length * agent_cfg.num_minibatches
         print(f"note: brax PPO trains {planned} env steps for timesteps={remaining}: whole training steps of "
-              f"{per_step} (batch_size x unroll_length x num_minibatches), at least one in each of its "
-              f"{max(agent_cfg.num_evals - 1, 1)} epochs (num_evals - 1); lower those in --agent for a "
-              "shorter run", flush=True)
+              f"{ppo.env_steps_per_training_step(agent_cfg)} (batch_size x unroll_length x num_minibatches x "
+              f"action_repeat), at least one in each of its {ppo.training_epochs(agent_cfg)} epochs "
+              "(num_evals - 1); lower those in --agent for a shorter run", flush=True)
     epochs = [epoch_offset]
 
     def policy_params_fn(step, make_policy, params):

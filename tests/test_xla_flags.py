@@ -9,10 +9,10 @@ import pytest
 from flexjax import xla_flags
 
 
-def _fresh(code: str, **env) -> str:
+def _fresh(code: str, *args: str, **env) -> str:
     full = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "FLEXJAX_XLA_CPU_FUSION")}
     full.update(env)
-    return subprocess.run([sys.executable, "-c", code], env=full, capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-c", code, *args], env=full, capture_output=True, text=True,
                           check=True).stdout.strip()
 
 
@@ -109,8 +109,5 @@ _TRAIN_FLAGS = ("import os, sys, flexjax, flexjax.train as t; "
 @pytest.mark.parametrize("args, fused", [(["--env", "toy"], True), (["--dynamics", "chain"], True),
                                          (["--dynamics", "mjx"], False)])
 def test_train_turns_fusion_on_for_jobs_without_mjx(tmp_path, args, fused):
-    full = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "FLEXJAX_XLA_CPU_FUSION")}
-    full["JAX_PLATFORMS"] = "cpu"
-    cmd = [sys.executable, "-c", _TRAIN_FLAGS, "train", *args, "--out", str(tmp_path / "run")]
-    out = subprocess.run(cmd, env=full, capture_output=True, text=True, check=True).stdout.strip()
+    out = _fresh(_TRAIN_FLAGS, "train", *args, "--out", str(tmp_path / "run"), JAX_PLATFORMS="cpu")
     assert (xla_flags.CPU_FUSION_FLAG not in out) == fused and xla_flags.CPU_SCHEDULER_FLAG in out

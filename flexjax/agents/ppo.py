@@ -73,15 +73,25 @@ class PPOConfig:
             )
 
 
+def env_steps_per_training_step(config: PPOConfig) -> int:
+    """Env steps of one brax training step (one SGD pass).
+
+    ``batch_size * unroll_length * num_minibatches * action_repeat``."""
+    return config.batch_size * config.unroll_length * config.num_minibatches * config.action_repeat
+
+
+def training_epochs(config: PPOConfig) -> int:
+    """Brax's training epochs: one after each evaluation but the initial one, ``max(num_evals - 1, 1)``."""
+    return max(config.num_evals - 1, 1)
+
+
 def brax_timesteps(config: PPOConfig, num_timesteps: int) -> int:
     """The env steps brax's ``ppo.train`` takes for ``num_timesteps``.
 
-    Brax trains in whole training steps of ``batch_size * unroll_length *
-    num_minibatches * action_repeat`` env steps, the same number in each of its
-    ``max(num_evals - 1, 1)`` epochs, rounding up: at least one training step
-    per epoch, however small ``num_timesteps`` is."""
-    per_step = config.batch_size * config.unroll_length * config.num_minibatches * config.action_repeat
-    epochs = max(config.num_evals - 1, 1)
+    Brax trains in whole training steps (:func:`env_steps_per_training_step`),
+    the same number in each of its :func:`training_epochs`, rounding up: at
+    least one training step per epoch, however small ``num_timesteps`` is."""
+    per_step, epochs = env_steps_per_training_step(config), training_epochs(config)
     return epochs * math.ceil(num_timesteps / (epochs * per_step)) * per_step
 
 
