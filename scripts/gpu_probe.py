@@ -1,5 +1,5 @@
 """Quick device probe: MJX arm throughput, shared vs per-env params (prints a table)."""
-import json, os, sys, time
+import json, os, time
 import jax, jax.numpy as jnp, numpy as np
 from flexjax import params as P
 from flexjax.plants.mjx_arm import ArmPlant

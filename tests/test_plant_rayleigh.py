@@ -183,7 +183,7 @@ def test_power_balance(n_links):
         return jax.jvp(E, (q, qd), (qd, qdd))[1]
 
     dE = dE_dt(p, q, qd, tau)
-    qdn, qn = np.asarray(qd), np.asarray(q)
+    qdn = np.asarray(qd)
     qj = np.array([qdn[0] + qdn[1]] + [qdn[3 * i] + qdn[3 * i + 1] - qdn[3 * i - 3] - qdn[3 * i - 1] for i in range(1, n_links)])
     power = np.dot(np.asarray(tau), qj) - 0.3 * np.sum(qj**2)
     for i in range(n_links):

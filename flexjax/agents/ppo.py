@@ -20,7 +20,6 @@ import dataclasses
 import math
 from typing import Any, Callable
 
-import jax
 import jax.numpy as jnp
 
 from flexjax import validate
