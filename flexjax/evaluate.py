@@ -210,7 +210,9 @@ def make_eval_env(meta: dict, env: str | None = None, segments: int | None = Non
                      calibrated=bool(meta.get("calibrated", False)),
                      episode_length=int(meta.get("episode_length", 500)),
                      action_mode=meta.get("action_mode", "target_increment"),
-                     reward=rw.RewardConfig(kind=meta.get("reward", "r14"), beta=float(meta.get("beta", 2.5e5))))
+                     reward=rw.RewardConfig(kind=meta.get("reward", "r14"), beta=float(meta.get("beta", 2.5e5)),
+                                            # policies from before 2026-12-18 stored none: they used 'torque'
+                                            strain_source=meta.get("strain_source", "torque")))
     return ReachEnv(rc)
 
 

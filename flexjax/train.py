@@ -62,7 +62,9 @@ from flexjax import validate
 ALGOS = ("trpo", "ppo")
 ENVS = ("reach", "toy")
 REWARDS = ("r12", "r13", "r14")
-BETA_RANGE = (1e4, 3.5e5)  # == flexjax.envs.rewards.BETA_RANGE (kept here so validation needs no jax)
+# == flexjax.envs.rewards.BETA_RANGE / STRAIN_SOURCES (kept here so validation needs no jax)
+BETA_RANGE = (1e4, 3.5e5)
+STRAIN_SOURCES = ("paper", "torque")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -74,6 +76,9 @@ class TrainJobConfig:
       env: ``'reach'`` (MJX arm) or ``'toy'`` (point mass; reward/beta/segments unused).
       reward: ``'r12'`` | ``'r13'`` | ``'r14'`` (SPEC §3).
       beta: strain weight of R13/R14, in [1e4, 3.5e5].
+      strain_source: the strain R13/R14 (and the eval's strain figures) use:
+        ``'paper'`` (SPEC §1's force-sensor formula, the channel of eps_st) or
+        ``'torque'`` (root bending moment); see :mod:`flexjax.envs.rewards`.
       num_envs: parallel envs; None: the algorithm's default (TRPO 10, the
         published update interval of 5000 steps with 500-step rollouts; PPO 1024).
       timesteps: total env steps to train for (the run ends at the first
@@ -111,6 +116,7 @@ class TrainJobConfig:
     env: str = "reach"
     reward: str = "r14"
     beta: float = 2.5e5
+    strain_source: str = "paper"
     num_envs: int | None = None
     timesteps: int = 1_000_000
     segments: int = 5
@@ -141,6 +147,7 @@ class TrainJobConfig:
         validate.choice("env", self.env, ENVS)
         validate.choice("reward", self.reward, REWARDS)
         validate.in_range("beta", self.beta, *BETA_RANGE)
+        validate.choice("strain_source", self.strain_source, STRAIN_SOURCES)
         if self.num_envs is not None:
             validate.integer("num_envs", self.num_envs, 1)
         validate.integer("timesteps", self.timesteps, 1)
@@ -224,7 +231,7 @@ def make_env(config: TrainJobConfig):
     kw = {} if config.episode_length is None else {"episode_length": config.episode_length}
     rc = ReachConfig(segments=config.segments, spring_layout=config.spring_layout, dynamics=config.dynamics,
                      calibrated=config.calibrated,
-                     reward=rw.RewardConfig(kind=config.reward, beta=config.beta),
+                     reward=rw.RewardConfig(kind=config.reward, beta=config.beta, strain_source=config.strain_source),
                      randomize=config.randomize, action_mode=config.action_mode, **kw)
     return ReachEnv(rc)
 
@@ -406,7 +413,8 @@ def _asdict(cfg) -> dict:
 def policy_meta(config: TrainJobConfig, env, steps: int) -> dict:
     """Metadata stored with a policy so that ``flexjax eval`` rebuilds the same env."""
     meta = {"trainer": config.algo, "env": config.env, "seed": config.seed, "steps": int(steps),
-            "reward": config.reward, "beta": config.beta, "randomize": config.randomize,
+            "reward": config.reward, "beta": config.beta, "strain_source": config.strain_source,
+            "randomize": config.randomize,
             "obs_size": int(env.observation_size)}
     if config.env == "reach":
         meta.update(segments=config.segments, spring_layout=config.spring_layout, dynamics=config.dynamics,

@@ -46,11 +46,11 @@ def test_rewards_equal_spec_formulas():
     # batched: [4, 3] tips
     tips = np.stack([target + np.array([d, 0, 0]) for d in (0.0, 1.0, 2.0, 3.0)])
     np.testing.assert_allclose(rw.r12(tips, target), [1, 1 / 2, 1 / 3, 1 / 4], rtol=1e-14)
-    # strain channel: link 0, pitch plane by default; the paper's formula on request
+    # strain channel: the paper's formula at link 0 by default; the root moment (link, axis) on request
     y = {"strain": jnp.array([[1.0, 2.0], [3.0, 4.0]]), "strain_paper": jnp.array([5.0, 6.0])}
-    assert float(rw.strain_channel(rw.RewardConfig(), y)) == 1.0
-    assert float(rw.strain_channel(rw.RewardConfig(strain_link=1, strain_axis=1), y)) == 4.0
-    assert float(rw.strain_channel(rw.RewardConfig(strain_source="paper"), y)) == 5.0
+    assert float(rw.strain_channel(rw.RewardConfig(), y)) == 5.0
+    assert float(rw.strain_channel(rw.RewardConfig(strain_source="torque"), y)) == 1.0
+    assert float(rw.strain_channel(rw.RewardConfig(strain_source="torque", strain_link=1, strain_axis=1), y)) == 4.0
 
 
 def test_reward_config_checks():
@@ -63,6 +63,37 @@ def test_reward_config_checks():
         rw.RewardConfig(kind="r15")
     with pytest.raises(ValueError, match="strain_axis"):
         rw.RewardConfig(strain_axis=2)
+    with pytest.raises(ValueError, match="strain_source"):
+        rw.RewardConfig(strain_source="gauge")
+    from flexjax import train  # its jax-free copies of the ranges
+
+    assert train.BETA_RANGE == rw.BETA_RANGE and train.STRAIN_SOURCES == rw.STRAIN_SOURCES
+    assert train.TrainJobConfig().strain_source == rw.default_config().strain_source
+
+
+def test_default_strain_channel_is_on_the_scale_of_eps_st():
+    """eps_st (-2.98e-6, SPEC §3) is the steady strain after a 20 deg move, measured with the
+    paper's force-sensor formula: the reward's default channel must give strains of that size
+    there. The root-moment channel carries the gravity moment of the tilted arm, 20x more,
+    which would make R14's strain term punish every tilted target."""
+    from flexjax.plants.mjx_arm import ArmPlant
+
+    spec, params = sasaki_two_link(segments=1)
+    plant = ArmPlant(spec, params, action_mode="target", dynamics="chain")
+    cfg = rw.default_config()
+
+    @jax.jit
+    def held(command):
+        def body(s, _):
+            s = plant.step(params, s, command)
+            y = plant.observe(params, s)
+            return s, (rw.strain_channel(cfg, y), rw.strain_channel(rw.RewardConfig(strain_source="torque"), y))
+        return jax.lax.scan(body, plant.init(params), None, length=1500)[1]
+
+    for command in ([0.0, math.radians(20), 0.0], [0.0, math.radians(-20), math.radians(-20)]):
+        paper, torque = (float(np.mean(np.asarray(x)[-250:])) for x in held(jnp.asarray(command)))
+        assert 0.4 < abs(paper) / abs(rw.EPS_ST) < 2.5, (command, paper)
+        assert abs(torque) > 10 * abs(rw.EPS_ST), (command, torque)
 
 
 # ---------------------------------------------------------------- randomisation (no MJX)

@@ -207,6 +207,29 @@ def test_dynamics_flag_reaches_the_plant_and_the_eval_env():
         with pytest.raises(ValueError, match="dynamics"):
             make(dynamics="featherstone")
 
+
+def test_strain_source_flag_reaches_the_reward_and_the_eval_env():
+    # --strain-source -> TrainJobConfig -> the env's reward -> policy meta -> flexjax eval's env (nothing compiles)
+    from flexjax.commands import train as train_cmd
+    from flexjax.evaluate import make_eval_env
+    from flexjax.train import TrainJobConfig, make_env, policy_meta
+
+    parse = cli.build_parser(load="train").parse_args
+    default = train_cmd.resolve(parse(["train", "--segments", "1"]))
+    assert make_env(default).config.reward.strain_source == "paper"
+    job = train_cmd.resolve(parse(["train", "--strain-source", "torque", "--segments", "1"]))
+    env = make_env(job)
+    assert env.config.reward.strain_source == "torque"
+    meta = policy_meta(job, env, steps=0)
+    assert make_eval_env(meta).config.reward.strain_source == "torque"
+    meta = policy_meta(default, make_env(default), steps=0)
+    assert make_eval_env(meta).config.reward.strain_source == "paper"
+    # a policy saved before the option existed was trained on the root moment
+    assert make_eval_env({k: v for k, v in meta.items() if k != "strain_source"}).config.reward.strain_source == "torque"
+    with pytest.raises(ValueError, match="strain_source"):
+        TrainJobConfig(strain_source="gauge")
+
+
 @pytest.mark.slow
 def test_eval_reach_nominal_and_held_out_tiny(tmp_path):
     """An (untrained) policy on a 1-segment arm, 20-step episodes: exercises held-out arms + strain metrics."""

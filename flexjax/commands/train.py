@@ -40,7 +40,7 @@ import pathlib
 from flexjax.spring_layout import SPRING_LAYOUTS
 
 # flag dest -> TrainJobConfig field (same names); used to name the flag in errors
-_FIELDS = ("algo", "env", "reward", "beta", "num_envs", "timesteps", "segments", "spring_layout", "dynamics", "calibrated",
+_FIELDS = ("algo", "env", "reward", "beta", "strain_source", "num_envs", "timesteps", "segments", "spring_layout", "dynamics", "calibrated",
            "episode_length", "unroll_length", "seed", "out", "resume", "checkpoint_every", "randomize", "action_mode",
            "num_devices", "ppo_preset", "agent", "float64", "tensorboard", "coordinator", "num_processes", "process_id",
            "quiet", "time_budget_s")
@@ -64,6 +64,9 @@ def add_parser(p: argparse.ArgumentParser):
     a("--env", choices=["reach", "toy"], default=None, help="reach: MJX two-link arm; toy: point mass (CPU tests)")
     a("--reward", default=None, help="r12 | r13 | r14 (default r14)")
     a("--beta", type=float, default=None, help="strain weight of R13/R14, in [1e4, 3.5e5] (default 2.5e5)")
+    a("--strain-source", choices=["paper", "torque"], default=None,
+      help="strain of R13/R14: paper (SPEC's force-sensor formula, the channel of eps_st; default) or torque "
+           "(root bending moment)")
     a("--num-envs", type=int, default=None, help="parallel envs (default: TRPO 10, PPO 1024)")
     a("--timesteps", type=int, default=None, help="total env steps (default 1e6)")
     a("--segments", type=int, default=None, help="rigid segments per link of the arm (default 5)")

@@ -11,8 +11,13 @@ strain channel chosen in :class:`RewardConfig`)::
     R14 = r_pos * r_strain        (multiplicative; the published best, beta = 2.5e5)
 
 ``eps_st = -2.982e-6`` is the steady strain of the reference arm after a move,
-so R13/R14 reward a settled link, not a straight one. All functions are pure
-and work on jnp arrays with any leading batch shape (``[...]``).
+so R13/R14 reward a settled link, not a straight one. That value is the
+paper's force-sensor strain (SPEC §1: ``Fy * 0.02 / (Z E)``), so eps defaults
+to that channel (``strain_source='paper'``): held 20 deg off vertical, our arm
+gives 3.6e-6 there but 7.9e-5 as root bending moment (``'torque'``), whose
+gravity share alone would make r_strain about 0.05 at a 20 deg pitch target and
+teach the policy to stay upright. All functions are pure and work on jnp
+arrays with any leading batch shape (``[...]``).
 """
 
 from __future__ import annotations
@@ -26,7 +31,7 @@ import jax.numpy as jnp
 from flexjax import validate
 
 KINDS = ("r12", "r13", "r14")
-STRAIN_SOURCES = ("torque", "paper")
+STRAIN_SOURCES = ("paper", "torque")
 BETA_RANGE = (1e4, 3.5e5)  # SPEC §3: above ~2.5e5-3e5 the published training diverged
 EPS_ST = -2.982e-6
 
@@ -39,8 +44,9 @@ class RewardConfig:
       kind: ``'r12'`` | ``'r13'`` | ``'r14'``.
       beta: strain weight (1/strain), allowed [1e4, 3.5e5].
       eps_st: steady strain the strain term is centred on (dimensionless).
-      strain_source: ``'torque'`` (root bending moment, ``observe()['strain']``)
-        or ``'paper'`` (the paper's force-sensor formula, ``'strain_paper'``).
+      strain_source: ``'paper'`` (the paper's force-sensor formula,
+        ``observe()['strain_paper']``, the channel ``eps_st`` was measured on)
+        or ``'torque'`` (root bending moment, ``observe()['strain']``).
       strain_link: which link's root gauge (0 = link 1, the published choice).
       strain_axis: bending direction for ``'torque'`` (0 = pitch plane,
         1 = out of it); ignored for ``'paper'``.
@@ -49,7 +55,7 @@ class RewardConfig:
     kind: str = "r14"
     beta: float = 2.5e5
     eps_st: float = EPS_ST
-    strain_source: str = "torque"
+    strain_source: str = "paper"
     strain_link: int = 0
     strain_axis: int = 0
 
