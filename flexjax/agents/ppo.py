@@ -51,6 +51,9 @@ class PPOConfig:
     policy_hidden: tuple[int, ...] = (200, 200)
     value_hidden: tuple[int, ...] = (200, 200)
     activation: str = "relu"
+    # not brax's: True starts every episode from a fresh reset (new target, arm, noise;
+    # flexjax.agents.brax_wrappers); False is brax's auto-reset, which replays each env's first one
+    fresh_resets: bool = True
 
     def __post_init__(self):
         for f in ("num_envs", "episode_length", "unroll_length", "batch_size", "num_minibatches",
@@ -65,6 +68,7 @@ class PPOConfig:
         if self.max_grad_norm is not None:
             validate.positive("max_grad_norm", self.max_grad_norm)
         nets.NetworkConfig(self.policy_hidden, self.value_hidden, self.activation)
+        validate.boolean("fresh_resets", self.fresh_resets)
         if (self.batch_size * self.num_minibatches) % self.num_envs:
             raise ValueError(
                 f"batch_size * num_minibatches: must be divisible by num_envs={self.num_envs}, "
@@ -223,6 +227,10 @@ def train_ppo(
         deterministic_eval=config.deterministic_eval, network_factory=network_factory, seed=seed,
         progress_fn=_progress, policy_params_fn=_params_hook,
     )
+    if config.fresh_resets:
+        from flexjax.agents import brax_wrappers
+
+        kwargs["wrap_env_fn"] = brax_wrappers.wrap
     if eval_env is not None:
         kwargs["eval_env"] = eval_env
     if restore_params is not None:

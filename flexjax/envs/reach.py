@@ -44,7 +44,9 @@ by :func:`flexjax.envs.randomize.randomize` when ``randomize`` is on, else the
 nominal arm), ``noise`` [3] and ``rng`` (advanced every step, for the noise).
 Brax's AutoResetWrapper restores ``pipeline_state`` (start and target) of the
 first reset and keeps ``info``, so under it each env replays its own target and
-arm; flexjax's TRPO resets with a fresh key, drawing new ones every episode.
+arm; flexjax's TRPO, and its PPO through
+:class:`flexjax.agents.brax_wrappers.FreshAutoResetWrapper`, reset with a fresh
+key, drawing new ones every episode.
 For evaluation on chosen arms (e.g. :func:`~flexjax.envs.randomize.held_out_set`)
 use :meth:`ReachEnv.reset_with_params`.
 """
