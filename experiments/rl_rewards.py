@@ -4,7 +4,8 @@ Jobs (full version):
 
 * reward forms with PPO: R12, R13 (β = 2.5e5), R14 (β = 2.5e5);
 * the β sweep of R14 with PPO: β = 5e4, 1.5e5, 2.5e5 (shared with the above), 3.5e5;
-* TRPO with R14, β = 2.5e5, for the TRPO-vs-PPO learning curves.
+* TRPO with R12 and with R14 (β = 2.5e5), for R12 / R14 with both trainers and
+  the TRPO-vs-PPO learning curves.
 
 Every job is a ``flexjax train`` subprocess with the same wall-clock budget
 (``--time-budget``; compile included), so the learning curves compare on one
@@ -69,7 +70,7 @@ def job_list(quick: bool) -> list[Job]:
         return [Job("ppo", "r12"), Job("ppo", "r14"), Job("trpo", "r14")]
     jobs = [Job("ppo", "r12"), Job("ppo", "r13")]
     jobs += [Job("ppo", "r14", b) for b in BETAS]
-    return jobs + [Job("trpo", "r14")]
+    return jobs + [Job("trpo", "r12"), Job("trpo", "r14")]
 
 
 def defaults(quick: bool) -> dict:

@@ -15,7 +15,7 @@
 #                                         # every compile logged (why PPO compiles for > 330 s)
 #   bash scripts/gpu_session.sh gradrl    # 2 s gradient x 1024 + clean PPO/TRPO env-steps/s (4 fitted seg)
 #   bash scripts/gpu_session.sh fastest   # fitted 4 seg vs C MuJoCo up to the largest batch + stage profile
-#   BUDGET=330 DYN=chain bash scripts/gpu_session.sh rl   # experiment rl_rewards: 7 training jobs side by side
+#   BUDGET=330 DYN=chain bash scripts/gpu_session.sh rl   # experiment rl_rewards: 8 training jobs side by side
 #                                                          # + evals (DYN: the arm's dynamics, default mjx)
 #   bash scripts/gpu_session.sh grad      # 2 s gradient x 1024, CUDA-graph loops, largest batch
 #   SEG=5 BATCH=16384 python3 scripts/gpu_stage_profile.py   # per-stage cost of one substep
@@ -132,8 +132,8 @@ fastest)  # the accurate cheap arm (4 fitted, 0.6 %) against C MuJoCo, up to the
     --compare-batch 0 --time-budget 220 --out "$OUT/fitted4.json"
   SEG=4 LAYOUT=fitted BATCH=16384 stage stages4f 120 python3 scripts/gpu_stage_profile.py
   ;;
-rl)  # SPEC §3 experiments: reward forms, beta sweep, TRPO vs PPO; 7 jobs share the GPU, BUDGET s each
-  stage rl $(( ${BUDGET:-330} + 220 )) $FJ experiment rl_rewards --set budget_s=${BUDGET:-330} --set parallel=7 \
+rl)  # SPEC §3 experiments: reward forms, beta sweep, TRPO vs PPO; 8 jobs share the GPU, BUDGET s each
+  stage rl $(( ${BUDGET:-330} + 220 )) $FJ experiment rl_rewards --set budget_s=${BUDGET:-330} --set parallel=8 \
     --set dynamics="${DYN:-mjx}" --out /tmp/rl
   mkdir -p "$OUT/rl"
   cp /tmp/rl/metrics.json /tmp/rl/*.png /tmp/rl/*.log "$OUT/rl/" 2>/dev/null

@@ -17,7 +17,7 @@ rl = pytest.importorskip("experiments.rl_rewards")
 def test_full_job_list_covers_reward_forms_beta_sweep_and_trpo():
     names = [j.name for j in rl.job_list(quick=False)]
     assert names == ["ppo_r12", "ppo_r13_b2.5e+05", "ppo_r14_b5e+04", "ppo_r14_b1.5e+05", "ppo_r14_b2.5e+05",
-                     "ppo_r14_b3.5e+05", "trpo_r14_b2.5e+05"]
+                     "ppo_r14_b3.5e+05", "trpo_r12", "trpo_r14_b2.5e+05"]
     assert len(set(names)) == len(names)
 
 
