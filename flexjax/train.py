@@ -375,7 +375,7 @@ def format_progress(m: Mapping[str, Any], algo: str) -> str:
     return " | ".join(parts)
 
 
-def _standard_row(m: dict, algo: str, steps_offset: int = 0, episode_length: int = 1) -> dict:
+def _standard_row(m: dict, algo: str, steps_offset: int = 0, episode_length: int = 1, action_repeat: int = 1) -> dict:
     """Common column names over both trainers (plus every raw metric)."""
     row = dict(m)
     if algo == "trpo":
@@ -391,9 +391,12 @@ def _standard_row(m: dict, algo: str, steps_offset: int = 0, episode_length: int
         row["wall_time"] = m.get("training/walltime", math.nan)
         row["kl"] = m.get("training/kl_mean", math.nan)
         length = m.get("eval/avg_episode_length", episode_length) or episode_length
+        # brax sums each metric once per policy step (the last of its action_repeat env steps) while
+        # its episode length counts env steps: the per-step mean divides by the policy steps
+        decisions = length / action_repeat
         for name in ("tip_error", "strain_abs", "distance", "r_pos", "r_strain"):
-            if f"eval/episode_{name}" in m:  # brax sums metrics over the episode: report the per-step mean
-                row[name] = m[f"eval/episode_{name}"] / length
+            if f"eval/episode_{name}" in m:
+                row[name] = m[f"eval/episode_{name}"] / decisions
     return row
 
 
@@ -608,7 +611,7 @@ def _run_ppo(config, env, agent_cfg, ckpt_dir, report, writer, stop_fn):
     def progress(m):
         if int(m.get("steps", 0)) == 0 and steps_done:
             return  # brax's initial eval of a resumed run repeats the checkpoint's last row
-        row = _standard_row(m, "ppo", steps_done, env_episode_length(env))
+        row = _standard_row(m, "ppo", steps_done, env_episode_length(env), agent_cfg.action_repeat)
         # brax reports after its policy_params_fn hook, so epochs[0] is this epoch's number
         row["iteration"] = epochs[0] if int(m.get("steps", 0)) else 0
         report(row)

@@ -103,3 +103,29 @@ def test_stop_fn_ends_training_after_that_evaluation_with_its_params():
     want = ppo.brax_params_to_snapshot(params, 2, cfg.activation)
     for a, b in zip(jax.tree.leaves(snap.params), jax.tree.leaves(want.params)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+@pytest.mark.parametrize("action_repeat", [1, 3])
+def test_progress_row_metric_is_the_mean_over_policy_steps(action_repeat):
+    """flexjax train's PPO row divides brax's summed eval metric by the policy steps, not the env steps.
+
+    Reference: brax's own Eval / Episode wrappers on the toy env, and the mean of
+    the metric over the policy steps computed here from the same states."""
+    from brax.envs.wrappers import training as brax_training
+
+    from flexjax.envs.toy import PointMassConfig, PointMassReach
+    from flexjax.train import _standard_row
+
+    length, n = 12, 2
+    env = brax_training.EvalWrapper(brax_training.wrap(PointMassReach(PointMassConfig(episode_length=100)),
+                                                       episode_length=length, action_repeat=action_repeat))
+    state = env.reset(jax.random.split(jax.random.PRNGKey(0), n))
+    seen = []
+    for _ in range(length // action_repeat):
+        state = env.step(state, jnp.full((n, 2), 0.3))
+        seen.append(np.asarray(state.metrics["distance"]))
+    ev = state.info["eval_metrics"]
+    m = {"eval/episode_distance": float(np.mean(ev.episode_metrics["distance"])),
+         "eval/avg_episode_length": float(np.mean(ev.episode_steps)), "steps": 1}
+    row = _standard_row(m, "ppo", episode_length=length, action_repeat=action_repeat)
+    np.testing.assert_allclose(row["distance"], np.mean(seen), rtol=1e-5)
