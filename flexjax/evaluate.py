@@ -61,6 +61,8 @@ class EvalConfig:
       success_tol: m, final tip error counted as a success.
       settle_fraction: the post-settle window starts at this fraction of the episode.
       held_out_noise: add the held-out sensor noise on the held-out arms.
+      action_repeat: env steps each policy action is held for, as in training
+        (brax PPO's ``action_repeat``; ``flexjax eval`` takes it from the policy).
     """
 
     episodes: int = 16
@@ -69,9 +71,11 @@ class EvalConfig:
     success_tol: float = 0.02
     settle_fraction: float = 0.5
     held_out_noise: bool = True
+    action_repeat: int = 1
 
     def __post_init__(self):
         validate.integer("episodes", self.episodes, 1)
+        validate.integer("action_repeat", self.action_repeat, 1)
         validate.integer("held_out", self.held_out, 0)
         validate.integer("seed", self.seed, 0, 2**31 - 1)
         validate.positive("success_tol", self.success_tol)
@@ -219,8 +223,11 @@ def make_eval_env(meta: dict, env: str | None = None, segments: int | None = Non
 # ------------------------------------------------------------ rollouts
 
 
-def rollout(env, snapshot, keys, params=None, noise=None) -> dict[str, np.ndarray]:
+def rollout(env, snapshot, keys, params=None, noise=None, action_repeat: int = 1) -> dict[str, np.ndarray]:
     """Deterministic-policy episodes, batched over ``keys`` [B] (and ``params`` [B], reach only).
+
+    The policy acts at steps 0, ``action_repeat``, 2 ``action_repeat``, ...; its
+    action is held in between (as brax's training wrapper does).
 
     Returns numpy arrays: ``tip`` [B, T, D] (m; D = 3 reach, 2 toy), ``target``
     [B, D], ``reward`` [B, T], ``done`` [B, T], ``truncation`` [B, T], and for
@@ -251,14 +258,17 @@ def rollout(env, snapshot, keys, params=None, noise=None) -> dict[str, np.ndarra
     def episode(key, prm, nz):
         state = env.reset(key) if prm is None else env.reset_with_params(key, prm, nz)
 
-        def body(s, _):
-            a = nets.deterministic_action(snapshot, s.obs)
+        def body(carry, t):
+            s, held = carry
+            a = jax.lax.cond(t % action_repeat == 0, lambda: nets.deterministic_action(snapshot, s.obs),
+                             lambda: held)
             s = env.step(s, a)
             out = record(s)
             out.update(reward=s.reward, done=s.done, truncation=jnp.asarray(s.info.get("truncation", 0.0)))
-            return s, out
+            return (s, a), out
 
-        _, traj = jax.lax.scan(body, state, None, length=steps)
+        no_action = jnp.zeros(int(env.action_size), state.obs.dtype)
+        _, traj = jax.lax.scan(body, (state, no_action), jnp.arange(steps))
         traj["target"] = state.pipeline_state.target
         return traj
 
@@ -321,7 +331,7 @@ def evaluate_policy(snapshot, env, config: EvalConfig | None = None) -> dict:
     dt = float(env.dt) if reach else float(env.config.dt)
     key = jax.random.PRNGKey(config.seed)
     k_nom, k_held = jax.random.split(key)
-    traj = rollout(env, snapshot, jax.random.split(k_nom, config.episodes))
+    traj = rollout(env, snapshot, jax.random.split(k_nom, config.episodes), action_repeat=config.action_repeat)
     results = {"nominal": summarize(traj, config, eps_st), "held_out": None, "dt": dt, "eps_st": eps_st,
                "trajectories": {"nominal": traj, "held_out": None}, "config": dataclasses.asdict(config)}
     if config.held_out:
@@ -330,7 +340,8 @@ def evaluate_policy(snapshot, env, config: EvalConfig | None = None) -> dict:
         rcfg = env.config.randomization
         arms = rnd.held_out_set(env.params, rcfg, config.held_out, seed=config.seed)
         noise = rnd.held_out_noise(rcfg) if config.held_out_noise else None
-        traj_h = rollout(env, snapshot, jax.random.split(k_held, config.held_out), params=arms, noise=noise)
+        traj_h = rollout(env, snapshot, jax.random.split(k_held, config.held_out), params=arms, noise=noise,
+                         action_repeat=config.action_repeat)
         results["held_out"] = summarize(traj_h, config, eps_st)
         results["trajectories"]["held_out"] = traj_h
         results["held_out_arms"] = {f: np.asarray(getattr(arms, rnd.FACTORS[f][0])) for f in rnd.FACTORS}

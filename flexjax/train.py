@@ -413,9 +413,11 @@ def _asdict(cfg) -> dict:
     return {k: (str(v) if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()}
 
 
-def policy_meta(config: TrainJobConfig, env, steps: int) -> dict:
-    """Metadata stored with a policy so that ``flexjax eval`` rebuilds the same env."""
+def policy_meta(config: TrainJobConfig, env, steps: int, action_repeat: int = 1) -> dict:
+    """Metadata stored with a policy so that ``flexjax eval`` rebuilds the same env and holds each
+    action for ``action_repeat`` env steps, as in training."""
     meta = {"trainer": config.algo, "env": config.env, "seed": config.seed, "steps": int(steps),
+            "action_repeat": int(action_repeat),
             "reward": config.reward, "beta": config.beta, "strain_source": config.strain_source,
             "randomize": config.randomize,
             "obs_size": int(env.observation_size)}
@@ -508,7 +510,7 @@ def run_training(config: TrainJobConfig, progress_fn: Callable[[dict], None] | N
     summary = {"algo": config.algo, "env": config.env, "steps": int(steps), "wall_time_s": wall,
                "final": {k: v for k, v in metrics.items() if k != "history" and isinstance(v, (int, float))}}
     if writer:
-        save_policy(out, snapshot, policy_meta(config, env, steps))
+        save_policy(out, snapshot, policy_meta(config, env, steps, getattr(agent_cfg, "action_repeat", 1)))
         io.write_json(out / "summary.json", summary)
         if not config.quiet and metrics.get("stopped_early"):
             print(f"time budget {config.time_budget_s:g} s reached: stopped at {steps} of "
@@ -643,7 +645,8 @@ def _save_ppo(ckpt_dir, env, agent_cfg, config, params, steps, epoch):
     snap = ppo.brax_params_to_snapshot(params, int(env.action_size), agent_cfg.activation)
     tree = {"brax": params, "policy": snap.params,
             "normaliser": {"mean": snap.normaliser.mean, "std": snap.normaliser.std}}
-    meta = {"kind": "ppo", "env_steps": int(steps), "iteration": int(epoch), **snap.meta(), **policy_meta(config, env, steps),
+    meta = {"kind": "ppo", "env_steps": int(steps), "iteration": int(epoch), **snap.meta(),
+            **policy_meta(config, env, steps, agent_cfg.action_repeat),
             "config": _asdict(agent_cfg)}
     ckpt.save_checkpoint(ckpt_dir, int(steps), tree, meta, keep=3)
 

@@ -154,6 +154,29 @@ def test_eval_toy_matches_an_independent_numpy_rollout(toy_run, tmp_path, capsys
     assert "--held-out" in capsys.readouterr().err
 
 
+def test_eval_holds_each_action_for_the_policys_action_repeat(toy_run):
+    # a policy trained with action_repeat 3 acts every 3rd step in eval, as in training;
+    # reference: the same episode stepped here with the numpy policy, action held by hand
+    from flexjax import evaluate as ev
+
+    snap, meta = ev.load_policy(toy_run)
+    assert meta["action_repeat"] == 1  # TRPO: every step
+    env = PointMassReach()
+    keys = jax.random.split(jax.random.PRNGKey(5), 2)
+    traj = ev.rollout(env, snap, keys, action_repeat=3)
+    pol = NumpyPolicy(toy_run / "policy.npz")
+    state, step = env.reset(keys[1]), jax.jit(env.step)
+    for t in range(env.config.episode_length):
+        if t % 3 == 0:
+            action = jnp.asarray(pol(np.asarray(state.obs)))
+        state = step(state, action)
+    np.testing.assert_allclose(traj["tip"][1, -1], np.asarray(state.pipeline_state.pos), atol=1e-5)
+    every_step = ev.rollout(env, snap, keys)
+    assert np.abs(every_step["tip"][1, -1] - traj["tip"][1, -1]).max() > 1e-4
+    with pytest.raises(ValueError, match="action_repeat"):
+        ev.EvalConfig(action_repeat=0)
+
+
 def test_calibrated_flag_reaches_the_env_and_the_eval_env():
     # --calibrated -> TrainJobConfig -> ReachEnv's arm -> policy meta -> flexjax eval's env (nothing compiles)
     from flexjax.commands import train as train_cmd

@@ -49,7 +49,8 @@ def run(args) -> int:
     held_out = args.held_out if args.held_out is not None else (8 if env_name == "reach" else 0)
     try:
         cfg = ev.EvalConfig(episodes=args.episodes, held_out=held_out, seed=args.seed, success_tol=args.success_tol,
-                            settle_fraction=args.settle_fraction, held_out_noise=not args.no_held_out_noise)
+                            settle_fraction=args.settle_fraction, held_out_noise=not args.no_held_out_noise,
+                            action_repeat=int(meta.get("action_repeat", 1)))
     except ValueError as exc:
         field, _, rest = str(exc).partition(":")
         raise ValueError(f"--{field.replace('_', '-')}:{rest}") from exc
