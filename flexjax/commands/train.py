@@ -38,6 +38,7 @@ import json
 import pathlib
 
 from flexjax.spring_layout import SPRING_LAYOUTS
+from flexjax.train import STRAIN_SOURCES  # jax-free, like the rest of flexjax.train's top level
 
 # flag dest -> TrainJobConfig field (same names); used to name the flag in errors
 _FIELDS = ("algo", "env", "reward", "beta", "strain_source", "num_envs", "timesteps", "segments", "spring_layout", "dynamics", "calibrated",
@@ -64,7 +65,7 @@ def add_parser(p: argparse.ArgumentParser):
     a("--env", choices=["reach", "toy"], default=None, help="reach: MJX two-link arm; toy: point mass (CPU tests)")
     a("--reward", default=None, help="r12 | r13 | r14 (default r14)")
     a("--beta", type=float, default=None, help="strain weight of R13/R14, in [1e4, 3.5e5] (default 2.5e5)")
-    a("--strain-source", choices=["paper", "torque"], default=None,
+    a("--strain-source", choices=STRAIN_SOURCES, default=None,
       help="strain of R13/R14: paper (SPEC's force-sensor formula, the channel of eps_st; default) or torque "
            "(root bending moment)")
     a("--num-envs", type=int, default=None, help="parallel envs (default: TRPO 10, PPO 1024)")
