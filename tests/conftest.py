@@ -24,6 +24,9 @@ jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(_CACHE))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
+# Start the backend now, with the fusion-off flags flexjax set: otherwise the first test that
+# trains in-process (flexjax.xla_flags.fuse_this_process) would turn fusion on for the whole session.
+jax.devices()
 
 
 @pytest.fixture
