@@ -33,6 +33,10 @@ Reported per set (means over episodes, plus per-episode arrays):
 ``episode_return``
     sum of the env's reward.
 
+Beside them, ``baseline``: the same metrics of :func:`servo_baseline_action`
+(a scripted servo move to the target's joint angles, no vibration control) on
+the nominal episodes' targets, the yardstick a learned policy should beat.
+
 Episodes that end early because the simulation diverged (the env's
 non-finite termination) count as failures with NaN errors.
 """
@@ -223,11 +227,38 @@ def make_eval_env(meta: dict, env: str | None = None, segments: int | None = Non
 # ------------------------------------------------------------ rollouts
 
 
-def rollout(env, snapshot, keys, params=None, noise=None, action_repeat: int = 1) -> dict[str, np.ndarray]:
+def servo_baseline_action(env, state):
+    """The scripted reference controller of a reach env in a target action mode.
+
+    It is told the target's joint angles (``pipeline_state.target_angles``,
+    which no policy observes) and moves the servo target to them as fast as the
+    action allows: at the full increment rate (``'target_increment'``) or at
+    once (``'target_position'``). No vibration control: what it leaves is the
+    arm's own swing. A trained policy is judged against it on the same targets.
+    """
+    import jax.numpy as jnp
+
+    c, ps = env.config, state.pipeline_state
+    if c.action_mode == "target_increment":
+        return jnp.clip((ps.target_angles - ps.command) / c.max_increment, -1.0, 1.0)
+    if c.action_mode == "target_position":
+        return jnp.clip(ps.target_angles / c.command_limit, -1.0, 1.0)
+    raise ValueError(f"action_mode: the servo baseline needs a target mode, got {c.action_mode!r}")
+
+
+def has_servo_baseline(env) -> bool:
+    """Whether :func:`servo_baseline_action` applies (the reach env in a target action mode)."""
+    return hasattr(env, "reset_with_params") and env.config.action_mode != "torque"
+
+
+def rollout(env, snapshot, keys, params=None, noise=None, action_repeat: int = 1,
+            controller=None) -> dict[str, np.ndarray]:
     """Deterministic-policy episodes, batched over ``keys`` [B] (and ``params`` [B], reach only).
 
     The policy acts at steps 0, ``action_repeat``, 2 ``action_repeat``, ...; its
     action is held in between (as brax's training wrapper does).
+    ``controller(env, state) -> action`` replaces the policy (``snapshot`` is
+    then ignored), e.g. :func:`servo_baseline_action`.
 
     Returns numpy arrays: ``tip`` [B, T, D] (m; D = 3 reach, 2 toy), ``target``
     [B, D], ``reward`` [B, T], ``done`` [B, T], ``truncation`` [B, T], and for
@@ -240,7 +271,7 @@ def rollout(env, snapshot, keys, params=None, noise=None, action_repeat: int = 1
     from flexjax.agents import networks as nets
 
     steps = int(env.config.episode_length)
-    if int(env.observation_size) != snapshot.obs_size:
+    if controller is None and int(env.observation_size) != snapshot.obs_size:
         raise ValueError(f"policy: expects observations of size {snapshot.obs_size}, the env gives "
                          f"{int(env.observation_size)} (different env or arm?)")
     reach = hasattr(env, "reset_with_params")
@@ -260,8 +291,8 @@ def rollout(env, snapshot, keys, params=None, noise=None, action_repeat: int = 1
 
         def body(carry, t):
             s, held = carry
-            a = jax.lax.cond(t % action_repeat == 0, lambda: nets.deterministic_action(snapshot, s.obs),
-                             lambda: held)
+            act = (lambda: controller(env, s)) if controller else (lambda: nets.deterministic_action(snapshot, s.obs))
+            a = jax.lax.cond(t % action_repeat == 0, act, lambda: held)
             s = env.step(s, a)
             out = record(s)
             out.update(reward=s.reward, done=s.done, truncation=jnp.asarray(s.info.get("truncation", 0.0)))
@@ -319,7 +350,9 @@ def _nanmean(x) -> float:
 
 def evaluate_policy(snapshot, env, config: EvalConfig | None = None) -> dict:
     """Nominal and held-out evaluation. Returns ``{'nominal': summary, 'held_out': summary | None,
-    'trajectories': {'nominal': traj, 'held_out': traj | None}, 'dt': s, 'eps_st': ...}``."""
+    'baseline': summary | None, 'trajectories': {'nominal': traj, 'held_out': traj | None}, 'dt': s,
+    'eps_st': ...}``; ``baseline`` is :func:`servo_baseline_action` on the nominal episodes' targets
+    (reach env in a target action mode; else None)."""
     import jax
 
     config = config or EvalConfig()
@@ -331,9 +364,15 @@ def evaluate_policy(snapshot, env, config: EvalConfig | None = None) -> dict:
     dt = float(env.dt) if reach else float(env.config.dt)
     key = jax.random.PRNGKey(config.seed)
     k_nom, k_held = jax.random.split(key)
-    traj = rollout(env, snapshot, jax.random.split(k_nom, config.episodes), action_repeat=config.action_repeat)
-    results = {"nominal": summarize(traj, config, eps_st), "held_out": None, "dt": dt, "eps_st": eps_st,
-               "trajectories": {"nominal": traj, "held_out": None}, "config": dataclasses.asdict(config)}
+    nominal_keys = jax.random.split(k_nom, config.episodes)
+    traj = rollout(env, snapshot, nominal_keys, action_repeat=config.action_repeat)
+    results = {"nominal": summarize(traj, config, eps_st), "held_out": None, "baseline": None, "dt": dt,
+               "eps_st": eps_st, "trajectories": {"nominal": traj, "held_out": None},
+               "config": dataclasses.asdict(config)}
+    if has_servo_baseline(env):  # the scripted reference on the nominal episodes' targets
+        base = rollout(env, None, nominal_keys, controller=servo_baseline_action)
+        results["baseline"] = summarize(base, config, eps_st)
+        results["trajectories"]["baseline"] = base
     if config.held_out:
         from flexjax.envs import randomize as rnd
 
@@ -385,13 +424,39 @@ def plot_episode(out: pathlib.Path, name: str, traj: dict, index: int, dt: float
     return paths
 
 
+def plot_tip_error(out: pathlib.Path, results: dict) -> pathlib.Path:
+    """Tip error vs time of every evaluated set: mean over episodes, shaded 10-90 % band."""
+    from flexjax.plots import _figure
+    from flexjax.io import save_figure
+
+    fig, axes = _figure(1, 1, size=(7, 3.0))
+    ax = axes[0, 0]
+    labels = {"nominal": "policy, nominal arm", "held_out": "policy, held-out arms",
+              "baseline": "servo baseline, nominal arm"}
+    for name, tr in results["trajectories"].items():
+        if tr is None:
+            continue
+        err = np.linalg.norm(tr["tip"] - tr["target"][:, None, :], axis=-1)
+        t = results["dt"] * np.arange(1, err.shape[1] + 1)
+        line, = ax.plot(t, np.nanmean(err, axis=0), label=labels.get(name, name),
+                        ls="--" if name == "baseline" else "-")
+        lo, hi = np.nanpercentile(err, [10, 90], axis=0)
+        ax.fill_between(t, lo, hi, color=line.get_color(), alpha=0.15, lw=0)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("tip error ‖e − g‖ [m]")
+    ax.set_title("tip error: mean over episodes, 10-90 % band")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=7)
+    return save_figure(fig, out / "tip_error.png")
+
+
 def write_report(results: dict, out, meta: dict | None = None) -> list:
     """``eval.json``, ``trajectories.npz`` and the figures of :func:`plot_episode` into ``out``."""
     from flexjax import io
 
     out = pathlib.Path(out)
     files = []
-    summary = {k: results[k] for k in ("nominal", "held_out", "dt", "eps_st", "config")}
+    summary = {k: results.get(k) for k in ("nominal", "held_out", "baseline", "dt", "eps_st", "config")}
     if "held_out_arms" in results:
         summary["held_out_arms"] = results["held_out_arms"]
     summary["policy_meta"] = meta or {}
@@ -406,6 +471,7 @@ def write_report(results: dict, out, meta: dict | None = None) -> list:
         # nominal: the first episode; held-out: the worst arm, the case that matters for robustness
         index = 0 if name == "nominal" else int(np.argmax(errs))
         files.extend(plot_episode(out, name, tr, index, results["dt"], results["eps_st"]))
+    files.append(plot_tip_error(out, results))
     return files
 
 
@@ -421,4 +487,5 @@ def format_summary(name: str, res: dict) -> str:
 
 
 __all__ = ["EvalConfig", "load_policy", "snapshot_from_checkpoint", "snapshot_from_npz", "make_eval_env",
-           "rollout", "summarize", "evaluate_policy", "write_report", "format_summary"]
+           "servo_baseline_action", "has_servo_baseline", "rollout", "summarize", "evaluate_policy", "plot_tip_error",
+           "write_report", "format_summary"]

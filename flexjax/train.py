@@ -65,6 +65,7 @@ REWARDS = ("r12", "r13", "r14")
 # == flexjax.envs.rewards.BETA_RANGE / STRAIN_SOURCES (kept here so validation needs no jax)
 BETA_RANGE = (1e4, 3.5e5)
 STRAIN_SOURCES = ("paper", "torque")
+ACTION_MODES = ("target_increment", "target_position", "torque")  # == flexjax.envs.reach.ACTION_MODES
 
 
 @dataclasses.dataclass(frozen=True)
@@ -98,7 +99,7 @@ class TrainJobConfig:
       checkpoint_every: iterations (TRPO) / evaluation epochs (PPO) between checkpoints.
       randomize: domain randomisation of the reach arm (tip mass, damping,
         stiffness, torque limits, sensor noise) each episode.
-      action_mode: reach env's ``'target_increment'`` or ``'torque'``.
+      action_mode: reach env's ``'target_increment'``, ``'target_position'`` or ``'torque'``.
       num_devices: local devices to use (None: all); TRPO only, brax picks its own.
       ppo_preset: base :data:`flexjax.agents.ppo.PRESETS` entry for PPO.
       agent: overrides of :class:`~flexjax.agents.trpo.TRPOConfig` /
@@ -168,7 +169,7 @@ class TrainJobConfig:
         if not isinstance(self.out, str) or not self.out:
             raise ValueError(f"out: expected a folder path, got {self.out!r}")
         validate.integer("checkpoint_every", self.checkpoint_every, 1)
-        validate.choice("action_mode", self.action_mode, ("target_increment", "torque"))
+        validate.choice("action_mode", self.action_mode, ACTION_MODES)
         if self.num_devices is not None:
             validate.integer("num_devices", self.num_devices, 1)
         if not isinstance(self.agent, Mapping):

@@ -270,6 +270,9 @@ def test_eval_reach_nominal_and_held_out_tiny(tmp_path):
         assert r["episodes"] == 2 and r["diverged"] == 0
         assert 0.0 < r["final_tip_error"] < 2.0 and np.isfinite(r["strain_rms"]) and r["strain_rms"] > 0
     assert (out / "strain_held_out.png").exists() and (out / "tip_nominal.png").exists()
+    # the scripted servo baseline on the same nominal targets, in the report and the tip-error figure
+    assert res["baseline"]["episodes"] == 2 and res["baseline"]["diverged"] == 0
+    assert (out / "tip_error.png").stat().st_size > 1000 and (out / "tip_baseline.png").exists()
     # the held-out arms lie outside the training tip-mass range [0.1, 0.2] kg
     tip = np.asarray(res["held_out_arms"]["tip_mass"])
     assert np.all((tip <= 0.1 + 1e-12) | (tip >= 0.2 - 1e-12))

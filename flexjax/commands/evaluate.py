@@ -64,5 +64,7 @@ def run(args) -> int:
     print(ev.format_summary("nominal", results["nominal"]))
     if results["held_out"] is not None:
         print(ev.format_summary("held-out", results["held_out"]))
+    if results["baseline"] is not None:  # the scripted servo move on the nominal targets: the yardstick
+        print(ev.format_summary("baseline", results["baseline"]))
     print(f"wrote {out}/: " + ", ".join(pathlib.Path(f).name for f in files))
     return 0

@@ -38,7 +38,7 @@ import json
 import pathlib
 
 from flexjax.spring_layout import SPRING_LAYOUTS
-from flexjax.train import STRAIN_SOURCES  # jax-free, like the rest of flexjax.train's top level
+from flexjax.train import ACTION_MODES, STRAIN_SOURCES  # jax-free, like the rest of flexjax.train's top level
 
 # flag dest -> TrainJobConfig field (same names); used to name the flag in errors
 _FIELDS = ("algo", "env", "reward", "beta", "strain_source", "num_envs", "timesteps", "segments", "spring_layout", "dynamics", "calibrated",
@@ -87,7 +87,7 @@ def add_parser(p: argparse.ArgumentParser):
     a("--resume", action="store_true", default=None, help="continue from OUT/checkpoints")
     a("--checkpoint-every", type=int, default=None, help="iterations (TRPO) / eval epochs (PPO) per checkpoint")
     a("--randomize", action="store_true", default=None, help="domain randomisation of the arm and sensors")
-    a("--action-mode", choices=["target_increment", "torque"], default=None, help="reach env action mode")
+    a("--action-mode", choices=ACTION_MODES, default=None, help="reach env action mode")
     a("--num-devices", type=int, default=None, help="local devices to use (TRPO; default all)")
     a("--ppo-preset", default=None, help="base PPOConfig preset: reach | cpu_small")
     a("--agent", default=None, metavar="JSON", help='TRPOConfig / PPOConfig overrides, e.g. \'{"max_kl": 0.02}\'')

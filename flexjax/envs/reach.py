@@ -21,6 +21,10 @@ Actions [nj] in [-1, 1] (clipped):
   * ``'target_increment'``: the servo target (motor-side angles) moves by
     ``max_increment * a`` rad per step, clipped to ``+-command_limit``; the
     plant's PI servo tracks it.
+  * ``'target_position'``: the servo target is ``command_limit * a`` rad
+    (absolute), held by the PI servo. An action's effect then lasts a few servo
+    time constants instead of the rest of the episode (an increment's), so the
+    policy gradient sees a far less noisy credit signal.
   * ``'torque'``: joint torques ``a * torque_limit`` of the *nominal* arm; the
     plant clips at the episode's (possibly randomised) limit, so a reduced
     actuator limit saturates instead of rescaling the policy.
@@ -28,7 +32,7 @@ Actions [nj] in [-1, 1] (clipped):
 Observation (float, [observation_size]), in order:
   q [nj] link-side joint angles (rad), qd [nj] x ``rate_scale``,
   root strain [nl, 2] flattened x ``strain_scale``, tip [3] (m), target [3] (m),
-  target - tip [3] (m), and with ``include_command`` in target-increment mode
+  target - tip [3] (m), and with ``include_command`` in the target modes
   the current servo target [nj] (rad) (it is part of the env state: without it
   the policy cannot know where the servo is pulling). Sensor noise (per-episode
   stds in ``info['noise']``: angle, rate, strain) is added to q, qd and strain.
@@ -89,7 +93,7 @@ except ImportError:  # pragma: no cover - exercised only without brax
         info: dict = struct.field(default_factory=dict)
 
 
-ACTION_MODES = ("target_increment", "torque")
+ACTION_MODES = ("target_increment", "target_position", "torque")
 METRICS = ("tip_error", "strain_abs", "r_pos", "r_strain")
 
 
@@ -101,7 +105,7 @@ class ReachPipelineState:
       arm: the plant state (:class:`~flexjax.plants.mjx_arm.ArmState`).
       target: [3] m, tip target g (world).
       target_angles: [nj] rad, the joint angles g was drawn from.
-      command: [nj] rad, current servo target (target-increment mode; zeros in torque mode).
+      command: [nj] rad, current servo target (target modes; zeros in torque mode).
       t: [] int32, control steps taken this episode.
     """
 
@@ -129,15 +133,17 @@ class ReachConfig:
         modes (``sasaki_two_link(calibrated=True)``; fitted in the upright
         posture, see docs/physics.md).
       episode_length: control steps per episode (500 x 2 ms, the paper's).
-      action_mode: ``'target_increment'`` or ``'torque'``.
+      action_mode: ``'target_increment'``, ``'target_position'`` or ``'torque'``.
       max_increment: rad per step at |a| = 1 (target-increment mode).
-      command_limit: rad, bound on the servo target of every joint.
+      command_limit: rad, bound on the servo target of every joint (the
+        target at |a| = 1 in target-position mode).
       reward: :class:`~flexjax.envs.rewards.RewardConfig` (kind, beta, eps_st, strain channel).
       target_low, target_high: [nj] rad, joint-angle box the targets are drawn
         from (default yaw +-60 deg, shoulder pitch +-45 deg, elbow pitch +-60 deg).
       rate_scale: observation scale of joint rates (s/rad).
       strain_scale: observation scale of strains (1e5: 1e-5 strain -> 1).
-      include_command: append the servo target to the observation (target-increment mode only).
+      include_command: append the servo target to the observation (target modes only; in
+        target-position mode it is the last action scaled, still the servo's set point).
       randomize: draw a new arm (and apply sensor noise) each reset.
       randomization: ranges and noise (:class:`~flexjax.envs.randomize.RandomizationConfig`).
     """
@@ -181,7 +187,7 @@ class ReachConfig:
         for i, (lo, hi) in enumerate(zip(self.target_low, self.target_high)):
             if lo > hi:
                 raise ValueError(f"target_low[{i}]: must be <= target_high[{i}] = {hi}, got {lo}")
-        if self.action_mode == "target_increment":
+        if self.action_mode != "torque":
             validate.in_range("target_low", self.target_low, -self.command_limit, self.command_limit)
             validate.in_range("target_high", self.target_high, -self.command_limit, self.command_limit)
         validate.positive("rate_scale", self.rate_scale)
@@ -246,9 +252,9 @@ class ReachEnv(_EnvBase):
             raise ValueError(f"reward.strain_link: must be < n_links = {spec.n_links}, got {c.reward.strain_link}")
         self.spec = spec
         self.params = params
-        self.plant = ArmPlant(spec, params, action_mode="target" if c.action_mode == "target_increment" else "torque",
+        self.plant = ArmPlant(spec, params, action_mode="torque" if c.action_mode == "torque" else "target",
                               dynamics=c.dynamics)
-        self._use_command = c.include_command and c.action_mode == "target_increment"
+        self._use_command = c.include_command and c.action_mode != "torque"
 
     # --- Brax Env interface -----------------------------------------------------
     @property
@@ -353,6 +359,9 @@ class ReachEnv(_EnvBase):
         a = jnp.clip(jnp.asarray(action, dtype), -1.0, 1.0)
         if c.action_mode == "target_increment":
             command = jnp.clip(ps.command + c.max_increment * a, -c.command_limit, c.command_limit)
+            plant_action = command
+        elif c.action_mode == "target_position":
+            command = c.command_limit * a
             plant_action = command
         else:
             command = ps.command

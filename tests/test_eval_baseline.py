@@ -1,0 +1,71 @@
+"""The reach env's absolute servo-target action mode and the scripted servo baseline of ``flexjax eval``."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from flexjax import evaluate as ev
+from flexjax.envs.reach import ReachConfig, ReachEnv
+
+
+def _env(mode, steps=300):
+    return ReachEnv(ReachConfig(segments=1, dynamics="chain", episode_length=steps, action_mode=mode))
+
+
+def test_target_position_action_sets_the_servo_target_and_the_observation_carries_it():
+    env = _env("target_position")
+    state = env.reset(jax.random.PRNGKey(0))
+    a = jnp.array([0.5, -0.25, 2.0])  # the last one is clipped to 1
+    state = jax.jit(env.step)(state, a)
+    limit = env.config.command_limit
+    np.testing.assert_allclose(state.pipeline_state.command, limit * np.array([0.5, -0.25, 1.0]), rtol=1e-12)
+    np.testing.assert_allclose(state.obs[-3:], state.pipeline_state.command, rtol=1e-12)
+    assert env.observation_size == _env("target_increment").observation_size
+
+
+@pytest.mark.parametrize("mode", ["target_position", "target_increment"])
+def test_servo_baseline_equals_the_hand_stepped_servo_move_and_reaches(mode):
+    env = _env(mode)
+    keys = jax.random.split(jax.random.PRNGKey(3), 2)
+    traj = ev.rollout(env, None, keys, controller=ev.servo_baseline_action)
+    # reference: episode 1 stepped here, the servo target moved to the target angles by hand
+    state, step = env.reset(keys[1]), jax.jit(env.step)
+    angles = np.asarray(state.pipeline_state.target_angles)
+    c = env.config
+    command = np.zeros(3)
+    for _ in range(c.episode_length):
+        if mode == "target_position":
+            a = angles / c.command_limit
+        else:
+            a = np.clip((angles - command) / c.max_increment, -1, 1)
+            command = np.clip(command + c.max_increment * a, -c.command_limit, c.command_limit)
+        state = step(state, jnp.asarray(a))
+    np.testing.assert_allclose(state.pipeline_state.command, angles, atol=1e-12)
+    np.testing.assert_allclose(traj["tip"][1, -1], np.asarray(env.plant.observe(state.info["params"],
+                                                                               state.pipeline_state.arm)["tip"]),
+                               atol=1e-9)
+    err = np.linalg.norm(traj["tip"] - traj["target"][:, None, :], axis=-1)
+    start = np.linalg.norm(np.asarray(env.reset(keys[0]).pipeline_state.target) - traj["tip"][0, 0])
+    assert err[0, -1] < 0.5 * start  # 0.6 s in: most of the way there, still swinging
+
+
+def test_no_baseline_for_torque_actions():
+    env = _env("torque")
+    assert not ev.has_servo_baseline(env)
+    with pytest.raises(ValueError, match="action_mode"):
+        ev.servo_baseline_action(env, env.reset(jax.random.PRNGKey(0)))
+    assert ev.has_servo_baseline(_env("target_position"))
+    assert math.isclose(_env("target_position").config.command_limit, math.pi / 2)
+
+
+def test_job_config_action_modes_equal_the_envs():
+    from flexjax import train
+    from flexjax.envs import reach
+
+    assert train.ACTION_MODES == reach.ACTION_MODES
+    train.TrainJobConfig(action_mode="target_position")
+    with pytest.raises(ValueError, match="action_mode"):
+        train.TrainJobConfig(action_mode="velocity")
