@@ -13,7 +13,8 @@ clock. ``parallel`` jobs run side by side: on one GPU they share the card, so
 their env steps/s are shares of it (``flexjax bench --sections ppo,trpo``
 measures a trainer alone). Each trained policy is then scored by ``flexjax
 eval`` (deterministic policy; nominal arm and held-out perturbed arms): final
-tip error, post-settle strain RMS about ε_st, success rate.
+tip error, post-settle strain RMS about ε_st, success rate; beside them the
+scripted servo baseline on the same targets (``flexjax eval``'s ``baseline``).
 
 Writes into ``out_dir``: one folder per job (the training outputs, ``eval/``),
 ``metrics.json`` (per job: steps, wall, steps/s, nominal and held-out scores),
@@ -25,6 +26,7 @@ Options (``flexjax experiment rl_rewards --set KEY=VALUE``): ``budget_s``
 (per job, default 900; quick 60), ``parallel`` (jobs at a time, default 1),
 ``segments`` / ``spring_layout`` (default 4 / fitted: 3 modes within 0.6 %),
 ``dynamics`` (``mjx``, or ``chain``: the articulated-body step, same physics),
+``action_mode`` (the reach env's, default ``target_increment``),
 ``ppo_envs`` (1024), ``trpo_envs`` (512), ``episodes`` / ``held_out`` (eval,
 64 / 8). Quick: two PPO jobs (R12, R14) and TRPO R14 on the 1-segment arm with
 a handful of envs: checks the pipeline, not learning.
@@ -75,16 +77,16 @@ def job_list(quick: bool) -> list[Job]:
 
 def defaults(quick: bool) -> dict:
     if quick:
-        return dict(budget_s=60.0, parallel=1, segments=1, spring_layout="fitted", dynamics="mjx", ppo_envs=16,
-                    trpo_envs=4, episodes=4, held_out=2)
-    return dict(budget_s=900.0, parallel=1, segments=4, spring_layout="fitted", dynamics="mjx", ppo_envs=1024,
-                trpo_envs=512, episodes=64, held_out=8)
+        return dict(budget_s=60.0, parallel=1, segments=1, spring_layout="fitted", dynamics="mjx",
+                    action_mode="target_increment", ppo_envs=16, trpo_envs=4, episodes=4, held_out=2)
+    return dict(budget_s=900.0, parallel=1, segments=4, spring_layout="fitted", dynamics="mjx",
+                action_mode="target_increment", ppo_envs=1024, trpo_envs=512, episodes=64, held_out=8)
 
 
 def train_command(job: Job, out: pathlib.Path, s: dict, quick: bool) -> list[str]:
     cmd = [sys.executable, "-m", "flexjax.cli", "train", "--algo", job.algo, "--reward", job.reward,
            "--beta", repr(job.beta), "--segments", str(s["segments"]), "--spring-layout", s["spring_layout"],
-           "--dynamics", s["dynamics"],
+           "--dynamics", s["dynamics"], "--action-mode", s["action_mode"],
            "--time-budget", repr(float(s["budget_s"])), "--checkpoint-every", "5", "--out", str(out)]
     if job.algo == "ppo":
         n = int(s["ppo_envs"])
@@ -153,7 +155,7 @@ def collect(job: Job, out: pathlib.Path) -> dict:
                steps_per_s_median=float(np.median(sps)) if sps else math.nan,
                stopped_early=bool(summary.get("final", {}).get("stopped_early", False)))
     ev = json.loads((out / "eval" / "eval.json").read_text()) if (out / "eval" / "eval.json").is_file() else {}
-    for split in ("nominal", "held_out"):
+    for split in ("nominal", "held_out", "baseline"):
         res = ev.get(split) or {}
         for k in ("final_tip_error", "strain_rms", "strain_vib_rms", "success_rate", "settled_rate"):
             row[f"{split}_{k}"] = float(res.get(k, math.nan))
@@ -219,14 +221,15 @@ def plot(out_dir: pathlib.Path, rows: dict[str, dict]) -> list[pathlib.Path]:
 
 def format_table(rows: dict[str, dict]) -> str:
     head = (f"{'job':18s} {'steps':>10s} {'wall s':>7s} {'steps/s':>9s} | {'tip err mm':>10s} {'strain µε':>9s} "
-            f"{'success':>7s} | held-out {'tip mm':>7s} {'strain µε':>9s} {'success':>7s}")
+            f"{'success':>7s} | held-out {'tip mm':>7s} {'strain µε':>9s} {'success':>7s} | servo {'tip mm':>6s}")
     lines = [head]
     for name, r in rows.items():
         lines.append(
             f"{name:18s} {r['steps']:>10.3g} {r['wall_s']:>7.0f} {r['steps_per_s_median']:>9.3g} | "
             f"{r['nominal_final_tip_error'] * 1e3:>10.1f} {r['nominal_strain_rms'] * 1e6:>9.1f} "
             f"{r['nominal_success_rate'] * 100:>6.0f}% |          {r['held_out_final_tip_error'] * 1e3:>7.1f} "
-            f"{r['held_out_strain_rms'] * 1e6:>9.1f} {r['held_out_success_rate'] * 100:>6.0f}%")
+            f"{r['held_out_strain_rms'] * 1e6:>9.1f} {r['held_out_success_rate'] * 100:>6.0f}% | "
+            f"      {r['baseline_final_tip_error'] * 1e3:>6.1f}")
     return "\n".join(lines)
 
 

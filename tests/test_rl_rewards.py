@@ -31,6 +31,7 @@ def test_train_commands_parse_into_the_intended_jobs(tmp_path):
         cfg = train_cmd.resolve(cli.build_parser(load="train").parse_args(cmd[3:]))
         assert (cfg.algo, cfg.reward, cfg.beta) == (job.algo, job.reward, job.beta)
         assert (cfg.segments, cfg.spring_layout, cfg.time_budget_s) == (4, "fitted", 900.0)
+        assert cfg.action_mode == "target_increment"
         if job.algo == "ppo":
             from flexjax.agents import ppo
 
@@ -51,7 +52,8 @@ def _fake_job(out, steps, sps, tip, strain, held_tip, held_strain, curve):
             w.writerow([10.0 * (i + 1), 1000 * (i + 1), ret, err, sps[i]])
     (out / "eval").mkdir()
     ev = {"nominal": {"final_tip_error": tip, "strain_rms": strain, "success_rate": 0.5},
-          "held_out": {"final_tip_error": held_tip, "strain_rms": held_strain, "success_rate": 0.25}}
+          "held_out": {"final_tip_error": held_tip, "strain_rms": held_strain, "success_rate": 0.25},
+          "baseline": {"final_tip_error": 0.125, "strain_rms": 6e-6, "success_rate": 0.0}}
     (out / "eval" / "eval.json").write_text(json.dumps(ev))
 
 
@@ -72,6 +74,10 @@ def test_collect_plot_and_table_from_job_outputs(tmp_path):
     assert all(p.stat().st_size > 5000 for p in files)
     table = rl.format_table(rows)
     assert "ppo_r14_b3.5e+05" in table and "40.0" in table  # job 3 (β 1.5e5): 0.04 m -> 40.0 mm
+    assert r["baseline_final_tip_error"] == 0.125 and "servo" in table and "125.0" in table
+    s = rl.defaults(quick=False) | {"action_mode": "target_position"}
+    cmd = rl.train_command(rl.Job("ppo", "r12"), tmp_path / "pos", s, quick=False)
+    assert cmd[cmd.index("--action-mode") + 1] == "target_position"
 
 
 def test_missing_outputs_give_nan_rows(tmp_path):
