@@ -26,7 +26,8 @@ Options (``flexjax experiment rl_rewards --set KEY=VALUE``): ``budget_s``
 (per job, default 900; quick 60), ``parallel`` (jobs at a time, default 1),
 ``segments`` / ``spring_layout`` (default 4 / fitted: 3 modes within 0.6 %),
 ``dynamics`` (``mjx``, or ``chain``: the articulated-body step, same physics),
-``action_mode`` (the reach env's, default ``target_increment``),
+``action_mode`` (the reach env's, default ``target_increment``), ``ppo_preset``
+(:data:`flexjax.agents.ppo.PRESETS`, default ``reach``),
 ``ppo_envs`` (1024), ``trpo_envs`` (512), ``episodes`` / ``held_out`` (eval,
 64 / 8). Quick: two PPO jobs (R12, R14) and TRPO R14 on the 1-segment arm with
 a handful of envs: checks the pipeline, not learning.
@@ -78,9 +79,11 @@ def job_list(quick: bool) -> list[Job]:
 def defaults(quick: bool) -> dict:
     if quick:
         return dict(budget_s=60.0, parallel=1, segments=1, spring_layout="fitted", dynamics="mjx",
-                    action_mode="target_increment", ppo_envs=16, trpo_envs=4, episodes=4, held_out=2)
+                    action_mode="target_increment", ppo_preset="reach", ppo_envs=16, trpo_envs=4, episodes=4,
+                    held_out=2)
     return dict(budget_s=900.0, parallel=1, segments=4, spring_layout="fitted", dynamics="mjx",
-                action_mode="target_increment", ppo_envs=1024, trpo_envs=512, episodes=64, held_out=8)
+                action_mode="target_increment", ppo_preset="reach", ppo_envs=1024, trpo_envs=512, episodes=64,
+                held_out=8)
 
 
 def train_command(job: Job, out: pathlib.Path, s: dict, quick: bool) -> list[str]:
@@ -97,7 +100,8 @@ def train_command(job: Job, out: pathlib.Path, s: dict, quick: bool) -> list[str
                                     "num_eval_envs": 4, "unroll_length": 5, "policy_hidden": [16, 16],
                                     "value_hidden": [16, 16]})
         steps = 150_000_000 if not quick else 2 * n * 5 * 2 * 2
-        cmd += ["--num-envs", str(n), "--timesteps", str(steps), "--agent", json.dumps(agent)]
+        cmd += ["--num-envs", str(n), "--timesteps", str(steps), "--ppo-preset", s["ppo_preset"],
+                "--agent", json.dumps(agent)]
     else:
         n = int(s["trpo_envs"])
         agent = ({"value_batch_size": 4096} if not quick else

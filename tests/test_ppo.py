@@ -85,6 +85,9 @@ def test_ppo_config_checks_and_presets():
     with pytest.raises(ValueError, match="preset"):
         ppo.preset("nope")
     assert ppo.preset("reach").episode_length == 500
+    rep = ppo.preset("reach_rep10")  # 500-step episodes of 50 decisions; 10 * 10 * batch * minibatches per SGD pass
+    assert (rep.action_repeat, rep.episode_length % rep.action_repeat) == (10, 0)
+    assert ppo.env_steps_per_training_step(rep) == 256 * 10 * 32 * 10
 
 
 @pytest.mark.xdist_group("ppo_toy")

@@ -75,9 +75,12 @@ def test_collect_plot_and_table_from_job_outputs(tmp_path):
     table = rl.format_table(rows)
     assert "ppo_r14_b3.5e+05" in table and "40.0" in table  # job 3 (β 1.5e5): 0.04 m -> 40.0 mm
     assert r["baseline_final_tip_error"] == 0.125 and "servo" in table and "125.0" in table
-    s = rl.defaults(quick=False) | {"action_mode": "target_position"}
+    from flexjax.commands import train as train_cmd
+
+    s = rl.defaults(quick=False) | {"action_mode": "target_position", "ppo_preset": "reach_rep10"}
     cmd = rl.train_command(rl.Job("ppo", "r12"), tmp_path / "pos", s, quick=False)
-    assert cmd[cmd.index("--action-mode") + 1] == "target_position"
+    cfg = train_cmd.resolve(cli.build_parser(load="train").parse_args(cmd[3:]))
+    assert (cfg.action_mode, cfg.ppo_preset) == ("target_position", "reach_rep10")
 
 
 def test_missing_outputs_give_nan_rows(tmp_path):
