@@ -69,3 +69,29 @@ def test_job_config_action_modes_equal_the_envs():
     train.TrainJobConfig(action_mode="target_position")
     with pytest.raises(ValueError, match="action_mode"):
         train.TrainJobConfig(action_mode="velocity")
+
+
+def test_start_box_sets_the_start_posture_and_the_default_start_is_unchanged():
+    import dataclasses
+
+    env = _env("target_position")
+    key = jax.random.PRNGKey(4)
+    upright = env.reset(key)
+    box = ReachEnv(dataclasses.replace(env.config, start_low=(0.3, -0.2, 0.1), start_high=(0.3, -0.2, 0.1)))
+    s = box.reset(key)
+    np.testing.assert_allclose(s.pipeline_state.command, [0.3, -0.2, 0.1], rtol=1e-12)
+    y = box.plant.observe(s.info["params"], s.pipeline_state.arm)
+    np.testing.assert_allclose(y["q"], [0.3, -0.2, 0.1], atol=1e-12)  # links straight at the start
+    np.testing.assert_allclose(y["qd"], 0.0, atol=1e-12)
+    # same key, same target as the upright start; the tip starts at the rigid arm's pose
+    np.testing.assert_allclose(s.pipeline_state.target, upright.pipeline_state.target, rtol=1e-12)
+    np.testing.assert_allclose(y["tip"], box.forward_kinematics(box.params, jnp.array([0.3, -0.2, 0.1])), atol=1e-9)
+    np.testing.assert_allclose(upright.pipeline_state.command, 0.0)
+    drawn = jax.vmap(ReachEnv(dataclasses.replace(env.config, start_low=(-0.5, -0.4, -0.3),
+                                                  start_high=(0.5, 0.4, 0.3))).reset)(jax.random.split(key, 64))
+    c = np.asarray(drawn.pipeline_state.command)
+    assert np.all(np.abs(c) <= [0.5, 0.4, 0.3]) and c.std(0).min() > 0.1
+    with pytest.raises(ValueError, match="start_low"):
+        dataclasses.replace(env.config, start_low=(0.0, 0.0, 0.0))
+    with pytest.raises(ValueError, match="start_low"):
+        dataclasses.replace(env.config, start_low=(0.2, 0.0, 0.0), start_high=(0.1, 0.0, 0.0))

@@ -1,6 +1,7 @@
 """Reach-and-settle env on the MJX two-link flexible arm (SPEC §3).
 
-Each episode the arm starts at rest in the vertical posture and must bring its
+Each episode the arm starts at rest in the vertical posture (or, with
+``start_low`` / ``start_high``, at joint angles drawn from that box) and must bring its
 tip e to a target g drawn in the reachable space, while keeping the root strain
 near its steady value (rewards in :mod:`flexjax.envs.rewards`). One env step is
 one control period of the plant (0.002 s); an episode is ``episode_length``
@@ -144,6 +145,10 @@ class ReachConfig:
       strain_scale: observation scale of strains (1e5: 1e-5 strain -> 1).
       include_command: append the servo target to the observation (target modes only; in
         target-position mode it is the last action scaled, still the servo's set point).
+      start_low, start_high: [nj] rad, joint-angle box the episode's start posture is drawn
+        from (motor angles and servo target; links straight, at rest, so gravity sags them
+        at first); None (default): upright, all zero, the paper's start. Away from upright
+        the yaw joint moves the tip from the first step, which upright it does not.
       randomize: draw a new arm (and apply sensor noise) each reset.
       randomization: ranges and noise (:class:`~flexjax.envs.randomize.RandomizationConfig`).
     """
@@ -162,6 +167,8 @@ class ReachConfig:
     rate_scale: float = 0.1
     strain_scale: float = 1e5
     include_command: bool = True
+    start_low: tuple[float, ...] | None = None
+    start_high: tuple[float, ...] | None = None
     randomize: bool = False
     randomization: RandomizationConfig = dataclasses.field(default_factory=RandomizationConfig)
 
@@ -190,6 +197,18 @@ class ReachConfig:
         if self.action_mode != "torque":
             validate.in_range("target_low", self.target_low, -self.command_limit, self.command_limit)
             validate.in_range("target_high", self.target_high, -self.command_limit, self.command_limit)
+        if (self.start_low is None) != (self.start_high is None):
+            raise ValueError("start_low / start_high: give both or neither, got "
+                             f"{self.start_low!r} and {self.start_high!r}")
+        if self.start_low is not None:
+            if len(self.start_low) != len(self.start_high) or len(self.start_low) != len(self.target_low):
+                raise ValueError(f"start_low / start_high: need one angle per joint like target_low "
+                                 f"({len(self.target_low)}), got {len(self.start_low)} and {len(self.start_high)}")
+            validate.in_range("start_low", self.start_low, -self.command_limit, self.command_limit)
+            validate.in_range("start_high", self.start_high, -self.command_limit, self.command_limit)
+            for i, (lo, hi) in enumerate(zip(self.start_low, self.start_high)):
+                if lo > hi:
+                    raise ValueError(f"start_low[{i}]: must be <= start_high[{i}] = {hi}, got {lo}")
         validate.positive("rate_scale", self.rate_scale)
         validate.positive("strain_scale", self.strain_scale)
 
@@ -333,9 +352,9 @@ class ReachEnv(_EnvBase):
         noise = jnp.zeros(3, dtype) if noise is None else jnp.asarray(noise, dtype)
         k_target, k_obs, k_next = jax.random.split(rng, 3)
         angles, target = self.sample_target(k_target, params)
-        arm = self.plant.init(params)
-        nj = self.spec.n_joints
-        ps = ReachPipelineState(arm=arm, target=target, target_angles=angles, command=jnp.zeros(nj, dtype),
+        arm, start = self._start(params, rng, dtype)
+        command = start if self.config.action_mode != "torque" else jnp.zeros_like(start)
+        ps = ReachPipelineState(arm=arm, target=target, target_angles=angles, command=command,
                                 t=jnp.zeros((), jnp.int32))
         y = self.plant.observe(params, arm)
         _, metrics = self._metrics(y, ps)
@@ -349,6 +368,18 @@ class ReachEnv(_EnvBase):
             metrics=metrics,
             info={"params": params, "noise": noise, "rng": k_next, "truncation": zero},
         )
+
+    def _start(self, params: ArmParams, rng: jax.Array, dtype):
+        """Plant state and joint angles [nj] of the start posture (upright, or drawn from the start box)."""
+        c = self.config
+        nj = self.spec.n_joints
+        if c.start_low is None:
+            return self.plant.init(params), jnp.zeros(nj, dtype)
+        # a key of its own (not one more split of rng) keeps the upright default's targets as they were
+        lo, hi = jnp.asarray(c.start_low, dtype), jnp.asarray(c.start_high, dtype)
+        start = jax.random.uniform(jax.random.fold_in(rng, 1), lo.shape, dtype, lo, hi)
+        qpos = self.plant.init(params).data.qpos.at[jnp.array(self.plant.layout.motor_qpos())].set(start)
+        return self.plant.init(params, qpos=qpos), start
 
     def step(self, state: State, action: jax.Array) -> State:
         """One control period (2 ms) under ``action`` [nj] in [-1, 1]."""
