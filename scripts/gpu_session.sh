@@ -11,6 +11,7 @@
 #                                         # (articulated-body) step, same call; the chain step's 2 s gradient x 1024
 #   bash scripts/gpu_session.sh targets   # issue #6's three GPU targets on the chain step in one call: 4 fitted
 #                                         # vs C MuJoCo up to batch 524288, 2 s gradient x 1024, PPO/TRPO steps/s
+#                                         # (GRAD_LIMIT / RL_LIMIT: stage limits in s; RL_LIMIT=0 skips training)
 #   bash scripts/gpu_session.sh compile   # XLA flag variants' compile / run time, then PPO throughput with
 #                                         # every compile logged (why PPO compiles for > 330 s)
 #   bash scripts/gpu_session.sh gradrl    # 2 s gradient x 1024 + clean PPO/TRPO env-steps/s (4 fitted seg)
@@ -108,9 +109,9 @@ targets)  # the chain step against issue #6's targets, cheapest first, so a cut-
     --time-budget 100 --out "$OUT/fitted4_chain.json"
   stage grad4f_chain "${GRAD_LIMIT:-160}" $FJ bench --sections grad --segments 4 --spring-layout fitted \
     --dynamics chain --grad-batch-sizes 1024 --grad-steps 1000 --repeats 1 --out "$OUT/grad4f_chain.json"
-  JAX_LOG_COMPILES=1 stage rl4f_chain "${RL_LIMIT:-250}" $FJ bench --sections ppo,trpo --segments 4 \
+  [ "${RL_LIMIT:-250}" -gt 0 ] && JAX_LOG_COMPILES=1 stage rl4f_chain "${RL_LIMIT:-250}" $FJ bench --sections ppo,trpo --segments 4 \
     --spring-layout fitted --dynamics chain --rl-num-envs 4096 --rl-iterations 2 --out "$OUT/rl4f_chain.json"
-  grep -cE "Finished XLA compilation" "$OUT/rl4f_chain.log"
+  [ -f "$OUT/rl4f_chain.log" ] && grep -cE "Finished XLA compilation" "$OUT/rl4f_chain.log"
   ;;
 compile)  # GPU compile time: flag variants on the physics rollout; PPO's programs one by one (JAX_LOG_COMPILES)
   [ "${PROBE_LIMIT:-230}" -gt 0 ] && stage compile_probe "${PROBE_LIMIT:-230}" python3 scripts/gpu_compile_probe.py \
