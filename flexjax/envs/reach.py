@@ -24,8 +24,9 @@ Actions [nj] in [-1, 1] (clipped):
     plant's PI servo tracks it.
   * ``'target_position'``: the servo target is ``command_limit * a`` rad
     (absolute), held by the PI servo. An action's effect then lasts a few servo
-    time constants instead of the rest of the episode (an increment's), so the
-    policy gradient sees a far less noisy credit signal.
+    time constants instead of the rest of the episode (an increment's): each
+    sample's credit is more local (PPO did a little better with it,
+    docs/train.md; TRPO learned with either).
   * ``'torque'``: joint torques ``a * torque_limit`` of the *nominal* arm; the
     plant clips at the episode's (possibly randomised) limit, so a reduced
     actuator limit saturates instead of rescaling the policy.
