@@ -303,11 +303,15 @@ def rollout(env, snapshot, keys, params=None, noise=None, action_repeat: int = 1
         traj["target"] = state.pipeline_state.target
         return traj
 
+    from flexjax.xla_flags import compiler_options
+
+    # XLA:CPU fusion for the chain step and the toy env (flexjax.xla_flags; None keeps it off for mjx.step)
+    opts = compiler_options(getattr(env, "plant", None))
     if params is None:
-        fn = jax.jit(jax.vmap(lambda k: episode(k, None, None)))
+        fn = jax.jit(jax.vmap(lambda k: episode(k, None, None)), compiler_options=opts)
         out = fn(keys)
     else:
-        fn = jax.jit(jax.vmap(episode, in_axes=(0, 0, None)))
+        fn = jax.jit(jax.vmap(episode, in_axes=(0, 0, None)), compiler_options=opts)
         out = fn(keys, params, noise)
     return {k: np.asarray(v) for k, v in jax.device_get(out).items()}
 
