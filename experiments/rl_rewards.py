@@ -77,13 +77,11 @@ def job_list(quick: bool) -> list[Job]:
 
 
 def defaults(quick: bool) -> dict:
+    shared = dict(parallel=1, spring_layout="fitted", dynamics="mjx", action_mode="target_increment",
+                  ppo_preset="reach")
     if quick:
-        return dict(budget_s=60.0, parallel=1, segments=1, spring_layout="fitted", dynamics="mjx",
-                    action_mode="target_increment", ppo_preset="reach", ppo_envs=16, trpo_envs=4, episodes=4,
-                    held_out=2)
-    return dict(budget_s=900.0, parallel=1, segments=4, spring_layout="fitted", dynamics="mjx",
-                action_mode="target_increment", ppo_preset="reach", ppo_envs=1024, trpo_envs=512, episodes=64,
-                held_out=8)
+        return dict(shared, budget_s=60.0, segments=1, ppo_envs=16, trpo_envs=4, episodes=4, held_out=2)
+    return dict(shared, budget_s=900.0, segments=4, ppo_envs=1024, trpo_envs=512, episodes=64, held_out=8)
 
 
 def train_command(job: Job, out: pathlib.Path, s: dict, quick: bool) -> list[str]:

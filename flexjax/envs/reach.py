@@ -192,9 +192,7 @@ class ReachConfig:
             )
         validate.in_range("target_low", self.target_low, -math.pi, math.pi)
         validate.in_range("target_high", self.target_high, -math.pi, math.pi)
-        for i, (lo, hi) in enumerate(zip(self.target_low, self.target_high)):
-            if lo > hi:
-                raise ValueError(f"target_low[{i}]: must be <= target_high[{i}] = {hi}, got {lo}")
+        _check_ordered("target", self.target_low, self.target_high)
         if self.action_mode != "torque":
             validate.in_range("target_low", self.target_low, -self.command_limit, self.command_limit)
             validate.in_range("target_high", self.target_high, -self.command_limit, self.command_limit)
@@ -207,11 +205,23 @@ class ReachConfig:
                                  f"({len(self.target_low)}), got {len(self.start_low)} and {len(self.start_high)}")
             validate.in_range("start_low", self.start_low, -self.command_limit, self.command_limit)
             validate.in_range("start_high", self.start_high, -self.command_limit, self.command_limit)
-            for i, (lo, hi) in enumerate(zip(self.start_low, self.start_high)):
-                if lo > hi:
-                    raise ValueError(f"start_low[{i}]: must be <= start_high[{i}] = {hi}, got {lo}")
+            _check_ordered("start", self.start_low, self.start_high)
         validate.positive("rate_scale", self.rate_scale)
         validate.positive("strain_scale", self.strain_scale)
+
+
+def _check_ordered(box: str, low, high) -> None:
+    """``{box}_low[i] <= {box}_high[i]`` for every joint, else a ValueError naming the entry."""
+    for i, (lo, hi) in enumerate(zip(low, high)):
+        if lo > hi:
+            raise ValueError(f"{box}_low[{i}]: must be <= {box}_high[{i}] = {hi}, got {lo}")
+
+
+def _draw_angles(key: jax.Array, low, high) -> jax.Array:
+    """Joint angles [nj] drawn uniformly in the box [low, high] (rad)."""
+    dtype = jnp.result_type(float)
+    lo, hi = jnp.asarray(low, dtype), jnp.asarray(high, dtype)
+    return jax.random.uniform(key, lo.shape, dtype, lo, hi)
 
 
 def default_config() -> ReachConfig:
@@ -307,10 +317,7 @@ class ReachEnv(_EnvBase):
     def sample_target(self, key: jax.Array, params: ArmParams | None = None):
         """Draw joint angles [nj] (rad) in the target box and their rigid tip position [3] (m)."""
         params = self.params if params is None else params
-        dtype = jnp.result_type(float)
-        lo = jnp.asarray(self.config.target_low, dtype)
-        hi = jnp.asarray(self.config.target_high, dtype)
-        angles = jax.random.uniform(key, lo.shape, dtype, lo, hi)
+        angles = _draw_angles(key, self.config.target_low, self.config.target_high)
         return angles, self.forward_kinematics(params, angles)
 
     def _observation(self, y: dict, ps: ReachPipelineState, noise: jax.Array, key: jax.Array) -> jax.Array:
@@ -373,14 +380,13 @@ class ReachEnv(_EnvBase):
     def _start(self, params: ArmParams, rng: jax.Array, dtype):
         """Plant state and joint angles [nj] of the start posture (upright, or drawn from the start box)."""
         c = self.config
-        nj = self.spec.n_joints
+        arm = self.plant.init(params)
         if c.start_low is None:
-            return self.plant.init(params), jnp.zeros(nj, dtype)
+            return arm, jnp.zeros(self.spec.n_joints, dtype)
         # a key of its own (not one more split of rng) keeps the upright default's targets as they were
-        lo, hi = jnp.asarray(c.start_low, dtype), jnp.asarray(c.start_high, dtype)
-        start = jax.random.uniform(jax.random.fold_in(rng, 1), lo.shape, dtype, lo, hi)
-        qpos = self.plant.init(params).data.qpos.at[jnp.array(self.plant.layout.motor_qpos())].set(start)
-        return self.plant.init(params, qpos=qpos), start
+        start = _draw_angles(jax.random.fold_in(rng, 1), c.start_low, c.start_high)
+        qpos = arm.data.qpos.at[jnp.array(self.plant.layout.motor_qpos())].set(start)
+        return arm.replace(data=arm.data.replace(qpos=qpos)), start
 
     def step(self, state: State, action: jax.Array) -> State:
         """One control period (2 ms) under ``action`` [nj] in [-1, 1]."""
