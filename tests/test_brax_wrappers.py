@@ -4,6 +4,8 @@ Reference: brax's own ``envs.training.wrap`` on the same env and keys (same
 rewards, dones and episode sums until the first reset; brax then replays the
 first target, ours draws a new one)."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -13,6 +15,7 @@ pytest.importorskip("brax")
 
 from brax.envs.wrappers import training as brax_training  # noqa: E402
 
+from flexjax import xla_flags  # noqa: E402
 from flexjax.agents import brax_wrappers  # noqa: E402
 from flexjax.envs.reach import ReachConfig, ReachEnv  # noqa: E402
 
@@ -21,7 +24,9 @@ B = 4
 
 
 def _run(wrapped, steps):
-    reset, step = jax.jit(wrapped.reset), jax.jit(wrapped.step)
+    # the chain step's env compiles and runs faster with XLA:CPU fusion on, as training jits it
+    jit = functools.partial(jax.jit, compiler_options=xla_flags.compiler_options(wrapped.unwrapped.plant))
+    reset, step = jit(wrapped.reset), jit(wrapped.step)
     state = reset(jax.random.split(jax.random.PRNGKey(0), B))
     states = [state]
     for _ in range(steps):
