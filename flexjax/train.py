@@ -559,17 +559,10 @@ def _ppo_template(env, agent_cfg):
 
     import_mjx()  # before brax (see flexjax.mjx_import)
     from brax.training.acme import running_statistics, specs
-    from brax.training.agents.ppo import networks as ppo_networks
-    from flax import linen
 
-    from flexjax.agents.ppo import _LINEN_ACTIVATIONS
+    from flexjax.agents import ppo
 
-    act = getattr(linen, _LINEN_ACTIVATIONS[agent_cfg.activation])
-    net = ppo_networks.make_ppo_networks(
-        int(env.observation_size), int(env.action_size),
-        preprocess_observations_fn=running_statistics.normalize,
-        policy_hidden_layer_sizes=agent_cfg.policy_hidden, value_hidden_layer_sizes=agent_cfg.value_hidden,
-        activation=act)
+    net = ppo.make_networks(agent_cfg, int(env.observation_size), int(env.action_size), running_statistics.normalize)
     key = jax.random.PRNGKey(0)
     norm = running_statistics.init_state(specs.Array((int(env.observation_size),), jnp.dtype("float32")))
     return (norm, net.policy_network.init(key), net.value_network.init(key))
@@ -630,12 +623,17 @@ def _run_ppo(config, env, agent_cfg, ckpt_dir, report, writer, stop_fn):
 
 
 def _snapshot_template(env, agent_cfg):
+    """The policy snapshot part of a PPO checkpoint (:func:`flexjax.agents.ppo.brax_params_to_snapshot`)."""
     import jax.numpy as jnp
 
-    sizes = [int(env.observation_size), *agent_cfg.policy_hidden, 2 * int(env.action_size)]
-    layers = [{"w": jnp.zeros((a, b), jnp.float32), "b": jnp.zeros((b,), jnp.float32)} for a, b in zip(sizes[:-1], sizes[1:])]
+    a = int(env.action_size)
+    tanh = agent_cfg.distribution == "tanh_normal"  # its MLP outputs [loc, scale]; normal's loc and a log-std
+    sizes = [int(env.observation_size), *agent_cfg.policy_hidden, 2 * a if tanh else a]
+    layers = [{"w": jnp.zeros((n_in, n_out), jnp.float32), "b": jnp.zeros((n_out,), jnp.float32)}
+              for n_in, n_out in zip(sizes[:-1], sizes[1:])]
+    policy = {"layers": layers} if tanh else {"layers": layers, "log_std": jnp.zeros(a, jnp.float32)}
     o = int(env.observation_size)
-    return {"policy": {"layers": layers}, "normaliser": {"mean": jnp.zeros(o, jnp.float32), "std": jnp.ones(o, jnp.float32)}}
+    return {"policy": policy, "normaliser": {"mean": jnp.zeros(o, jnp.float32), "std": jnp.ones(o, jnp.float32)}}
 
 
 def _save_ppo(ckpt_dir, env, agent_cfg, config, params, steps, epoch):
@@ -643,7 +641,7 @@ def _save_ppo(ckpt_dir, env, agent_cfg, config, params, steps, epoch):
     from flexjax.agents import checkpoint as ckpt
     from flexjax.agents import ppo
 
-    snap = ppo.brax_params_to_snapshot(params, int(env.action_size), agent_cfg.activation)
+    snap = ppo.brax_params_to_snapshot(params, int(env.action_size), agent_cfg.activation, agent_cfg.distribution)
     tree = {"brax": params, "policy": snap.params,
             "normaliser": {"mean": snap.normaliser.mean, "std": snap.normaliser.std}}
     meta = {"kind": "ppo", "env_steps": int(steps), "iteration": int(epoch), **snap.meta(),

@@ -132,3 +132,47 @@ def test_progress_row_metric_is_the_mean_over_policy_steps(action_repeat):
          "eval/avg_episode_length": float(np.mean(ev.episode_steps)), "steps": 1}
     row = _standard_row(m, "ppo", episode_length=length, action_repeat=action_repeat)
     np.testing.assert_allclose(row["distance"], np.mean(seen), rtol=1e-5)
+
+
+def test_normal_distribution_exports_brax_mean_clipped_and_resumes(tmp_path):
+    """``distribution: normal`` (state-independent std, as TRPO's) through ``flexjax train``: the
+    exported policy is brax's deterministic action clipped to the env's box, and the PPO checkpoint
+    of that network loads for ``--resume``.
+
+    Reference: brax's own inference function on the checkpoint's raw params."""
+    import json
+
+    from brax.training.acme import running_statistics
+    from brax.training.agents.ppo import networks as ppo_networks
+
+    from flexjax import cli, train
+    from flexjax.agents import checkpoint as ckpt
+
+    out = tmp_path / "normal"
+    agent = {f: getattr(_TOY_CONFIG, f) for f in ("unroll_length", "batch_size", "num_minibatches",
+                                                   "num_updates_per_batch", "num_eval_envs", "activation")}
+    agent.update(num_evals=2, policy_hidden=[16, 16], value_hidden=[16, 16], distribution="normal")
+    base = ["train", "--algo", "ppo", "--env", "toy", "--num-envs", "8", "--agent", json.dumps(agent),
+            "--checkpoint-every", "1", "--out", str(out), "--quiet"]
+    assert cli.main(base + ["--timesteps", "320"]) == 0
+    policy = export.NumpyPolicy(out / "policy.npz")
+    assert policy.action_transform == "clip" and policy.log_std is not None
+
+    job = train.TrainJobConfig.from_dict(json.loads((out / "config.json").read_text())["job"])
+    env = train.make_env(job)
+    cfg = train.make_agent_config(job, env)
+    latest = ckpt.latest_checkpoint(out / "checkpoints")
+    tree, meta = ckpt.load_checkpoint(latest, {"brax": train._ppo_template(env, cfg), **train._snapshot_template(env, cfg)})
+    assert meta["env_steps"] == 320
+    log_std = np.asarray(tree["brax"][1]["params"]["std_logparam"]["log_value"])
+    np.testing.assert_allclose(np.asarray(tree["policy"]["log_std"]), log_std, rtol=1e-6)
+
+    networks = ppo.make_networks(cfg, 6, 2, running_statistics.normalize)
+    obs = np.random.default_rng(1).normal(scale=3.0, size=(64, 6))
+    brax_act, _ = ppo_networks.make_inference_fn(networks)(tree["brax"][:2], deterministic=True)(
+        jnp.asarray(obs), jax.random.PRNGKey(0))
+    np.testing.assert_allclose(policy(obs), np.clip(np.asarray(brax_act), -1, 1), atol=1e-5, rtol=0)
+
+    assert cli.main(base + ["--timesteps", "640", "--resume"]) == 0
+    assert ckpt.read_metadata(ckpt.latest_checkpoint(out / "checkpoints"))["env_steps"] == 640
+

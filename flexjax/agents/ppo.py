@@ -26,6 +26,9 @@ from flexjax import validate
 from flexjax.agents import networks as nets
 
 
+DISTRIBUTIONS = ("tanh_normal", "normal")
+
+
 @dataclasses.dataclass(frozen=True)
 class PPOConfig:
     """Arguments of brax's ``ppo.train`` (names as there)."""
@@ -51,6 +54,10 @@ class PPOConfig:
     policy_hidden: tuple[int, ...] = (200, 200)
     value_hidden: tuple[int, ...] = (200, 200)
     activation: str = "relu"
+    # brax's action distribution: "tanh_normal" (its default: the MLP outputs loc and a state-dependent
+    # scale, the sample squashed by tanh) or "normal" (a learned log-std per action, state-independent
+    # as TRPO's; the env clips the sample to [-1, 1])
+    distribution: str = "tanh_normal"
     # not brax's: True starts every episode from a fresh reset (new target, arm, noise;
     # flexjax.agents.brax_wrappers); False is brax's auto-reset, which replays each env's first one
     fresh_resets: bool = True
@@ -69,6 +76,7 @@ class PPOConfig:
             validate.positive("max_grad_norm", self.max_grad_norm)
         nets.NetworkConfig(self.policy_hidden, self.value_hidden, self.activation)
         validate.boolean("fresh_resets", self.fresh_resets)
+        validate.choice("distribution", self.distribution, DISTRIBUTIONS)
         if (self.batch_size * self.num_minibatches) % self.num_envs:
             raise ValueError(
                 f"batch_size * num_minibatches: must be divisible by num_envs={self.num_envs}, "
@@ -125,20 +133,56 @@ def preset(name: str) -> PPOConfig:
 _LINEN_ACTIVATIONS = {"relu": "relu", "tanh": "tanh", "swish": "swish", "silu": "silu", "elu": "elu"}
 
 
-def brax_params_to_snapshot(params: tuple, action_size: int, activation: str) -> nets.PolicySnapshot:
-    """Convert brax PPO ``(normaliser, policy, value)`` params to a PolicySnapshot."""
+def make_networks(config: PPOConfig, obs_size: int, action_size: int, preprocess_observations_fn):
+    """Brax's PPO networks for ``config`` (sizes, activation, action distribution)."""
+    from brax.training.agents.ppo import networks as ppo_networks
+    from flax import linen
+
+    # "log": the state-independent std is exp(a learned parameter), so it stays positive
+    std = {"noise_std_type": "log"} if config.distribution == "normal" else {}
+    return ppo_networks.make_ppo_networks(
+        obs_size, action_size, preprocess_observations_fn=preprocess_observations_fn,
+        policy_hidden_layer_sizes=config.policy_hidden, value_hidden_layer_sizes=config.value_hidden,
+        activation=getattr(linen, _LINEN_ACTIVATIONS[config.activation]), distribution_type=config.distribution,
+        **std)
+
+
+def _dense(layer: dict) -> dict:
+    return {"w": jnp.asarray(layer["kernel"]), "b": jnp.asarray(layer["bias"])}
+
+
+def _hidden_layers(dense: dict) -> list[dict]:
+    names = sorted((k for k in dense if k.startswith("hidden_")), key=lambda k: int(k.split("_")[1]))
+    return [_dense(dense[k]) for k in names]
+
+
+def brax_params_to_snapshot(params: tuple, action_size: int, activation: str,
+                            distribution: str = "tanh_normal") -> nets.PolicySnapshot:
+    """Convert brax PPO ``(normaliser, policy, value)`` params to a PolicySnapshot.
+
+    ``tanh_normal``: one MLP of ``hidden_<i>`` layers whose output is [loc, scale], action
+    ``tanh(loc)``. ``normal``: an ``MLP_0`` trunk, a ``Dense_0`` loc head and ``std_logparam``,
+    action ``clip(loc)`` (the snapshot keeps the log-std, as TRPO's does)."""
+    validate.choice("distribution", distribution, DISTRIBUTIONS)
     normaliser, policy, _ = params
     dense = policy["params"]
-    names = sorted((k for k in dense if k.startswith("hidden_")), key=lambda k: int(k.split("_")[1]))
-    if len(names) != len(dense):
-        raise ValueError(f"policy params: expected only hidden_<i> Dense layers (tanh-normal MLP), got {list(dense)}")
-    layers = [{"w": jnp.asarray(dense[k]["kernel"]), "b": jnp.asarray(dense[k]["bias"])} for k in names]
+    if distribution == "tanh_normal":
+        layers = _hidden_layers(dense)
+        if len(layers) != len(dense):
+            raise ValueError(f"policy params: expected only hidden_<i> Dense layers (tanh-normal MLP), got {list(dense)}")
+        snap_params, transform = {"layers": layers}, "tanh"
+    else:
+        if set(dense) != {"MLP_0", "Dense_0", "std_logparam"}:
+            raise ValueError(f"policy params: expected MLP_0, Dense_0 and std_logparam (normal), got {list(dense)}")
+        layers = _hidden_layers(dense["MLP_0"]) + [_dense(dense["Dense_0"])]
+        snap_params = {"layers": layers, "log_std": jnp.asarray(dense["std_logparam"]["log_value"])}
+        transform = "clip"
     mean = jnp.asarray(normaliser.mean)
     std = jnp.asarray(normaliser.std)
     norm = nets.NormaliserState(count=jnp.zeros((), mean.dtype), mean=mean,
                                 summed_var=jnp.asarray(normaliser.summed_variance), std=std)
-    return nets.PolicySnapshot(params={"layers": layers}, normaliser=norm, action_size=action_size,
-                               activation=activation, action_transform="tanh", obs_clip=math.inf)
+    return nets.PolicySnapshot(params=snap_params, normaliser=norm, action_size=action_size,
+                               activation=activation, action_transform=transform, obs_clip=math.inf)
 
 
 class _StopTraining(Exception):
@@ -179,9 +223,7 @@ def train_ppo(
     from flexjax.mjx_import import import_mjx
 
     import_mjx()  # before brax (see flexjax.mjx_import)
-    from brax.training.agents.ppo import networks as ppo_networks
     from brax.training.agents.ppo import train as ppo_train
-    from flax import linen
 
     from flexjax.agents import brax_compat
 
@@ -189,14 +231,9 @@ def train_ppo(
     validate.integer("num_timesteps", num_timesteps, 1)
     validate.integer("seed", seed, 0)
     brax_compat.install()
-    act = getattr(linen, _LINEN_ACTIVATIONS[config.activation])
 
     def network_factory(obs_size, action_size, preprocess_observations_fn):
-        return ppo_networks.make_ppo_networks(
-            obs_size, action_size, preprocess_observations_fn=preprocess_observations_fn,
-            policy_hidden_layer_sizes=config.policy_hidden, value_hidden_layer_sizes=config.value_hidden,
-            activation=act,
-        )
+        return make_networks(config, obs_size, action_size, preprocess_observations_fn)
 
     history: list[dict] = []
     latest: dict[str, Any] = {}  # the newest epoch's (make_policy, params), for an early stop
@@ -245,7 +282,7 @@ def train_ppo(
     except _StopTraining:
         stopped = True
         make_policy, params = latest["make_policy"], latest["params"]
-    snapshot = brax_params_to_snapshot(params, int(env.action_size), config.activation)
+    snapshot = brax_params_to_snapshot(params, int(env.action_size), config.activation, config.distribution)
     metrics = dict(history[-1]) if history else {}
     metrics["stopped_early"] = stopped
     metrics["history"] = history
