@@ -641,7 +641,7 @@ def _save_ppo(ckpt_dir, env, agent_cfg, config, params, steps, epoch):
     from flexjax.agents import checkpoint as ckpt
     from flexjax.agents import ppo
 
-    snap = ppo.brax_params_to_snapshot(params, int(env.action_size), agent_cfg.activation, agent_cfg.distribution)
+    snap = ppo.brax_params_to_snapshot(params, int(env.action_size), agent_cfg)
     tree = {"brax": params, "policy": snap.params,
             "normaliser": {"mean": snap.normaliser.mean, "std": snap.normaliser.std}}
     meta = {"kind": "ppo", "env_steps": int(steps), "iteration": int(epoch), **snap.meta(),

@@ -103,7 +103,7 @@ def test_stop_fn_ends_training_after_that_evaluation_with_its_params():
     assert metrics["stopped_early"] is True and metrics["steps"] == seen[-1]["steps"]
     step, params = hooked[-1]
     assert step == seen[-1]["steps"]
-    want = ppo.brax_params_to_snapshot(params, 2, cfg.activation)
+    want = ppo.brax_params_to_snapshot(params, 2, cfg)
     for a, b in zip(jax.tree.leaves(snap.params), jax.tree.leaves(want.params)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
@@ -134,13 +134,15 @@ def test_progress_row_metric_is_the_mean_over_policy_steps(action_repeat):
     np.testing.assert_allclose(row["distance"], np.mean(seen), rtol=1e-5)
 
 
-def test_normal_distribution_exports_brax_mean_clipped_and_resumes(tmp_path):
-    """``distribution: normal`` (state-independent std, as TRPO's) through ``flexjax train``: the
-    exported policy is brax's deterministic action clipped to the env's box, and the PPO checkpoint
-    of that network loads for ``--resume``.
+def test_normal_distribution_and_obs_clip_export_brax_action_and_resume(tmp_path):
+    """``distribution: normal`` (state-independent std, as TRPO's) and ``obs_clip`` through ``flexjax
+    train``: the exported policy is brax's deterministic action (on clipped normalised observations)
+    clipped to the env's box, and the PPO checkpoint of that network loads for ``--resume``.
 
     Reference: brax's own inference function on the checkpoint's raw params."""
+    import dataclasses
     import json
+    import math
 
     from brax.training.acme import running_statistics
     from brax.training.agents.ppo import networks as ppo_networks
@@ -151,12 +153,12 @@ def test_normal_distribution_exports_brax_mean_clipped_and_resumes(tmp_path):
     out = tmp_path / "normal"
     agent = {f: getattr(_TOY_CONFIG, f) for f in ("unroll_length", "batch_size", "num_minibatches",
                                                    "num_updates_per_batch", "num_eval_envs", "activation")}
-    agent.update(num_evals=2, policy_hidden=[16, 16], value_hidden=[16, 16], distribution="normal")
+    agent.update(num_evals=2, policy_hidden=[16, 16], value_hidden=[16, 16], distribution="normal", obs_clip=1.5)
     base = ["train", "--algo", "ppo", "--env", "toy", "--num-envs", "8", "--agent", json.dumps(agent),
             "--checkpoint-every", "1", "--out", str(out), "--quiet"]
     assert cli.main(base + ["--timesteps", "320"]) == 0
     policy = export.NumpyPolicy(out / "policy.npz")
-    assert policy.action_transform == "clip" and policy.log_std is not None
+    assert policy.action_transform == "clip" and policy.log_std is not None and policy.obs_clip == 1.5
 
     job = train.TrainJobConfig.from_dict(json.loads((out / "config.json").read_text())["job"])
     env = train.make_env(job)
@@ -172,6 +174,12 @@ def test_normal_distribution_exports_brax_mean_clipped_and_resumes(tmp_path):
     brax_act, _ = ppo_networks.make_inference_fn(networks)(tree["brax"][:2], deterministic=True)(
         jnp.asarray(obs), jax.random.PRNGKey(0))
     np.testing.assert_allclose(policy(obs), np.clip(np.asarray(brax_act), -1, 1), atol=1e-5, rtol=0)
+    # the clip is in force: these observations reach it, and without it brax's action differs
+    assert np.mean(np.abs((obs - policy.obs_mean) / policy.obs_std) > 1.5) > 0.1
+    unclipped = ppo.make_networks(dataclasses.replace(cfg, obs_clip=math.inf), 6, 2, running_statistics.normalize)
+    free_act, _ = ppo_networks.make_inference_fn(unclipped)(tree["brax"][:2], deterministic=True)(
+        jnp.asarray(obs), jax.random.PRNGKey(0))
+    assert np.max(np.abs(np.asarray(free_act) - np.asarray(brax_act))) > 1e-4
 
     assert cli.main(base + ["--timesteps", "640", "--resume"]) == 0
     assert ckpt.read_metadata(ckpt.latest_checkpoint(out / "checkpoints"))["env_steps"] == 640

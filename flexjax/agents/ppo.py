@@ -58,6 +58,8 @@ class PPOConfig:
     # scale, the sample squashed by tanh) or "normal" (a learned log-std per action, state-independent
     # as TRPO's; the env clips the sample to [-1, 1])
     distribution: str = "tanh_normal"
+    # |normalised observation| limit (TRPO's default is 5); inf: none (brax's own behaviour)
+    obs_clip: float = math.inf
     # not brax's: True starts every episode from a fresh reset (new target, arm, noise;
     # flexjax.agents.brax_wrappers); False is brax's auto-reset, which replays each env's first one
     fresh_resets: bool = True
@@ -77,6 +79,8 @@ class PPOConfig:
         nets.NetworkConfig(self.policy_hidden, self.value_hidden, self.activation)
         validate.boolean("fresh_resets", self.fresh_resets)
         validate.choice("distribution", self.distribution, DISTRIBUTIONS)
+        if self.obs_clip != math.inf:
+            validate.positive("obs_clip", self.obs_clip)
         if (self.batch_size * self.num_minibatches) % self.num_envs:
             raise ValueError(
                 f"batch_size * num_minibatches: must be divisible by num_envs={self.num_envs}, "
@@ -134,9 +138,15 @@ _LINEN_ACTIVATIONS = {"relu": "relu", "tanh": "tanh", "swish": "swish", "silu": 
 
 
 def make_networks(config: PPOConfig, obs_size: int, action_size: int, preprocess_observations_fn):
-    """Brax's PPO networks for ``config`` (sizes, activation, action distribution)."""
+    """Brax's PPO networks for ``config`` (sizes, activation, action distribution, observation clip)."""
     from brax.training.agents.ppo import networks as ppo_networks
     from flax import linen
+
+    if math.isfinite(config.obs_clip):
+        normalise = preprocess_observations_fn
+
+        def preprocess_observations_fn(obs, stats):
+            return jnp.clip(normalise(obs, stats), -config.obs_clip, config.obs_clip)
 
     # "log": the state-independent std is exp(a learned parameter), so it stays positive
     std = {"noise_std_type": "log"} if config.distribution == "normal" else {}
@@ -156,17 +166,15 @@ def _hidden_layers(dense: dict) -> list[dict]:
     return [_dense(dense[k]) for k in names]
 
 
-def brax_params_to_snapshot(params: tuple, action_size: int, activation: str,
-                            distribution: str = "tanh_normal") -> nets.PolicySnapshot:
-    """Convert brax PPO ``(normaliser, policy, value)`` params to a PolicySnapshot.
+def brax_params_to_snapshot(params: tuple, action_size: int, config: PPOConfig) -> nets.PolicySnapshot:
+    """Convert brax PPO ``(normaliser, policy, value)`` params of ``config``'s networks to a PolicySnapshot.
 
     ``tanh_normal``: one MLP of ``hidden_<i>`` layers whose output is [loc, scale], action
     ``tanh(loc)``. ``normal``: an ``MLP_0`` trunk, a ``Dense_0`` loc head and ``std_logparam``,
     action ``clip(loc)`` (the snapshot keeps the log-std, as TRPO's does)."""
-    validate.choice("distribution", distribution, DISTRIBUTIONS)
     normaliser, policy, _ = params
     dense = policy["params"]
-    if distribution == "tanh_normal":
+    if config.distribution == "tanh_normal":
         layers = _hidden_layers(dense)
         if len(layers) != len(dense):
             raise ValueError(f"policy params: expected only hidden_<i> Dense layers (tanh-normal MLP), got {list(dense)}")
@@ -182,7 +190,7 @@ def brax_params_to_snapshot(params: tuple, action_size: int, activation: str,
     norm = nets.NormaliserState(count=jnp.zeros((), mean.dtype), mean=mean,
                                 summed_var=jnp.asarray(normaliser.summed_variance), std=std)
     return nets.PolicySnapshot(params=snap_params, normaliser=norm, action_size=action_size,
-                               activation=activation, action_transform=transform, obs_clip=math.inf)
+                               activation=config.activation, action_transform=transform, obs_clip=config.obs_clip)
 
 
 class _StopTraining(Exception):
@@ -282,7 +290,7 @@ def train_ppo(
     except _StopTraining:
         stopped = True
         make_policy, params = latest["make_policy"], latest["params"]
-    snapshot = brax_params_to_snapshot(params, int(env.action_size), config.activation, config.distribution)
+    snapshot = brax_params_to_snapshot(params, int(env.action_size), config)
     metrics = dict(history[-1]) if history else {}
     metrics["stopped_early"] = stopped
     metrics["history"] = history
