@@ -142,16 +142,15 @@ def make_networks(config: PPOConfig, obs_size: int, action_size: int, preprocess
     from brax.training.agents.ppo import networks as ppo_networks
     from flax import linen
 
-    if math.isfinite(config.obs_clip):
-        normalise = preprocess_observations_fn
+    def clipped(obs, stats):  # brax's normaliser, then TRPO's clip
+        return jnp.clip(preprocess_observations_fn(obs, stats), -config.obs_clip, config.obs_clip)
 
-        def preprocess_observations_fn(obs, stats):
-            return jnp.clip(normalise(obs, stats), -config.obs_clip, config.obs_clip)
+    preprocess = clipped if math.isfinite(config.obs_clip) else preprocess_observations_fn
 
     # "log": the state-independent std is exp(a learned parameter), so it stays positive
     std = {"noise_std_type": "log"} if config.distribution == "normal" else {}
     return ppo_networks.make_ppo_networks(
-        obs_size, action_size, preprocess_observations_fn=preprocess_observations_fn,
+        obs_size, action_size, preprocess_observations_fn=preprocess,
         policy_hidden_layer_sizes=config.policy_hidden, value_hidden_layer_sizes=config.value_hidden,
         activation=getattr(linen, _LINEN_ACTIVATIONS[config.activation]), distribution_type=config.distribution,
         **std)
