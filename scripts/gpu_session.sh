@@ -19,7 +19,7 @@
 #   BUDGET=330 DYN=chain bash scripts/gpu_session.sh rl   # experiment rl_rewards: 8 training jobs side by side
 #                                                          # + evals (DYN: the arm's dynamics, default mjx;
 #                                                          # ACTION / PRESET: default target_position /
-#                                                          # reach_rep10, the best on a CPU, docs/train.md)
+#                                                          # reach_episode, the best on a CPU, docs/train.md)
 #   bash scripts/gpu_session.sh grad      # 2 s gradient x 1024, CUDA-graph loops, largest batch
 #   SEG=5 BATCH=16384 python3 scripts/gpu_stage_profile.py   # per-stage cost of one substep
 # Measured on 2026-12-13 (H100): training jobs and the 1024 x 2 s gradient did not finish compiling within
@@ -138,7 +138,7 @@ fastest)  # the accurate cheap arm (4 fitted, 0.6 %) against C MuJoCo, up to the
 rl)  # SPEC §3 experiments: reward forms, beta sweep, TRPO vs PPO; 8 jobs share the GPU, BUDGET s each
   stage rl $(( ${BUDGET:-330} + 220 )) $FJ experiment rl_rewards --set budget_s=${BUDGET:-330} --set parallel=8 \
     --set dynamics="${DYN:-mjx}" --set action_mode="${ACTION:-target_position}" \
-    --set ppo_preset="${PRESET:-reach_rep10}" --out /tmp/rl
+    --set ppo_preset="${PRESET:-reach_episode}" --out /tmp/rl
   mkdir -p "$OUT/rl"
   cp /tmp/rl/metrics.json /tmp/rl/*.png /tmp/rl/*.log "$OUT/rl/" 2>/dev/null
   for d in /tmp/rl/*/; do

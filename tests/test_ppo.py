@@ -88,6 +88,16 @@ def test_ppo_config_checks_and_presets():
     rep = ppo.preset("reach_rep10")  # 500-step episodes of 50 decisions; 10 * 10 * batch * minibatches per SGD pass
     assert (rep.action_repeat, rep.episode_length % rep.action_repeat) == (10, 0)
     assert ppo.env_steps_per_training_step(rep) == 256 * 10 * 32 * 10
+    # whole episodes, one unroll of every env per SGD pass, also at other env counts
+    from flexjax import train
+    from flexjax.envs.toy import PointMassConfig
+
+    env = PointMassReach(PointMassConfig(episode_length=500))
+    for n in (64, 1024, 4096):
+        job = train.TrainJobConfig(algo="ppo", env="toy", num_envs=n, ppo_preset="reach_episode")
+        cfg = train.make_agent_config(job, env)
+        assert cfg.unroll_length * cfg.action_repeat == cfg.episode_length == 500
+        assert cfg.batch_size * cfg.num_minibatches == n, n
 
 
 @pytest.mark.xdist_group("ppo_toy")

@@ -121,6 +121,11 @@ PRESETS: dict[str, PPOConfig] = {
     # ~2 Hz drive mode; held for 20 ms it moves the arm. Best on a CPU with
     # --action-mode target_position (docs/train.md: 0.21 m vs 0.31 m, 2x the env steps/s)
     "reach_rep10": PPOConfig(action_repeat=10, discounting=0.95, unroll_length=10, num_updates_per_batch=8),
+    # reach_rep10 with whole-episode unrolls (50 decisions, no bootstrapped value inside an episode) and
+    # one unroll of every env per SGD pass (64 envs: 32k env steps, TRPO's update size; flexjax train
+    # keeps that for other --num-envs). On a CPU: 0.200 / 0.197 m vs 0.218 / 0.251 m (seeds 0 / 1, docs/train.md)
+    "reach_episode": PPOConfig(num_envs=64, action_repeat=10, discounting=0.95, unroll_length=50, batch_size=16,
+                               num_minibatches=4, num_updates_per_batch=8),
     # a laptop-CPU smoke run
     "cpu_small": PPOConfig(num_envs=32, unroll_length=10, batch_size=32, num_minibatches=4,
                            num_updates_per_batch=2, num_evals=2, num_eval_envs=16,

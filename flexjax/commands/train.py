@@ -89,7 +89,7 @@ def add_parser(p: argparse.ArgumentParser):
     a("--randomize", action="store_true", default=None, help="domain randomisation of the arm and sensors")
     a("--action-mode", choices=ACTION_MODES, default=None, help="reach env action mode")
     a("--num-devices", type=int, default=None, help="local devices to use (TRPO; default all)")
-    a("--ppo-preset", default=None, help="base PPOConfig preset: reach | reach_rep10 | cpu_small (flexjax.agents.ppo.PRESETS)")
+    a("--ppo-preset", default=None, help="base PPOConfig preset: reach | reach_rep10 | reach_episode | cpu_small (flexjax.agents.ppo.PRESETS)")
     a("--agent", default=None, metavar="JSON", help='TRPOConfig / PPOConfig overrides, e.g. \'{"max_kl": 0.02}\'')
     a("--float64", action="store_true", default=None, help="train in float64")
     a("--tensorboard", action="store_true", default=None, help="also log to OUT/tb (needs tensorboardX)")
