@@ -579,8 +579,8 @@ def _run_ppo(config, env, agent_cfg, ckpt_dir, report, writer, stop_fn):
         if latest is not None:
             with warnings.catch_warnings():  # brax's float64 normaliser count under float32 JAX: harmless
                 warnings.simplefilter("ignore", UserWarning)
-                tree, meta = ckpt.load_checkpoint(latest, {"brax": _ppo_template(env, agent_cfg),
-                                                           **_snapshot_template(env, agent_cfg)})
+                template, _ = _ppo_checkpoint_tree(env, agent_cfg, _ppo_template(env, agent_cfg))
+                tree, meta = ckpt.load_checkpoint(latest, template)
             restore = tree["brax"]
             steps_done = int(meta["env_steps"])
             epoch_offset = int(meta.get("iteration", 0))
@@ -622,28 +622,22 @@ def _run_ppo(config, env, agent_cfg, ckpt_dir, report, writer, stop_fn):
     return snapshot, metrics, steps
 
 
-def _snapshot_template(env, agent_cfg):
-    """The policy snapshot part of a PPO checkpoint (:func:`flexjax.agents.ppo.brax_params_to_snapshot`)."""
-    import jax.numpy as jnp
-
-    a = int(env.action_size)
-    tanh = agent_cfg.distribution == "tanh_normal"  # its MLP outputs [loc, scale]; normal's loc and a log-std
-    sizes = [int(env.observation_size), *agent_cfg.policy_hidden, 2 * a if tanh else a]
-    layers = [{"w": jnp.zeros((n_in, n_out), jnp.float32), "b": jnp.zeros((n_out,), jnp.float32)}
-              for n_in, n_out in zip(sizes[:-1], sizes[1:])]
-    policy = {"layers": layers} if tanh else {"layers": layers, "log_std": jnp.zeros(a, jnp.float32)}
-    o = int(env.observation_size)
-    return {"policy": policy, "normaliser": {"mean": jnp.zeros(o, jnp.float32), "std": jnp.ones(o, jnp.float32)}}
-
-
-def _save_ppo(ckpt_dir, env, agent_cfg, config, params, steps, epoch):
-    """A PPO checkpoint: brax's raw params (for resume) and the policy snapshot (for export)."""
-    from flexjax.agents import checkpoint as ckpt
+def _ppo_checkpoint_tree(env, agent_cfg, params):
+    """A PPO checkpoint's tree: brax's raw params (for resume) and their policy snapshot (for export).
+    Of :func:`_ppo_template`'s params it is the template that loads a checkpoint."""
     from flexjax.agents import ppo
 
     snap = ppo.brax_params_to_snapshot(params, int(env.action_size), agent_cfg)
     tree = {"brax": params, "policy": snap.params,
             "normaliser": {"mean": snap.normaliser.mean, "std": snap.normaliser.std}}
+    return tree, snap
+
+
+def _save_ppo(ckpt_dir, env, agent_cfg, config, params, steps, epoch):
+    """A PPO checkpoint (:func:`_ppo_checkpoint_tree`) with its metadata."""
+    from flexjax.agents import checkpoint as ckpt
+
+    tree, snap = _ppo_checkpoint_tree(env, agent_cfg, params)
     meta = {"kind": "ppo", "env_steps": int(steps), "iteration": int(epoch), **snap.meta(),
             **policy_meta(config, env, steps, agent_cfg.action_repeat),
             "config": _asdict(agent_cfg)}

@@ -174,7 +174,8 @@ def test_normal_distribution_and_obs_clip_export_brax_action_and_resume(tmp_path
     env = train.make_env(job)
     cfg = train.make_agent_config(job, env)
     latest = ckpt.latest_checkpoint(out / "checkpoints")
-    tree, meta = ckpt.load_checkpoint(latest, {"brax": train._ppo_template(env, cfg), **train._snapshot_template(env, cfg)})
+    template, _ = train._ppo_checkpoint_tree(env, cfg, train._ppo_template(env, cfg))
+    tree, meta = ckpt.load_checkpoint(latest, template)
     assert meta["env_steps"] == 320
     log_std = np.asarray(tree["brax"][1]["params"]["std_logparam"]["log_value"])
     np.testing.assert_allclose(np.asarray(tree["policy"]["log_std"]), log_std, rtol=1e-6)
