@@ -66,6 +66,7 @@ REWARDS = ("r12", "r13", "r14")
 BETA_RANGE = (1e4, 3.5e5)
 STRAIN_SOURCES = ("paper", "torque")
 ACTION_MODES = ("target_increment", "target_position", "torque")  # == flexjax.envs.reach.ACTION_MODES
+PPO_PRESETS = ("reach", "reach_rep10", "reach_episode", "cpu_small")  # == tuple(flexjax.agents.ppo.PRESETS)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -170,6 +171,7 @@ class TrainJobConfig:
             raise ValueError(f"out: expected a folder path, got {self.out!r}")
         validate.integer("checkpoint_every", self.checkpoint_every, 1)
         validate.choice("action_mode", self.action_mode, ACTION_MODES)
+        validate.choice("ppo_preset", self.ppo_preset, PPO_PRESETS)
         if self.num_devices is not None:
             validate.integer("num_devices", self.num_devices, 1)
         if not isinstance(self.agent, Mapping):

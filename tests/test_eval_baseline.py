@@ -78,6 +78,15 @@ def test_job_config_action_modes_equal_the_envs():
         train.TrainJobConfig(action_mode="velocity")
 
 
+def test_job_config_ppo_presets_equal_the_agents():
+    from flexjax import train
+    from flexjax.agents import ppo
+
+    assert train.PPO_PRESETS == tuple(ppo.PRESETS)
+    with pytest.raises(ValueError, match="ppo_preset.*reach_episode"):
+        train.TrainJobConfig(ppo_preset="reach_fast")
+
+
 def test_start_box_sets_the_start_posture_and_the_default_start_is_unchanged():
     import dataclasses
 

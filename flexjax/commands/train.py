@@ -38,7 +38,7 @@ import json
 import pathlib
 
 from flexjax.spring_layout import SPRING_LAYOUTS
-from flexjax.train import ACTION_MODES, STRAIN_SOURCES  # jax-free, like the rest of flexjax.train's top level
+from flexjax.train import ACTION_MODES, PPO_PRESETS, STRAIN_SOURCES  # jax-free, like the rest of flexjax.train's top level
 
 # flag dest -> TrainJobConfig field (same names); used to name the flag in errors
 _FIELDS = ("algo", "env", "reward", "beta", "strain_source", "num_envs", "timesteps", "segments", "spring_layout", "dynamics", "calibrated",
@@ -89,7 +89,7 @@ def add_parser(p: argparse.ArgumentParser):
     a("--randomize", action="store_true", default=None, help="domain randomisation of the arm and sensors")
     a("--action-mode", choices=ACTION_MODES, default=None, help="reach env action mode")
     a("--num-devices", type=int, default=None, help="local devices to use (TRPO; default all)")
-    a("--ppo-preset", default=None, help="base PPOConfig preset: reach | reach_rep10 | reach_episode | cpu_small (flexjax.agents.ppo.PRESETS)")
+    a("--ppo-preset", choices=PPO_PRESETS, default=None, help="base PPOConfig preset (flexjax.agents.ppo.PRESETS)")
     a("--agent", default=None, metavar="JSON", help='TRPOConfig / PPOConfig overrides, e.g. \'{"max_kl": 0.02}\'')
     a("--float64", action="store_true", default=None, help="train in float64")
     a("--tensorboard", action="store_true", default=None, help="also log to OUT/tb (needs tensorboardX)")
