@@ -26,8 +26,9 @@ Options (``flexjax experiment rl_rewards --set KEY=VALUE``): ``budget_s``
 (per job, default 900; quick 60), ``parallel`` (jobs at a time, default 1),
 ``segments`` / ``spring_layout`` (default 4 / fitted: 3 modes within 0.6 %),
 ``dynamics`` (``mjx``, or ``chain``: the articulated-body step, same physics),
-``action_mode`` (the reach env's, default ``target_increment``), ``ppo_preset``
-(:data:`flexjax.agents.ppo.PRESETS`, default ``reach``),
+``action_mode`` (the reach env's, default ``target_position``), ``ppo_preset``
+(:data:`flexjax.agents.ppo.PRESETS`, default ``reach_episode``; both the best on a
+CPU, docs/train.md),
 ``ppo_envs`` (1024), ``trpo_envs`` (512), ``episodes`` / ``held_out`` (eval,
 64 / 8). Quick: two PPO jobs (R12, R14) and TRPO R14 on the 1-segment arm with
 a handful of envs: checks the pipeline, not learning.
@@ -77,8 +78,9 @@ def job_list(quick: bool) -> list[Job]:
 
 
 def defaults(quick: bool) -> dict:
-    shared = dict(parallel=1, spring_layout="fitted", dynamics="mjx", action_mode="target_increment",
-                  ppo_preset="reach")
+    # action mode and PPO preset: the best on a CPU (docs/train.md)
+    shared = dict(parallel=1, spring_layout="fitted", dynamics="mjx", action_mode="target_position",
+                  ppo_preset="reach_episode")
     if quick:
         return dict(shared, budget_s=60.0, segments=1, ppo_envs=16, trpo_envs=4, episodes=4, held_out=2)
     return dict(shared, budget_s=900.0, segments=4, ppo_envs=1024, trpo_envs=512, episodes=64, held_out=8)
@@ -92,8 +94,8 @@ def train_command(job: Job, out: pathlib.Path, s: dict, quick: bool) -> list[str
     if job.algo == "ppo":
         n = int(s["ppo_envs"])
         # many short epochs (one progress row each) so that a budget-limited run has a learning curve;
-        # batch_size * num_minibatches = 2 * num_envs env-rows per SGD pass
-        agent = ({"num_envs": n, "batch_size": n // 4, "num_minibatches": 8, "num_evals": 101}
+        # the batch is the preset's, fitted to num_envs by flexjax.train
+        agent = ({"num_envs": n, "num_evals": 101}
                  if not quick else {"num_envs": n, "batch_size": n // 2, "num_minibatches": 4, "num_evals": 3,
                                     "num_eval_envs": 4, "unroll_length": 5, "policy_hidden": [16, 16],
                                     "value_hidden": [16, 16]})

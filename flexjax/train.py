@@ -279,13 +279,24 @@ def make_agent_config(config: TrainJobConfig, env):
         kw["unroll_length"] = config.unroll_length
     overrides = dict(config.agent)
     if "num_envs" in kw and "batch_size" not in overrides:
-        # brax needs batch_size * num_minibatches % num_envs == 0: keep the preset's
-        # minibatch count and make the batch one rollout of every env per minibatch
-        # set, unless the preset's batch already fits
-        nm = overrides.get("num_minibatches", base.num_minibatches)
-        if (base.batch_size * nm) % kw["num_envs"]:
-            kw["batch_size"] = max(1, kw["num_envs"] // nm) if kw["num_envs"] % nm == 0 else kw["num_envs"]
+        kw.update(_fit_batch_to_envs(base, kw["num_envs"], overrides.get("num_minibatches")))
     return _replace_checked(base, overrides, "PPOConfig", **kw)
+
+
+def _fit_batch_to_envs(base, num_envs: int, num_minibatches: int | None) -> dict:
+    """brax needs ``batch_size * num_minibatches % num_envs == 0``; the preset's batch, if it fits.
+
+    Otherwise every SGD pass takes one unroll of every env. With ``num_minibatches``
+    unset the preset's minibatch size is kept (more envs: more minibatches), so the
+    policy makes as many gradient steps per env step, on minibatches of the same size,
+    as the preset was tuned with; with it set, the batch is what that count leaves.
+    """
+    nm = base.num_minibatches if num_minibatches is None else num_minibatches
+    if (base.batch_size * nm) % num_envs == 0:
+        return {}
+    if num_minibatches is None and num_envs % base.batch_size == 0:
+        return {"num_minibatches": num_envs // base.batch_size}
+    return {"batch_size": max(1, num_envs // nm) if num_envs % nm == 0 else num_envs}
 
 
 class ProgressLog:

@@ -98,6 +98,16 @@ def test_ppo_config_checks_and_presets():
         cfg = train.make_agent_config(job, env)
         assert cfg.unroll_length * cfg.action_repeat == cfg.episode_length == 500
         assert cfg.batch_size * cfg.num_minibatches == n, n
+        assert cfg.batch_size == 16, n  # the preset's minibatch: as many gradient steps per env step
+    # a minibatch count of the user's own is kept, the batch fitted to it
+    job = train.TrainJobConfig(algo="ppo", env="toy", num_envs=1024, ppo_preset="reach_episode",
+                               agent={"num_minibatches": 8})
+    cfg = train.make_agent_config(job, env)
+    assert (cfg.batch_size, cfg.num_minibatches) == (128, 8)
+    # a preset batch that already fits is left alone (reach_rep10: 256 x 32 rows)
+    job = train.TrainJobConfig(algo="ppo", env="toy", num_envs=1024, ppo_preset="reach_rep10")
+    cfg = train.make_agent_config(job, env)
+    assert (cfg.batch_size, cfg.num_minibatches) == (256, 32)
 
 
 @pytest.mark.xdist_group("ppo_toy")

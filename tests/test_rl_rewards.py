@@ -31,12 +31,16 @@ def test_train_commands_parse_into_the_intended_jobs(tmp_path):
         cfg = train_cmd.resolve(cli.build_parser(load="train").parse_args(cmd[3:]))
         assert (cfg.algo, cfg.reward, cfg.beta) == (job.algo, job.reward, job.beta)
         assert (cfg.segments, cfg.spring_layout, cfg.time_budget_s) == (4, "fitted", 900.0)
-        assert cfg.action_mode == "target_increment"
+        assert cfg.action_mode == "target_position"
         if job.algo == "ppo":
-            from flexjax.agents import ppo
+            assert cfg.ppo_preset == "reach_episode"
+            from flexjax import train
+            from flexjax.envs.toy import PointMassConfig, PointMassReach
 
-            agent = ppo.PPOConfig(**{**dict(cfg.agent), "policy_hidden": (200, 200)})  # valid brax settings
+            env = PointMassReach(PointMassConfig(episode_length=500))  # the arm's episode, no MJX compile
+            agent = train.make_agent_config(cfg, env)  # valid brax settings
             assert agent.num_envs == 1024 and agent.num_evals == 101
+            assert (agent.batch_size, agent.num_minibatches) == (16, 64)  # the preset's minibatch
         else:
             assert cfg.num_envs == 512 and cfg.unroll_length == 500
 
