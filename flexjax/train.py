@@ -545,7 +545,15 @@ def _start_line(config, env, agent_cfg) -> str:
     arm = f", {substeps} physics substeps per step" if substeps else ""
     first = "iteration" if config.algo == "trpo" else f"evaluation (of {agent_cfg.num_evals})"
     reward = f" (reward {config.reward}, beta {config.beta:.3g})" if config.env == "reach" else ""
-    return (f"{config.algo.upper()} on {config.env}{reward}: {agent_cfg.num_envs} envs, "
+    sgd = ""
+    if config.algo == "ppo":
+        from flexjax.agents import ppo
+
+        # how many policy updates the steps buy: the figure to check when PPO stalls (docs/train.md)
+        sgd = (f" (per training step {ppo.env_steps_per_training_step(agent_cfg):,} env steps, "
+               f"{agent_cfg.num_updates_per_batch} epochs of {agent_cfg.num_minibatches} minibatches "
+               f"of {agent_cfg.batch_size} unrolls)")
+    return (f"{config.algo.upper()} on {config.env}{reward}: {agent_cfg.num_envs} envs{sgd}, "
             f"{config.timesteps:.3g} steps, obs {env.observation_size}, actions {env.action_size}{arm}; "
             f"on {jax.devices()[0].device_kind} x{jax.local_device_count()}; "
             f"compiling - the first progress line follows the first {first}")

@@ -110,6 +110,17 @@ def test_ppo_config_checks_and_presets():
     assert (cfg.batch_size, cfg.num_minibatches) == (256, 32)
 
 
+def test_start_line_states_the_sgd_shape():
+    from flexjax import train
+    from flexjax.envs.toy import PointMassConfig
+
+    env = PointMassReach(PointMassConfig(episode_length=500))
+    job = train.TrainJobConfig(algo="ppo", env="toy", num_envs=1024, ppo_preset="reach_episode")
+    line = train._start_line(job, env, train.make_agent_config(job, env))
+    # 1024 unrolls of 50 decisions x 10 repeats
+    assert "1024 envs (per training step 512,000 env steps, 8 epochs of 64 minibatches of 16 unrolls)" in line
+
+
 @pytest.mark.xdist_group("ppo_toy")
 def test_stop_fn_ends_training_after_that_evaluation_with_its_params():
     env = PointMassReach()
