@@ -57,3 +57,29 @@ def test_docs_only_name_existing_commands():
         bash = "\n".join(re.findall(r"```bash\n(.*?)```", page.read_text(), re.S))
         for name in re.findall(r"^flexjax ([a-z]+)", bash, re.M):
             assert name in COMMANDS, f"{page.name}: unknown command flexjax {name}"
+
+
+def _flexjax_lines(text):
+    """Every ``flexjax ...`` command line of the page's bash blocks, continuations joined."""
+    for block in re.findall(r"```bash\n(.*?)```", text, re.S):
+        for line in block.replace("\\\n", " ").splitlines():
+            line = line.split(" #")[0].strip()
+            if line.startswith("flexjax ") and not any(c in line for c in "|;&$<>"):
+                yield line
+
+
+def test_every_documented_command_line_parses():
+    # the untested examples too: a renamed or removed flag must not survive in the docs
+    from flexjax import cli
+
+    pages = [*DOCS.glob("*.md"), DOCS.parent / "README.md", DOCS.parent / "BENCHMARKS.md"]
+    checked = 0
+    for page in pages:
+        for line in _flexjax_lines(page.read_text()):
+            args = shlex.split(line)[1:]
+            try:
+                cli.build_parser(load=args[0]).parse_args(args)
+            except SystemExit as exc:  # argparse's error exit (2); --help exits 0
+                assert exc.code == 0, f"{page.name}: {line}"
+            checked += 1
+    assert checked >= 30
