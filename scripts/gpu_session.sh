@@ -11,7 +11,7 @@
 #                                         # (articulated-body) step, same call; the chain step's 2 s gradient x 1024
 #   bash scripts/gpu_session.sh targets   # issue #6's three GPU targets on the chain step in one call: 4 fitted
 #                                         # vs C MuJoCo up to batch 524288, 2 s gradient x 1024, PPO/TRPO steps/s
-#                                         # (GRAD_LIMIT / RL_LIMIT: stage limits in s; RL_LIMIT=0 skips training)
+#                                         # (FIT_LIMIT / GRAD_LIMIT / RL_LIMIT: stage limits in s; 0 skips grad / training)
 #   bash scripts/gpu_session.sh compile   # XLA flag variants' compile / run time, then PPO throughput with
 #                                         # every compile logged (why PPO compiles for > 330 s)
 #   bash scripts/gpu_session.sh gradrl    # 2 s gradient x 1024 + clean PPO/TRPO env-steps/s (4 fitted seg)
@@ -104,10 +104,11 @@ chain)  # dynamics='chain' against mjx.step and C MuJoCo, each bench run with it
     --dynamics chain --grad-batch-sizes 1024 --grad-steps 1000 --repeats 1 --out "$OUT/grad4f_chain.json"
   ;;
 targets)  # the chain step against issue #6's targets, cheapest first, so a cut-short call keeps the most
-  stage fitted4_chain 130 $FJ bench --sections mujoco,physics --segments 4 --spring-layout fitted --dynamics chain \
+  fit_limit=${FIT_LIMIT:-130}
+  stage fitted4_chain "$fit_limit" $FJ bench --sections mujoco,physics --segments 4 --spring-layout fitted --dynamics chain \
     --batch-sizes 4096,65536,262144,524288 --mujoco-batch-sizes 4096 --steps 50 --repeats 2 --compare-batch 0 \
-    --time-budget 100 --out "$OUT/fitted4_chain.json"
-  stage grad4f_chain "${GRAD_LIMIT:-160}" $FJ bench --sections grad --segments 4 --spring-layout fitted \
+    --time-budget $((fit_limit - 30)) --out "$OUT/fitted4_chain.json"
+  [ "${GRAD_LIMIT:-160}" -gt 0 ] && stage grad4f_chain "${GRAD_LIMIT:-160}" $FJ bench --sections grad --segments 4 --spring-layout fitted \
     --dynamics chain --grad-batch-sizes 1024 --grad-steps 1000 --repeats 1 --out "$OUT/grad4f_chain.json"
   [ "${RL_LIMIT:-250}" -gt 0 ] && JAX_LOG_COMPILES=1 stage rl4f_chain "${RL_LIMIT:-250}" $FJ bench --sections ppo,trpo --segments 4 \
     --spring-layout fitted --dynamics chain --rl-num-envs 4096 --rl-iterations 2 --out "$OUT/rl4f_chain.json"
