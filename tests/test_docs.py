@@ -16,6 +16,7 @@ import pytest
 
 DOCS = pathlib.Path(__file__).resolve().parent.parent / "docs"
 _BLOCK = re.compile(r"<!--\s*test\s*-->\s*\n```(python|bash)\n(.*?)```", re.S)
+_BASH = re.compile(r"```bash\n(.*?)```", re.S)  # every bash block, tested or not
 
 
 def examples():
@@ -54,14 +55,14 @@ def test_docs_only_name_existing_commands():
     from flexjax.cli import COMMANDS
 
     for page in DOCS.glob("*.md"):
-        bash = "\n".join(re.findall(r"```bash\n(.*?)```", page.read_text(), re.S))
+        bash = "\n".join(_BASH.findall(page.read_text()))
         for name in re.findall(r"^flexjax ([a-z]+)", bash, re.M):
             assert name in COMMANDS, f"{page.name}: unknown command flexjax {name}"
 
 
 def _flexjax_lines(text):
     """Every ``flexjax ...`` command line of the page's bash blocks, continuations joined."""
-    for block in re.findall(r"```bash\n(.*?)```", text, re.S):
+    for block in _BASH.findall(text):
         for line in block.replace("\\\n", " ").splitlines():
             line = line.split(" #")[0].strip()
             if line.startswith("flexjax ") and not any(c in line for c in "|;&$<>"):
