@@ -11,7 +11,7 @@
 #                                         # (articulated-body) step, same call; the chain step's 2 s gradient x 1024
 #   bash scripts/gpu_session.sh targets   # issue #6's three GPU targets on the chain step in one call: 4 fitted
 #                                         # vs C MuJoCo up to batch 524288, 2 s gradient x 1024, PPO/TRPO steps/s
-#                                         # (FIT_LIMIT / GRAD_LIMIT / RL_LIMIT: stage limits in s; 0 skips grad / training)
+#                                         # (FIT_LIMIT / GRAD_LIMIT / RL_LIMIT: stage limits in s; 0 skips that stage)
 #   bash scripts/gpu_session.sh compile   # XLA flag variants' compile / run time, then PPO throughput with
 #                                         # every compile logged (why PPO compiles for > 330 s)
 #   bash scripts/gpu_session.sh gradrl    # 2 s gradient x 1024 + clean PPO/TRPO env-steps/s (4 fitted seg)
@@ -105,7 +105,7 @@ chain)  # dynamics='chain' against mjx.step and C MuJoCo, each bench run with it
   ;;
 targets)  # the chain step against issue #6's targets, cheapest first, so a cut-short call keeps the most
   fit_limit=${FIT_LIMIT:-130}
-  stage fitted4_chain "$fit_limit" $FJ bench --sections mujoco,physics --segments 4 --spring-layout fitted --dynamics chain \
+  [ "$fit_limit" -gt 0 ] && stage fitted4_chain "$fit_limit" $FJ bench --sections mujoco,physics --segments 4 --spring-layout fitted --dynamics chain \
     --batch-sizes 4096,65536,262144,524288 --mujoco-batch-sizes 4096 --steps 50 --repeats 2 --compare-batch 0 \
     --time-budget $((fit_limit - 30)) --out "$OUT/fitted4_chain.json"
   [ "${GRAD_LIMIT:-160}" -gt 0 ] && stage grad4f_chain "${GRAD_LIMIT:-160}" $FJ bench --sections grad --segments 4 --spring-layout fitted \
