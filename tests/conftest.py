@@ -2,6 +2,13 @@
 
 MJX compiles slowly on CPU; the cache in ``.jax_cache/`` (git-ignored) makes
 re-runs fast. CI keeps it between steps of one run only.
+
+The tests compile far more than they run, so LLVM's backend optimisation is
+off for them (``--xla_backend_optimization_level=0``; XLA's own HLO passes are
+unchanged). Measured on the 2-core CPU: a cold suite 1021 -> 925 s, the chain
+step's compile 20 -> 11 s; a 100-step rollout of the two-link arm is bitwise
+the same with the chain step and within 3e-16 m (rounding) with mjx.step. An
+``XLA_FLAGS`` of your own that sets the level wins.
 """
 
 import os
@@ -16,6 +23,8 @@ import pytest  # noqa: E402
 
 # FLEXJAX_TEST_CACHE: another cache folder (e.g. an empty one, to time cold compiles)
 _CACHE = pathlib.Path(os.environ.get("FLEXJAX_TEST_CACHE") or pathlib.Path(__file__).resolve().parent.parent / ".jax_cache")
+if "--xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip()
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_compilation_cache_dir", str(_CACHE))
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
