@@ -28,7 +28,7 @@ EPISODE = 3
 B = 4
 
 
-def _run(wrapped, steps, action):
+def _run(wrapped, steps):
     # the chain step's env compiles and runs faster with XLA:CPU fusion on, as training jits it
     plant = getattr(wrapped.unwrapped, "plant", None)
     jit = functools.partial(jax.jit, compiler_options=xla_flags.compiler_options(plant))
@@ -36,7 +36,7 @@ def _run(wrapped, steps, action):
     state = reset(jax.random.split(jax.random.PRNGKey(0), B))
     states = [state]
     for _ in range(steps):
-        state = step(state, jnp.full((B, wrapped.action_size), action))
+        state = step(state, jnp.full((B, wrapped.action_size), 0.5))
         states.append(state)
     return states
 
@@ -47,8 +47,8 @@ def _target(s):
 
 def test_first_episode_is_brax_then_new_targets_each_episode():
     env = PointMassReach()
-    ours = _run(brax_wrappers.wrap(env, episode_length=EPISODE), 2 * EPISODE, 0.5)
-    theirs = _run(brax_training.wrap(env, episode_length=EPISODE), 2 * EPISODE, 0.5)
+    ours = _run(brax_wrappers.wrap(env, episode_length=EPISODE), 2 * EPISODE)
+    theirs = _run(brax_training.wrap(env, episode_length=EPISODE), 2 * EPISODE)
 
     first, end = ours[0], ours[EPISODE]
     # the first episode is brax's, step for step
@@ -81,10 +81,10 @@ def test_first_episode_is_brax_then_new_targets_each_episode():
 
 def test_reach_arm_new_target_and_randomised_arm_each_episode():
     env = ReachEnv(ReachConfig(segments=1, dynamics="chain", episode_length=100, randomize=True))
-    ours = _run(brax_wrappers.wrap(env, episode_length=EPISODE), EPISODE, 0.5)
+    ours = _run(brax_wrappers.wrap(env, episode_length=EPISODE), EPISODE)
     tip_mass = lambda s: np.asarray(s.info["params"].tip_mass)  # noqa: E731
     first, end = ours[0], ours[EPISODE]
-    # the arm moved, then a done: new targets and new arms, all different
+    # the episode ends on time: new targets and new arms, all different
     assert np.all(np.asarray(end.done) == 1) and np.all(np.asarray(ours[EPISODE - 1].done) == 0)
     assert np.all(np.linalg.norm(_target(end) - _target(first), axis=1) > 1e-3)
     assert np.all(tip_mass(end) != tip_mass(first)) and len(set(tip_mass(end))) == B
