@@ -31,7 +31,7 @@ def servo_rollout():
     plist = [prm, prm.replace(tip_mass=np.asarray(0.3)), prm]
     targets = np.stack([sine, sine, step])
     batch = stack_params(plist)
-    states = jax.vmap(plant.init)(batch)
+    states = jax.jit(jax.vmap(plant.init))(batch)  # one compile; op by op it is ~150 (5 s)
     run = jax.jit(lambda p, s, a: rollout_batch(plant, p, s, a))
     final, ys = run(batch, states, jnp.asarray(targets))
     return plant, plist, targets, final, ys
