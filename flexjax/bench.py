@@ -633,9 +633,17 @@ def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
             continue
         try:
             states, actions = servo_step_inputs(plant.init(params_j), b, steps, nj, jax.random.PRNGKey(1), dtype)
+            # the gradient's trace and compile take minutes (H200, 4 fitted segments, chain step: more than
+            # 220 s): say where the time goes, so that a run cut short by its time limit still tells
+            log(f"  grad batch {b:>5}: tracing and lowering ...")
             t0 = time.perf_counter()
-            compiled = grad_fn.lower(theta0, states, actions).compile()
+            lowered = grad_fn.lower(theta0, states, actions)
+            lower_s = time.perf_counter() - t0
+            log(f"  grad batch {b:>5}: lowered in {lower_s:.1f} s; compiling ...")
+            compiled = lowered.compile()
             compile_s = time.perf_counter() - t0
+            log(f"  grad batch {b:>5}: compiled in {compile_s - lower_s:.1f} s; running ...")
+            del lowered
             box = {}
 
             def run():
@@ -648,7 +656,7 @@ def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
         value, g = box["out"]
         leaves = [np.asarray(x) for x in jax.tree_util.tree_leaves(g)]
         row = {
-            "batch": b, "compile_s": compile_s, **timing, "cost": float(value),
+            "batch": b, "compile_s": compile_s, "lower_s": lower_s, **timing, "cost": float(value),
             "grad": {k: np.asarray(v).tolist() for k, v in g.items()},
             "grad_finite": bool(all(np.all(np.isfinite(x)) for x in leaves)),
             "physics_steps_per_s_fwd_equiv": b * steps * plant.substeps / timing["median_s"],
