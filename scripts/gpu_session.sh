@@ -23,7 +23,8 @@
 #   bash scripts/gpu_session.sh grad      # 2 s gradient x 1024, CUDA-graph loops, largest batch
 #   SEG=5 BATCH=16384 python3 scripts/gpu_stage_profile.py   # per-stage cost of one substep
 # Measured on 2026-12-13 (H100): training jobs and the 1024 x 2 s gradient did not finish compiling within
-# 80-120 s; the limits below allow for minutes of compile.
+# 80-120 s; the limits below allow for minutes of compile. 2026-12-19 (H200): the chain step's 2 s x 1024
+# gradient had not compiled after 220 s: give it a call of its own, FIT_LIMIT=0 GRAD_LIMIT=540 RL_LIMIT=0.
 # Needs the py3.12 wheels in .whl (mujoco, mjx, brax and their missing deps). Every stage has its own
 # timeout so that a slow compile costs that stage only; logs and JSON land in $OUT.
 set -u -o pipefail
