@@ -36,7 +36,7 @@ def test_sharded_mjx_batch_equals_c_mujoco():
         plant = ArmPlant(spec, prm, action_mode="torque")
         plist = [prm.replace(tip_mass=np.asarray(m)) for m in (0.02, 0.05)]
         batch = stack_params(plist)
-        states = jax.jit(jax.vmap(plant.init))(batch)  # one compile; op by op it is ~150 (5 s)
+        states = jax.jit(jax.vmap(plant.init))(batch)  # one compile, not one per op (as in test_mjx_arm)
         acts = jnp.ones((2, 5, 1)) * 0.01
         run = jax.jit(lambda p, s, a: rollout_batch(plant, p, s, a)[0].data.qpos)
         sharded = run(*shard_batch((batch, states, acts)))
