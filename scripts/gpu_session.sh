@@ -115,6 +115,21 @@ targets)  # the chain step against issue #6's targets, cheapest first, so a cut-
     --spring-layout fitted --dynamics chain --rl-num-envs 4096 --rl-iterations 2 --out "$OUT/rl4f_chain.json"
   [ -f "$OUT/rl4f_chain.log" ] && grep -cE "Finished XLA compilation" "$OUT/rl4f_chain.log"
   ;;
+together)  # compiles side by side (host work), timed parts one at a time under a file lock (bench.exclusive_device):
+  # the chain gradient with XLA's defaults and with GPU autotuning off, the mjx.step gradient, PPO/TRPO steps/s
+  # (LIMIT: each stage's limit in s). Preallocation off so that four processes share the card's memory.
+  export FLEXJAX_BENCH_LOCK=/tmp/flexjax_bench.lock XLA_PYTHON_CLIENT_PREALLOCATE=false
+  lim=${LIMIT:-540}
+  grad_args="--sections grad --segments 4 --spring-layout fitted --grad-batch-sizes 1024 --grad-steps 1000 --repeats 1"
+  stage grad4f_chain "$lim" $FJ bench $grad_args --dynamics chain --out "$OUT/grad4f_chain.json" &
+  XLA_FLAGS=--xla_gpu_autotune_level=0 stage grad4f_chain_noautotune "$lim" $FJ bench $grad_args --dynamics chain \
+    --out "$OUT/grad4f_chain_noautotune.json" &
+  stage grad4f_mjx "$lim" $FJ bench $grad_args --dynamics mjx --out "$OUT/grad4f_mjx.json" &
+  JAX_LOG_COMPILES=1 stage rl4f_chain "$lim" $FJ bench --sections ppo,trpo --segments 4 --spring-layout fitted \
+    --dynamics chain --rl-num-envs 4096 --rl-iterations 2 --out "$OUT/rl4f_chain.json" &
+  wait
+  grep -cE "Finished XLA compilation" "$OUT/rl4f_chain.log"
+  ;;
 compile)  # GPU compile time: flag variants on the physics rollout; PPO's programs one by one (JAX_LOG_COMPILES)
   [ "${PROBE_LIMIT:-230}" -gt 0 ] && stage compile_probe "${PROBE_LIMIT:-230}" python3 scripts/gpu_compile_probe.py \
     --segments 4 --spring-layout fitted --batch 4096 --steps 20 --out "$OUT/compile_probe.json"

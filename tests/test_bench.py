@@ -62,3 +62,32 @@ def test_bench_config_rejects_bad_input():
         bench.BenchConfig(dynamics="nope")
     with pytest.raises(ValueError, match="batch_sizes"):
         bench.BenchConfig(batch_sizes=(0,))
+
+
+def test_exclusive_device_waits_for_a_lock_held_elsewhere(tmp_path, monkeypatch):
+    """Timed bench parts wait while another process (here: another open file) holds FLEXJAX_BENCH_LOCK."""
+    import fcntl
+    import threading
+    import time
+
+    lock = tmp_path / "bench.lock"
+    monkeypatch.setenv("FLEXJAX_BENCH_LOCK", str(lock))
+    entered = threading.Event()
+
+    def timed_part():
+        with bench.exclusive_device():
+            entered.set()
+
+    with open(lock, "a") as other:
+        fcntl.flock(other, fcntl.LOCK_EX)
+        worker = threading.Thread(target=timed_part)
+        worker.start()
+        time.sleep(0.3)
+        assert not entered.is_set()  # blocked while the lock is held elsewhere
+        fcntl.flock(other, fcntl.LOCK_UN)
+        worker.join(5)
+    assert entered.is_set()
+
+    monkeypatch.delenv("FLEXJAX_BENCH_LOCK")
+    with bench.exclusive_device():  # unset: no lock, no file
+        pass
