@@ -116,14 +116,19 @@ targets)  # the chain step against issue #6's targets, cheapest first, so a cut-
   [ -f "$OUT/rl4f_chain.log" ] && grep -cE "Finished XLA compilation" "$OUT/rl4f_chain.log"
   ;;
 together)  # compiles side by side (host work), timed parts one at a time under a file lock (bench.exclusive_device):
-  # the chain gradient with XLA's defaults and with GPU autotuning off, the mjx.step gradient, PPO/TRPO steps/s
-  # (LIMIT: each stage's limit in s). Preallocation off so that four processes share the card's memory.
+  # the chain gradient with XLA's defaults and two cheaper-codegen flags, the mjx.step gradient, PPO/TRPO steps/s
+  # (LIMIT: each stage's limit in s). Preallocation off so that five processes share the card's memory.
   export FLEXJAX_BENCH_LOCK=/tmp/flexjax_bench.lock XLA_PYTHON_CLIENT_PREALLOCATE=false
   lim=${LIMIT:-540}
   grad_args="--sections grad --segments 4 --spring-layout fitted --grad-batch-sizes 1024 --grad-steps 1000 --repeats 1"
-  stage grad4f_chain "$lim" $FJ bench $grad_args --dynamics chain --out "$OUT/grad4f_chain.json" &
-  XLA_FLAGS=--xla_gpu_autotune_level=0 stage grad4f_chain_noautotune "$lim" $FJ bench $grad_args --dynamics chain \
-    --out "$OUT/grad4f_chain_noautotune.json" &
+  # XLA's pass log: which pass was running when a compile outlasts the stage
+  TF_CPP_MIN_LOG_LEVEL=0 TF_CPP_VMODULE=hlo_pass_pipeline=1,gpu_compiler=1 stage grad4f_chain "$lim" $FJ bench \
+    $grad_args --dynamics chain --out "$OUT/grad4f_chain.json" &
+  # is LLVM's optimisation of the huge fused kernels where the chain gradient's compile goes?
+  XLA_FLAGS=--xla_llvm_disable_expensive_passes=true stage grad4f_chain_llvmcheap "$lim" $FJ bench $grad_args \
+    --dynamics chain --out "$OUT/grad4f_chain_llvmcheap.json" &
+  XLA_FLAGS=--xla_backend_optimization_level=0 stage grad4f_chain_o0 "$lim" $FJ bench $grad_args \
+    --dynamics chain --out "$OUT/grad4f_chain_o0.json" &
   stage grad4f_mjx "$lim" $FJ bench $grad_args --dynamics mjx --out "$OUT/grad4f_mjx.json" &
   JAX_LOG_COMPILES=1 stage rl4f_chain "$lim" $FJ bench --sections ppo,trpo --segments 4 --spring-layout fitted \
     --dynamics chain --rl-num-envs 4096 --rl-iterations 2 --out "$OUT/rl4f_chain.json" &
