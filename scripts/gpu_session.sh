@@ -116,8 +116,9 @@ targets)  # the chain step against issue #6's targets, cheapest first, so a cut-
   [ -f "$OUT/rl4f_chain.log" ] && grep -cE "Finished XLA compilation" "$OUT/rl4f_chain.log"
   ;;
 together)  # compiles side by side (host work), timed parts one at a time under a file lock (bench.exclusive_device):
-  # the chain gradient with XLA's defaults and two cheaper-codegen flags, the mjx.step gradient, PPO/TRPO steps/s
-  # (LIMIT: each stage's limit in s). Preallocation off so that five processes share the card's memory.
+  # the chain gradient with XLA's defaults and two cheaper-codegen flags, the mjx.step gradient, PPO/TRPO steps/s,
+  # the chain step's kernels per substep (scripts/gpu_kernel_count.py)
+  # (LIMIT: each stage's limit in s). Preallocation off so that six processes share the card's memory.
   export FLEXJAX_BENCH_LOCK=/tmp/flexjax_bench.lock XLA_PYTHON_CLIENT_PREALLOCATE=false
   lim=${LIMIT:-540}
   grad_args="--sections grad --segments 4 --spring-layout fitted --grad-batch-sizes 1024 --grad-steps 1000 --repeats 1"
@@ -132,7 +133,9 @@ together)  # compiles side by side (host work), timed parts one at a time under 
   stage grad4f_mjx "$lim" $FJ bench $grad_args --dynamics mjx --out "$OUT/grad4f_mjx.json" &
   JAX_LOG_COMPILES=1 stage rl4f_chain "$lim" $FJ bench --sections ppo,trpo --segments 4 --spring-layout fitted \
     --dynamics chain --rl-num-envs 4096 --rl-iterations 2 --out "$OUT/rl4f_chain.json" &
+  stage kernels_chain 300 python3 scripts/gpu_kernel_count.py &
   wait
+  gzip "$OUT"/*.hlo.txt 2>/dev/null
   grep -cE "Finished XLA compilation" "$OUT/rl4f_chain.log"
   ;;
 compile)  # GPU compile time: flag variants on the physics rollout; PPO's programs one by one (JAX_LOG_COMPILES)
