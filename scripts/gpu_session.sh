@@ -128,8 +128,10 @@ together)  # compiles side by side (host work), timed parts one at a time under 
   # is LLVM's optimisation of the huge fused kernels where the chain gradient's compile goes?
   XLA_FLAGS=--xla_llvm_disable_expensive_passes=true stage grad4f_chain_llvmcheap "$lim" $FJ bench $grad_args \
     --dynamics chain --out "$OUT/grad4f_chain_llvmcheap.json" &
-  XLA_FLAGS=--xla_backend_optimization_level=0 stage grad4f_chain_o0 "$lim" $FJ bench $grad_args \
-    --dynamics chain --out "$OUT/grad4f_chain_o0.json" &
+  # or ptxas's -O3 on them (on a CPU the 3-step gradient spends 80 of its 188 s compile in HLO passes,
+  # the rest in code generation)
+  XLA_FLAGS=--xla_gpu_disable_gpuasm_optimizations=true stage grad4f_chain_ptxas_o0 "$lim" $FJ bench $grad_args \
+    --dynamics chain --out "$OUT/grad4f_chain_ptxas_o0.json" &
   stage grad4f_mjx "$lim" $FJ bench $grad_args --dynamics mjx --out "$OUT/grad4f_mjx.json" &
   JAX_LOG_COMPILES=1 stage rl4f_chain "$lim" $FJ bench --sections ppo,trpo --segments 4 --spring-layout fitted \
     --dynamics chain --rl-num-envs 4096 --rl-iterations 2 --out "$OUT/rl4f_chain.json" &
