@@ -1,5 +1,7 @@
 """Chain dynamics (articulated-body Euler step): C MuJoCo's mj_step, the plant's servo loop, gradients vs FD."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -37,6 +39,63 @@ def test_one_physics_step_equals_c_mujoco(segments, joint_type, layout):
         np.testing.assert_allclose(v1[i], d.qvel, rtol=0, atol=1e-11 * dv)
         np.testing.assert_allclose(q1[i], d.qpos, rtol=0, atol=1e-11)
         assert t1[i] == pytest.approx(d.time)
+
+
+GENERAL_CHAIN = """
+<mujoco>
+  <option integrator="Euler" timestep="0.001"><flag contact="disable"/></option>
+  <worldbody>
+    <body name="a" pos="0 0 0.1" quat="0.9 0.1 0.3 0.2">
+      <joint name="j0" type="hinge" axis="0.3 0.5 0.8" pos="0.02 -0.01 0.03" stiffness="3" damping="0.2"/>
+      <inertial pos="0.05 0.01 0.1" quat="0.8 0.2 0.1 0.4" mass="0.7" diaginertia="0.004 0.003 0.002"/>
+      <body name="b" pos="0.1 0.02 0.2" quat="0.7 -0.3 0.2 0.1">
+        <joint type="hinge" axis="1 0 0"/>
+        <joint type="hinge" axis="-0.2 0.9 0.1" pos="0.01 0.02 -0.03" stiffness="5" damping="0.1"/>
+        <inertial pos="0.02 -0.03 0.08" quat="0.6 0.3 -0.2 0.5" mass="0.4" diaginertia="0.002 0.0015 0.001"/>
+      </body>
+    </body>
+  </worldbody>
+  <actuator><motor joint="j0" gear="2"/></actuator>
+</mujoco>
+"""
+
+
+def test_general_frames_equal_c_mujoco_and_the_arms_fast_path_equals_the_general_one():
+    # kinematics skips products that the structure says are known (coordinate axes, joints at the body
+    # origin, unrotated frames): a chain with none of those follows the general path, checked against C;
+    # the arm's fast path must give what the general path gives
+    m = mujoco.MjModel.from_xml_string(GENERAL_CHAIN)
+    structure = chain_dynamics.chain_structure(m)
+    assert structure.joint_coordinate_axis == (-1, 0, -1)
+    assert structure.joint_at_body_origin == (False, True, False)
+    assert not any(structure.body_quat_identity[1:]) and not any(structure.body_iquat_identity[1:])
+    model = import_mjx().put_model(m)
+    rng = np.random.default_rng(0)
+    q0, v0, u0 = rng.uniform(-1, 1, m.nq), rng.uniform(-3, 3, m.nv), rng.uniform(-1, 1, m.nu)
+    q1, v1, _ = chain_dynamics.euler_step(model, structure, q0, v0, u0, jnp.zeros(()))
+    d = mujoco.MjData(m)
+    d.qpos[:], d.qvel[:], d.ctrl[:] = q0, v0, u0
+    mujoco.mj_step(m, d)
+    dv = np.abs(d.qvel - v0).max()
+    assert dv > 1e-3
+    np.testing.assert_allclose(np.asarray(v1), d.qvel, rtol=0, atol=1e-11 * max(dv, 1.0))
+    np.testing.assert_allclose(np.asarray(q1), d.qpos, rtol=0, atol=1e-11)
+
+    spec, prm = P.sasaki_two_link(segments=2)
+    arm = ArmPlant(spec, prm, action_mode="torque").mj_model
+    fast = chain_dynamics.chain_structure(arm)
+    assert set(fast.joint_coordinate_axis) <= {0, 1, 2} and all(fast.joint_at_body_origin)
+    general = dataclasses.replace(fast, joint_coordinate_axis=(), joint_at_body_origin=(), body_quat_identity=(),
+                                  body_iquat_identity=())
+    arm_model = import_mjx().put_model(arm)
+    q0, v0, u0 = rng.uniform(-0.6, 0.6, arm.nq), rng.uniform(-3, 3, arm.nv), rng.uniform(-2, 2, arm.nu)
+    out_fast = chain_dynamics.site_sensors(arm_model, fast, q0, v0, u0, list(range(arm.nsite)))
+    out_general = chain_dynamics.site_sensors(arm_model, general, q0, v0, u0, list(range(arm.nsite)))
+    for k in out_fast:
+        np.testing.assert_allclose(np.asarray(out_fast[k]), np.asarray(out_general[k]), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(chain_dynamics.accelerations(arm_model, fast, q0, v0, u0, 1e-4)),
+                               np.asarray(chain_dynamics.accelerations(arm_model, general, q0, v0, u0, 1e-4)),
+                               rtol=1e-12, atol=1e-12)
 
 
 def test_plant_servo_loop_matches_c_mujoco_over_2000_physics_steps():

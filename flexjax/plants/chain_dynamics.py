@@ -50,6 +50,15 @@ class ChainStructure:
     body ``b``'s hinge indices in MuJoCo order; ``last_dof_of_body[b]``: the link that carries body
     ``b``'s inertia (``-1``: the body does not move); ``actuator_dof[a]``: the dof
     motor ``a`` drives; ``site_body[s]``: the body site ``s`` is fixed in.
+
+    Also static facts of the model's frames that let :func:`kinematics` skip
+    products whose result is known (XLA does not fold ``x * 0`` for floats):
+    ``joint_coordinate_axis[j]``: 0, 1 or 2 when hinge ``j``'s axis is that unit
+    coordinate axis of its body (else -1); ``joint_at_body_origin[j]``: its
+    ``jnt_pos`` is zero; ``body_quat_identity[b]`` / ``body_iquat_identity[b]``:
+    body ``b``'s frame / inertia frame is not rotated. These fields
+    (``jnt_axis``, ``jnt_pos``, ``body_quat``, ``body_iquat``) are structure,
+    not params: a model passed to the step must have the values they were read from.
     """
 
     nbody: int
@@ -58,6 +67,10 @@ class ChainStructure:
     last_dof_of_body: tuple[int, ...]
     actuator_dof: tuple[int, ...]
     site_body: tuple[int, ...]
+    joint_coordinate_axis: tuple[int, ...] = ()
+    joint_at_body_origin: tuple[bool, ...] = ()
+    body_quat_identity: tuple[bool, ...] = ()
+    body_iquat_identity: tuple[bool, ...] = ()
 
 
 def unsupported(mj_model) -> list[str]:
@@ -112,7 +125,19 @@ def chain_structure(mj_model) -> ChainStructure:
         joints_of_body=tuple(joints), last_dof_of_body=tuple(last),
         actuator_dof=tuple(int(m.jnt_dofadr[m.actuator_trnid[a, 0]]) for a in range(m.nu)),
         site_body=tuple(int(b) for b in m.site_bodyid),
+        joint_coordinate_axis=tuple(_coordinate_axis(a) for a in np.asarray(m.jnt_axis)),
+        joint_at_body_origin=tuple(bool(np.all(p == 0)) for p in np.asarray(m.jnt_pos)),
+        body_quat_identity=tuple(bool(np.array_equal(q, [1, 0, 0, 0])) for q in np.asarray(m.body_quat)),
+        body_iquat_identity=tuple(bool(np.array_equal(q, [1, 0, 0, 0])) for q in np.asarray(m.body_iquat)),
     )
+
+
+def _coordinate_axis(axis) -> int:
+    """0, 1 or 2 when ``axis`` is exactly that unit coordinate axis, else -1."""
+    for i in range(3):
+        if np.array_equal(axis, np.eye(3)[i]):
+            return i
+    return -1
 
 
 # ------------------------------------------------------------------ small linear algebra (fusable)
@@ -149,6 +174,17 @@ def _axis_angle(axis, angle):
     return jnp.eye(3, dtype=angle.dtype) + jnp.sin(angle) * k + (1 - jnp.cos(angle)) * _mm(k, k)
 
 
+def _rotate_about_coordinate_axis(rot, i, angle):
+    """``rot @ R(e_i, angle)``: a rotation about coordinate axis ``i`` mixes only the other two columns."""
+    j, k = (i + 1) % 3, (i + 2) % 3
+    c, s = jnp.cos(angle), jnp.sin(angle)
+    cols = [None] * 3
+    cols[i] = rot[:, i]
+    cols[j] = c * rot[:, j] + s * rot[:, k]
+    cols[k] = c * rot[:, k] - s * rot[:, j]
+    return jnp.stack(cols, axis=1)
+
+
 def _cross_motion(v, u):
     """Spatial motion cross product ``v x u`` ([angular; linear])."""
     return jnp.concatenate([_cross(v[:3], u[:3]), _cross(v[:3], u[3:]) + _cross(v[3:], u[:3])])
@@ -176,18 +212,28 @@ def kinematics(model, structure: ChainStructure, qpos):
     rot = jnp.eye(3, dtype=qpos.dtype)
     pos = jnp.zeros(3, qpos.dtype)
     axes, frames, inertias = [None] * structure.nv, [None] * structure.nbody, [None] * structure.nbody
+    # the structure's static frame facts skip products with known results (ChainStructure)
+    axis_index = structure.joint_coordinate_axis or (-1,) * structure.nv
+    at_origin = structure.joint_at_body_origin or (False,) * structure.nv
+    quat_identity = structure.body_quat_identity or (False,) * structure.nbody
+    iquat_identity = structure.body_iquat_identity or (False,) * structure.nbody
     for b in range(1, structure.nbody):
         pos = pos + _mv(rot, model.body_pos[b])
-        rot = _mm(rot, _quat_to_mat(model.body_quat[b]))
+        if not quat_identity[b]:
+            rot = _mm(rot, _quat_to_mat(model.body_quat[b]))
         for j in structure.joints_of_body[b]:
-            anchor = pos + _mv(rot, model.jnt_pos[j])
-            axis = _mv(rot, model.jnt_axis[j])
+            anchor = pos if at_origin[j] else pos + _mv(rot, model.jnt_pos[j])
+            i = axis_index[j]
+            axis = rot[:, i] if i >= 0 else _mv(rot, model.jnt_axis[j])
             axes[j] = jnp.concatenate([axis, _cross(anchor, axis)])
-            rot = _mm(rot, _axis_angle(model.jnt_axis[j], qpos[j]))
-            pos = anchor - _mv(rot, model.jnt_pos[j])
+            if i >= 0:
+                rot = _rotate_about_coordinate_axis(rot, i, qpos[j])
+            else:
+                rot = _mm(rot, _axis_angle(model.jnt_axis[j], qpos[j]))
+            pos = anchor if at_origin[j] else anchor - _mv(rot, model.jnt_pos[j])
         frames[b] = (rot, pos)
         com = pos + _mv(rot, model.body_ipos[b])
-        r_i = _mm(rot, _quat_to_mat(model.body_iquat[b]))
+        r_i = rot if iquat_identity[b] else _mm(rot, _quat_to_mat(model.body_iquat[b]))
         inertia_c = _mm(r_i * model.body_inertia[b][None, :], r_i.T)
         inertias[b] = _spatial_inertia(model.body_mass[b], com, inertia_c)
     return axes, frames, inertias
@@ -201,11 +247,11 @@ def articulated_body(model, structure: ChainStructure, qpos, qvel, ctrl, h):
     nv = structure.nv
     axes, frames, body_inertia = kinematics(model, structure, qpos)
     dt = qpos.dtype
-    link_inertia = [jnp.zeros((6, 6), dt) for _ in range(nv)]
+    link_inertia = [None] * nv  # None: a link that carries no body (a hinge2 body's first hinge)
     for b in range(1, structure.nbody):
         k = structure.last_dof_of_body[b]
         if k >= 0:  # a body with no joint of its own rides on its parent's last hinge
-            link_inertia[k] = link_inertia[k] + body_inertia[b]
+            link_inertia[k] = body_inertia[b] if link_inertia[k] is None else link_inertia[k] + body_inertia[b]
 
     damping = model.dof_damping
     force = -model.jnt_stiffness * (qpos - model.qpos_spring) - damping * qvel
@@ -225,8 +271,11 @@ def articulated_body(model, structure: ChainStructure, qpos, qvel, ctrl, h):
     ia_child = jnp.zeros((6, 6), dt)
     pa_child = jnp.zeros(6, dt)
     for k in reversed(range(nv)):
-        ia = link_inertia[k] + ia_child
-        pa = _cross_force(vels[k], _mv(link_inertia[k], vels[k])) + pa_child
+        if link_inertia[k] is None:
+            ia, pa = ia_child, pa_child
+        else:
+            ia = link_inertia[k] + ia_child
+            pa = _cross_force(vels[k], _mv(link_inertia[k], vels[k])) + pa_child
         u = _mv(ia, axes[k])
         d = jnp.sum(axes[k] * u) + model.dof_armature[k] + h * damping[k]
         us = force[k] - jnp.sum(axes[k] * pa)
