@@ -54,7 +54,7 @@ class ChainStructure:
     Also static facts of the model's frames that let :func:`kinematics` skip
     products whose result is known (XLA does not fold ``x * 0`` for floats):
     ``joint_coordinate_axis[j]``: 0, 1 or 2 when hinge ``j``'s axis is that unit
-    coordinate axis of its body (else -1); ``joint_at_body_origin[j]``: its
+    coordinate axis of its body (else -1; its world axis is then a column of the frame); ``joint_at_body_origin[j]``: its
     ``jnt_pos`` is zero; ``body_quat_identity[b]`` / ``body_iquat_identity[b]``:
     body ``b``'s frame / inertia frame is not rotated. These fields
     (``jnt_axis``, ``jnt_pos``, ``body_quat``, ``body_iquat``) are structure,
@@ -174,17 +174,6 @@ def _axis_angle(axis, angle):
     return jnp.eye(3, dtype=angle.dtype) + jnp.sin(angle) * k + (1 - jnp.cos(angle)) * _mm(k, k)
 
 
-def _rotate_about_coordinate_axis(rot, i, angle):
-    """``rot @ R(e_i, angle)``: a rotation about coordinate axis ``i`` mixes only the other two columns."""
-    j, k = (i + 1) % 3, (i + 2) % 3
-    c, s = jnp.cos(angle), jnp.sin(angle)
-    cols = [None] * 3
-    cols[i] = rot[:, i]
-    cols[j] = c * rot[:, j] + s * rot[:, k]
-    cols[k] = c * rot[:, k] - s * rot[:, j]
-    return jnp.stack(cols, axis=1)
-
-
 def _cross_motion(v, u):
     """Spatial motion cross product ``v x u`` ([angular; linear])."""
     return jnp.concatenate([_cross(v[:3], u[:3]), _cross(v[:3], u[3:]) + _cross(v[3:], u[:3])])
@@ -226,10 +215,9 @@ def kinematics(model, structure: ChainStructure, qpos):
             i = axis_index[j]
             axis = rot[:, i] if i >= 0 else _mv(rot, model.jnt_axis[j])
             axes[j] = jnp.concatenate([axis, _cross(anchor, axis)])
-            if i >= 0:
-                rot = _rotate_about_coordinate_axis(rot, i, qpos[j])
-            else:
-                rot = _mm(rot, _axis_angle(model.jnt_axis[j], qpos[j]))
+            # kept a full 3x3 product: written as column updates (half the flops) it ran 2-6x slower on a
+            # CPU, the slices and stacks letting XLA fuse the whole chain of frames into one deep expression
+            rot = _mm(rot, _axis_angle(model.jnt_axis[j], qpos[j]))
             pos = anchor if at_origin[j] else anchor - _mv(rot, model.jnt_pos[j])
         frames[b] = (rot, pos)
         com = pos + _mv(rot, model.body_ipos[b])
