@@ -116,9 +116,9 @@ targets)  # the chain step against issue #6's targets, cheapest first, so a cut-
   [ -f "$OUT/rl4f_chain.log" ] && grep -cE "Finished XLA compilation" "$OUT/rl4f_chain.log"
   ;;
 together)  # compiles side by side (host work), timed parts one at a time under a file lock (bench.exclusive_device):
-  # the chain gradient with XLA's defaults and two cheaper-codegen flags, the mjx.step gradient, PPO/TRPO steps/s,
+  # the chain gradient with XLA's defaults and two cheaper-codegen flags, PPO/TRPO steps/s (MJX_GRAD=1: also mjx.step's),
   # the chain step's kernels per substep (scripts/gpu_kernel_count.py)
-  # (LIMIT: each stage's limit in s). Preallocation off so that six processes share the card's memory.
+  # (LIMIT: each stage's limit in s). Preallocation off so that the processes share the card's memory.
   export FLEXJAX_BENCH_LOCK=/tmp/flexjax_bench.lock XLA_PYTHON_CLIENT_PREALLOCATE=false
   lim=${LIMIT:-540}
   grad_args="--sections grad --segments 4 --spring-layout fitted --grad-batch-sizes 1024 --grad-steps 1000 --repeats 1"
@@ -132,7 +132,7 @@ together)  # compiles side by side (host work), timed parts one at a time under 
   # the rest in code generation)
   XLA_FLAGS=--xla_gpu_disable_gpuasm_optimizations=true stage grad4f_chain_ptxas_o0 "$lim" $FJ bench $grad_args \
     --dynamics chain --out "$OUT/grad4f_chain_ptxas_o0.json" &
-  stage grad4f_mjx "$lim" $FJ bench $grad_args --dynamics mjx --out "$OUT/grad4f_mjx.json" &
+  [ "${MJX_GRAD:-0}" = 1 ] && { stage grad4f_mjx "$lim" $FJ bench $grad_args --dynamics mjx --out "$OUT/grad4f_mjx.json" & }
   # RL holds the lock from its compile on: start it late (RL_DELAY s) so the gradients' runs come first
   (sleep "${RL_DELAY:-0}"; JAX_LOG_COMPILES=1 stage rl4f_chain "$((lim - ${RL_DELAY:-0}))" $FJ bench --sections ppo,trpo \
     --segments 4 --spring-layout fitted --dynamics chain --rl-num-envs 4096 --rl-iterations 2 \
