@@ -52,23 +52,35 @@ GENERAL_CHAIN = """
         <joint type="hinge" axis="1 0 0"/>
         <joint type="hinge" axis="-0.2 0.9 0.1" pos="0.01 0.02 -0.03" stiffness="5" damping="0.1"/>
         <inertial pos="0.02 -0.03 0.08" quat="0.6 0.3 -0.2 0.5" mass="0.4" diaginertia="0.002 0.0015 0.001"/>
+        <site name="sb" pos="0.01 0.02 0.03" quat="0.9 0.2 -0.1 0.3"/>
+        <body name="c" pos="0.03 -0.02 0.15" quat="0.8 0.1 0.5 -0.2">
+          <inertial pos="0.01 0.02 0.03" mass="0.2" diaginertia="0.001 0.0008 0.0005"/>
+          <site name="sc" pos="-0.02 0.01 0.02" quat="0.7 0.3 0.4 0.1"/>
+        </body>
       </body>
+      <site name="sa" pos="0.03 0.0 0.05"/>
     </body>
   </worldbody>
   <actuator><motor joint="j0" gear="2"/></actuator>
+  <sensor>
+    <force site="sa"/><torque site="sa"/><force site="sb"/><torque site="sb"/>
+    <force site="sc"/><torque site="sc"/><framepos objtype="site" objname="sc"/>
+    <framelinvel objtype="site" objname="sc"/>
+  </sensor>
 </mujoco>
 """
 
 
 def test_general_frames_equal_c_mujoco_and_the_arms_fast_path_equals_the_general_one():
     # kinematics skips products that the structure says are known (coordinate axes, joints at the body
-    # origin, unrotated frames): a chain with none of those follows the general path, checked against C;
+    # origin, unrotated frames): a chain with none of those follows the general path, checked against C
+    # (step and sensors, a welded body's included);
     # the arm's fast path must give what the general path gives
     m = mujoco.MjModel.from_xml_string(GENERAL_CHAIN)
     structure = chain_dynamics.chain_structure(m)
     assert structure.joint_coordinate_axis == (-1, 0, -1)
     assert structure.joint_at_body_origin == (False, True, False)
-    assert not any(structure.body_quat_identity[1:]) and not any(structure.body_iquat_identity[1:])
+    assert not any(structure.body_quat_identity[1:]) and structure.body_iquat_identity[1:] == (False, False, True)
     model = import_mjx().put_model(m)
     rng = np.random.default_rng(0)
     q0, v0, u0 = rng.uniform(-1, 1, m.nq), rng.uniform(-3, 3, m.nv), rng.uniform(-1, 1, m.nu)
@@ -80,6 +92,18 @@ def test_general_frames_equal_c_mujoco_and_the_arms_fast_path_equals_the_general
     assert dv > 1e-3
     np.testing.assert_allclose(np.asarray(v1), d.qvel, rtol=0, atol=1e-11 * max(dv, 1.0))
     np.testing.assert_allclose(np.asarray(q1), d.qpos, rtol=0, atol=1e-11)
+    # the sensors: sites on jointed bodies (force from the ABA) and on a welded body (subtree sums)
+    sites = [m.site(n).id for n in ("sa", "sb", "sc")]
+    r = chain_dynamics.site_sensors(model, structure, q0, v0, u0, sites)
+    d.qpos[:], d.qvel[:], d.ctrl[:] = q0, v0, u0
+    mujoco.mj_forward(m, d)
+    c = d.sensordata
+    scale = np.abs(c[:18]).max()
+    for i in range(3):
+        np.testing.assert_allclose(np.asarray(r["force"][i]), c[6 * i : 6 * i + 3], rtol=0, atol=1e-11 * scale)
+        np.testing.assert_allclose(np.asarray(r["torque"][i]), c[6 * i + 3 : 6 * i + 6], rtol=0, atol=1e-11 * scale)
+    np.testing.assert_allclose(np.asarray(r["pos"][2]), c[18:21], atol=1e-13)
+    np.testing.assert_allclose(np.asarray(r["linvel"][2]), c[21:24], atol=1e-12)
 
     spec, prm = P.sasaki_two_link(segments=2)
     arm = ArmPlant(spec, prm, action_mode="torque").mj_model

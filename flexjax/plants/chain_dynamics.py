@@ -230,7 +230,8 @@ def kinematics(model, structure: ChainStructure, qpos):
 def articulated_body(model, structure: ChainStructure, qpos, qvel, ctrl, h):
     """The articulated-body algorithm with joint damping implicit over a step ``h`` (0: MuJoCo's
     ``mj_forward`` accelerations). Returns a dict: ``qacc`` [nv], per dof ``link_vel`` and
-    ``link_acc`` (spatial, gravity included as an upward world acceleration), and the
+    ``link_acc`` (spatial, gravity included as an upward world acceleration), ``art_inertia``
+    and ``art_bias`` (each link's articulated inertia [6, 6] and bias force [6]), and the
     kinematics' ``axes``, ``frames`` and ``inertias``."""
     nv = structure.nv
     axes, frames, body_inertia = kinematics(model, structure, qpos)
@@ -256,6 +257,7 @@ def articulated_body(model, structure: ChainStructure, qpos, qvel, ctrl, h):
         vels.append(v)
     # inward: articulated inertias and bias forces
     u_vec, pivot, u_scalar = [None] * nv, [None] * nv, [None] * nv
+    art_inertia, art_bias = [None] * nv, [None] * nv
     ia_child = jnp.zeros((6, 6), dt)
     pa_child = jnp.zeros(6, dt)
     for k in reversed(range(nv)):
@@ -268,6 +270,7 @@ def articulated_body(model, structure: ChainStructure, qpos, qvel, ctrl, h):
         d = jnp.sum(axes[k] * u) + model.dof_armature[k] + h * damping[k]
         us = force[k] - jnp.sum(axes[k] * pa)
         u_vec[k], pivot[k], u_scalar[k] = u, d, us
+        art_inertia[k], art_bias[k] = ia, pa
         ia_child = ia - u[:, None] * u[None, :] / d
         pa_child = pa + _mv(ia_child, bias_acc[k]) + u * (us / d)
     # outward: accelerations (gravity as an upward acceleration of the world)
@@ -280,7 +283,7 @@ def articulated_body(model, structure: ChainStructure, qpos, qvel, ctrl, h):
         qacc.append(qdd)
         accs.append(a)
     return dict(qacc=jnp.stack(qacc), link_vel=vels, link_acc=accs, axes=axes, frames=frames,
-                inertias=body_inertia)
+                inertias=body_inertia, art_inertia=art_inertia, art_bias=art_bias)
 
 
 def accelerations(model, structure: ChainStructure, qpos, qvel, ctrl, h):
@@ -307,33 +310,47 @@ def site_sensors(model, structure: ChainStructure, qpos, qvel, ctrl, site_ids):
     implicit damping), as force and torque about the site in the site frame;
     the site's world position and linear velocity. Returns a dict of
     ``force``, ``torque``, ``pos``, ``linvel``, each [len(site_ids), 3].
+    For a body with a hinge of its own that subtree sum is the force across its
+    first hinge, ``I^A a + p^A`` of that link in the ABA's sweeps, so only a body
+    welded to its parent sums the subtree body by body.
     """
     r = articulated_body(model, structure, qpos, qvel, ctrl, 0.0)
     dt = qpos.dtype
     zero6 = jnp.zeros(6, dt)
     world_acc = jnp.concatenate([jnp.zeros(3, dt), -model.opt.gravity])
-    body_force = [zero6] * structure.nbody
-    body_vel = [zero6] * structure.nbody
-    for b in range(1, structure.nbody):
+
+    def body_motion(b):
         k = structure.last_dof_of_body[b]
-        v, a = (r["link_vel"][k], r["link_acc"][k]) if k >= 0 else (zero6, world_acc)
-        inertia = r["inertias"][b]
-        body_vel[b] = v
-        body_force[b] = _mv(inertia, a) + _cross_force(v, _mv(inertia, v))
-    # a serial chain: body b's subtree is bodies b .. nbody-1
-    subtree_force = [None] * structure.nbody
-    acc = zero6
-    for b in reversed(range(1, structure.nbody)):
-        acc = acc + body_force[b]
-        subtree_force[b] = acc
+        return (r["link_vel"][k], r["link_acc"][k]) if k >= 0 else (zero6, world_acc)
+
+    subtree = {}
+
+    def subtree_force(b):
+        """The force body b receives from its parent: what its subtree (a serial chain: bodies
+        b .. nbody-1) needs to move as it does."""
+        joints = structure.joints_of_body[b]
+        if joints:
+            # the force across b's first hinge, straight from the ABA: f = I^A a + p^A of that link
+            k = joints[0]
+            return _mv(r["art_inertia"][k], r["link_acc"][k]) + r["art_bias"][k]
+        # a body welded to its parent shares the parent's link: sum the subtree body by body
+        if not subtree:
+            acc = zero6
+            for c in reversed(range(1, structure.nbody)):
+                v, a = body_motion(c)
+                inertia = r["inertias"][c]
+                acc = acc + _mv(inertia, a) + _cross_force(v, _mv(inertia, v))
+                subtree[c] = acc
+        return subtree[b]
+
     out = {"force": [], "torque": [], "pos": [], "linvel": []}
     for s in site_ids:
         b = structure.site_body[s]
         rot_b, pos_b = r["frames"][b]
         pos = pos_b + _mv(rot_b, model.site_pos[s])
         rot = _mm(rot_b, _quat_to_mat(model.site_quat[s]))
-        f = subtree_force[b]
-        v = body_vel[b]
+        f = subtree_force(b)
+        v = body_motion(b)[0]
         out["force"].append(_mv(rot.T, f[3:]))
         out["torque"].append(_mv(rot.T, f[:3] - _cross(pos, f[3:])))
         out["pos"].append(pos)
