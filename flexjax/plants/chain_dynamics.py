@@ -54,9 +54,10 @@ class ChainStructure:
     Also static facts of the model's frames that let :func:`kinematics` skip
     products whose result is known (XLA does not fold ``x * 0`` for floats):
     ``joint_coordinate_axis[j]``: 0, 1 or 2 when hinge ``j``'s axis is that unit
-    coordinate axis of its body (else -1; its world axis is then a column of the frame); ``joint_at_body_origin[j]``: its
-    ``jnt_pos`` is zero; ``body_quat_identity[b]`` / ``body_iquat_identity[b]``:
-    body ``b``'s frame / inertia frame is not rotated. These fields
+    coordinate axis of its body, whose world axis is then a column of the frame
+    (else -1); ``joint_at_body_origin[j]``: its ``jnt_pos`` is zero;
+    ``body_quat_identity[b]`` / ``body_iquat_identity[b]``: body ``b``'s frame /
+    inertia frame is not rotated. These fields
     (``jnt_axis``, ``jnt_pos``, ``body_quat``, ``body_iquat``) are structure,
     not params: a model passed to the step must have the values they were read from.
     """
