@@ -220,8 +220,9 @@ def exclusive_device(log: Callable[[str], None] | None = None):
     with open(path, "a") as fh:
         t0 = time.perf_counter()
         fcntl.flock(fh, fcntl.LOCK_EX)
-        if log is not None and time.perf_counter() - t0 > 1:
-            log(f"  (waited {time.perf_counter() - t0:.0f} s for the device lock {path})")
+        waited = time.perf_counter() - t0
+        if log is not None and waited > 1:
+            log(f"  (waited {waited:.0f} s for the device lock {path})")
         try:
             yield
         finally:

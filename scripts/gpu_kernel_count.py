@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 
 from flexjax import params as P
-from flexjax.bench import exclusive_device
+from flexjax.bench import _timed_runs
 from flexjax.plants.mjx_arm import ArmPlant
 
 seg = int(os.environ.get("SEG", "4"))
@@ -52,17 +52,11 @@ for name, fn, args in (("step", step, (states, actions)), ("observe", observe, (
             op = re.search(r"= \S+ ([\w\-]+)\(", line)
             if op:
                 kind = op.group(1)
-                per_comp[current]["fusion" if kind == "fusion" else
-                                  "custom-call" if kind == "custom-call" else "other"] += 1
-    reps = 20
-    with exclusive_device(print):  # FLEXJAX_BENCH_LOCK: time alone on the card
-        jax.block_until_ready(compiled(*args))
-        t0 = time.perf_counter()
-        for _ in range(reps):
-            jax.block_until_ready(compiled(*args))
-        per_call = (time.perf_counter() - t0) / reps
+                per_comp[current][kind if kind in ("fusion", "custom-call") else "other"] += 1
+    # warm-up + 20 timed calls, alone on the card under FLEXJAX_BENCH_LOCK (as flexjax bench times)
+    per_call = _timed_runs(lambda: jax.block_until_ready(compiled(*args)), 20)["median_s"]
     # computations that launch kernels: the entry and while bodies (fused computations are not launches)
-    launching = {k: v for k, v in per_comp.items() if not k.startswith(("fused_", "%fused")) and v["fusion"]}
+    launching = {k: v for k, v in per_comp.items() if not k.startswith("fused_") and v["fusion"]}
     report[name] = {"compile_s": compile_s, "ms_per_call": per_call * 1e3, "hlo_lines": len(text.splitlines()),
                     "fusions_by_computation": launching}
     print(f"{name}: compile {compile_s:.1f} s, {per_call * 1e3:.3f} ms per call at batch {B}, "

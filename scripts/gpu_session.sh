@@ -140,10 +140,9 @@ together)  # compiles side by side (host work), timed parts one at a time under 
   XLA_FLAGS=--xla_gpu_disable_gpuasm_optimizations=true stage grad4f_chain_ptxas_o0 "$lim" $FJ bench $grad_args \
     --dynamics chain --out "$OUT/grad4f_chain_ptxas_o0.json" &
   [ "${MJX_GRAD:-0}" = 1 ] && { stage grad4f_mjx "$lim" $FJ bench $grad_args --dynamics mjx --out "$OUT/grad4f_mjx.json" & }
-  # RL holds the lock from its compile on: start it late (RL_DELAY s) so the gradients' runs come first
-  (sleep "${RL_DELAY:-0}"; JAX_LOG_COMPILES=1 stage rl4f_chain "$((lim - ${RL_DELAY:-0}))" $FJ bench --sections ppo,trpo \
-    --segments 4 --spring-layout fitted --dynamics chain --rl-num-envs "${RL_ENVS:-4096}" --rl-iterations 2 \
-    --out "$OUT/rl4f_chain.json") &
+  # RL holds the lock from its compile on (it compiles inside train), while the gradients still compile
+  JAX_LOG_COMPILES=1 stage rl4f_chain "$lim" $FJ bench --sections ppo,trpo --segments 4 --spring-layout fitted \
+    --dynamics chain --rl-num-envs "${RL_ENVS:-4096}" --rl-iterations 2 --out "$OUT/rl4f_chain.json" &
   BATCH=${KERNEL_BATCH:-4096} stage kernels_chain "$lim" python3 scripts/gpu_kernel_count.py &
   wait
   gzip "$OUT"/*.hlo.txt 2>/dev/null

@@ -324,24 +324,25 @@ def site_sensors(model, structure: ChainStructure, qpos, qvel, ctrl, site_ids):
         k = structure.last_dof_of_body[b]
         return (r["link_vel"][k], r["link_acc"][k]) if k >= 0 else (zero6, world_acc)
 
-    subtree = {}
+    subtree = {}  # body -> its force, each traced once (a body often carries several sites)
 
     def subtree_force(b):
         """The force body b receives from its parent: what its subtree (a serial chain: bodies
         b .. nbody-1) needs to move as it does."""
-        joints = structure.joints_of_body[b]
-        if joints:
-            # the force across b's first hinge, straight from the ABA: f = I^A a + p^A of that link
-            k = joints[0]
-            return _mv(r["art_inertia"][k], r["link_acc"][k]) + r["art_bias"][k]
-        # a body welded to its parent shares the parent's link: sum the subtree body by body
-        if not subtree:
-            acc = zero6
-            for c in reversed(range(1, structure.nbody)):
-                v, a = body_motion(c)
-                inertia = r["inertias"][c]
-                acc = acc + _mv(inertia, a) + _cross_force(v, _mv(inertia, v))
-                subtree[c] = acc
+        if b not in subtree:
+            joints = structure.joints_of_body[b]
+            if joints:
+                # the force across b's first hinge, straight from the ABA: f = I^A a + p^A of that link
+                k = joints[0]
+                subtree[b] = _mv(r["art_inertia"][k], r["link_acc"][k]) + r["art_bias"][k]
+            else:
+                # a body welded to its parent shares the parent's link: sum its subtree body by body
+                acc = zero6
+                for c in reversed(range(b, structure.nbody)):
+                    v, a = body_motion(c)
+                    inertia = r["inertias"][c]
+                    acc = acc + _mv(inertia, a) + _cross_force(v, _mv(inertia, v))
+                subtree[b] = acc
         return subtree[b]
 
     out = {"force": [], "torque": [], "pos": [], "linvel": []}
