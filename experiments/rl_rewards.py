@@ -79,7 +79,7 @@ def job_list(quick: bool) -> list[Job]:
 
 def defaults(quick: bool) -> dict:
     # action mode and PPO preset: the best on a CPU (docs/train.md)
-    shared = dict(parallel=1, spring_layout="fitted", dynamics="mjx", action_mode="target_position",
+    shared = dict(parallel=1, spring_layout="fitted", dynamics="auto", action_mode="target_position",
                   ppo_preset="reach_episode")
     if quick:
         return dict(shared, budget_s=60.0, segments=1, ppo_envs=16, trpo_envs=4, episodes=4, held_out=2)

@@ -62,8 +62,10 @@ class BenchConfig:
       segments: segments per link of the ``sasaki_two_link`` preset.
       joint_type: elastic joint type (``hinge2``, ``hinge3``, ``ball``).
       spring_layout: ``uniform`` or ``fitted`` (:mod:`flexjax.spring_layout`).
-      dynamics: how the MJX-model sections step the arm: ``mjx`` (``mjx.step``)
-        or ``chain`` (:mod:`flexjax.plants.chain_dynamics`); physics, grad, trpo, ppo.
+      dynamics: how the MJX-model sections step the arm: ``auto`` (the plant's default: ``chain``
+        where it models the arm), ``mjx`` (``mjx.step``) or ``chain``
+        (:mod:`flexjax.plants.chain_dynamics`); physics, grad, trpo, ppo, compile. The JSON holds
+        the resolved choice.
       batch_sizes: MJX physics sweep, ascending; stops at the first OOM.
       steps: control steps (2 ms each) per timed rollout.
       repeats: timed runs after the warm-up (the median is reported).
@@ -98,7 +100,7 @@ class BenchConfig:
     segments: int = 5
     joint_type: str = "hinge2"
     spring_layout: str = "uniform"
-    dynamics: str = "mjx"
+    dynamics: str = "auto"
     batch_sizes: tuple[int, ...] = (1, 64, 1024, 4096, 16384, 65536)
     steps: int = 100
     repeats: int = 3
@@ -419,7 +421,7 @@ def bench_physics(cfg: BenchConfig, log: Callable[[str], None], deadline: float 
     plant = ArmPlant(spec, prm, action_mode="target", dynamics=cfg.dynamics)
     res: dict[str, Any] = {
         "segments": cfg.segments, "joint_type": cfg.joint_type, "spring_layout": cfg.spring_layout,
-        "dynamics": cfg.dynamics,
+        "dynamics": plant.dynamics,
         "action_mode": "target",
         "substeps": plant.substeps, "physics_dt": plant.physics_dt, "control_dt": plant.control_dt,
         "nq": int(plant.mj_model.nq), "nv": int(plant.mj_model.nv), "per_env_params": cfg.per_env_params,
@@ -649,7 +651,7 @@ def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
     # 4 fitted segments) and ran no faster (PERF_NOTES entry 13)
     grad_fn = jax.jit(jax.value_and_grad(cost))
     res: dict[str, Any] = {
-        "segments": cfg.segments, "joint_type": cfg.joint_type, "dynamics": cfg.dynamics, "steps": steps,
+        "segments": cfg.segments, "joint_type": cfg.joint_type, "dynamics": plant.dynamics, "steps": steps,
         "substeps": plant.substeps, "remat": "step", "wrt": cfg.grad_wrt,
         "cost": "mean over envs of sum_t (1e6 strain)^2 * dt, strain [n_links, 2] at the link roots; "
                 "servo step to a random held target in [-0.3, 0.3] rad",
@@ -728,7 +730,7 @@ def bench_trpo(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
     sps = len(timed) * config.batch_size / wall
     log(f"  trpo: first iteration (compile + run) {first:.1f} s; {sps:.3g} env steps/s over {len(timed)} iterations")
     return {
-        "segments": segments, "spring_layout": cfg.spring_layout, "dynamics": cfg.dynamics, "num_envs": config.num_envs,
+        "segments": segments, "spring_layout": cfg.spring_layout, "dynamics": env.plant.dynamics, "num_envs": config.num_envs,
         "unroll_length": config.unroll_length,
         "env_steps_per_iteration": config.batch_size, "value_batch_size": config.value_batch_size,
         "value_epochs": config.value_epochs, "cg_iters": config.cg_iters, "substeps": env.plant.substeps,
@@ -765,7 +767,7 @@ def bench_ppo(cfg: BenchConfig, log: Callable[[str], None], deadline: float | No
     log(f"  ppo: compile + first epoch {history[1]['t'] - t_start:.1f} s; {sps_wall:.3g} env steps/s "
         f"(incl. eval), brax training/sps {brax_sps}")
     return {
-        "segments": segments, "spring_layout": cfg.spring_layout, "dynamics": cfg.dynamics, "num_envs": n,
+        "segments": segments, "spring_layout": cfg.spring_layout, "dynamics": env.plant.dynamics, "num_envs": n,
         "unroll_length": config.unroll_length,
         "batch_size": config.batch_size, "num_minibatches": config.num_minibatches,
         "num_updates_per_batch": config.num_updates_per_batch, "num_eval_envs": config.num_eval_envs,
@@ -827,7 +829,7 @@ def bench_modal(cfg: BenchConfig, log: Callable[[str], None], deadline: float | 
 
 # ------------------------------------------------------------------ compile cache
 
-def _compile_probe(segments: int, joint_type: str, dynamics: str = "mjx") -> dict:
+def _compile_probe(segments: int, joint_type: str, dynamics: str = "auto") -> dict:
     """In this process: time to build the plant and compile one ``jit(plant.step)``."""
     t_import = time.perf_counter()
     import jax
@@ -851,7 +853,7 @@ def _compile_probe(segments: int, joint_type: str, dynamics: str = "mjx") -> dic
     jax.block_until_ready(out)
     t4 = time.perf_counter()
     return {"import_s": t0 - t_import, "build_plant_s": t1 - t0, "trace_lower_s": t2 - t1, "compile_s": t3 - t2,
-            "first_call_s": t4 - t3, "step_total_s": t4 - t1, "substeps": plant.substeps,
+            "first_call_s": t4 - t3, "step_total_s": t4 - t1, "substeps": plant.substeps, "dynamics": plant.dynamics,
             "device_kind": jax.devices()[0].device_kind}
 
 
@@ -879,6 +881,7 @@ def bench_compile(cfg: BenchConfig, log: Callable[[str], None], deadline: float 
             log(f"  compile {label}: trace+lower {row['trace_lower_s']:.1f} s, compile {row['compile_s']:.1f} s, "
                 f"process {wall:.1f} s")
         res["cache_files"] = len(os.listdir(cache))
+    res["dynamics"] = res["runs"][0]["dynamics"]  # resolved
     cold, cached = res["runs"]
     res["targets"] = {"cold_lt_60s": cold["step_total_s"] < 60, "cached_lt_5s": cached["step_total_s"] < 5}
     return res

@@ -87,8 +87,9 @@ class TrainJobConfig:
         iteration boundary at or past it).
       segments: rigid segments per link of the reach arm.
       spring_layout: ``'uniform'`` or ``'fitted'`` springs of the reach arm.
-      dynamics: ``'mjx'`` or ``'chain'``: how the reach arm is stepped
-        (:class:`~flexjax.envs.reach.ReachConfig`).
+      dynamics: ``'auto'``, ``'mjx'`` or ``'chain'``: how the reach arm is stepped
+        (:class:`~flexjax.envs.reach.ReachConfig`; auto: the chain step, which models
+        every hinge preset).
       calibrated: the reach arm's drives identified against the published modes
         (:class:`~flexjax.envs.reach.ReachConfig`); False: the source's.
       episode_length: control steps per episode; None: the env's (reach 500, toy 50).
@@ -123,7 +124,7 @@ class TrainJobConfig:
     timesteps: int = 1_000_000
     segments: int = 5
     spring_layout: str = "uniform"
-    dynamics: str = "mjx"
+    dynamics: str = "auto"
     calibrated: bool = False
     episode_length: int | None = None
     unroll_length: int | None = None
@@ -215,7 +216,13 @@ class TrainJobConfig:
     @property
     def runs_mjx(self) -> bool:
         """Whether the job's env steps through MJX (then XLA:CPU's fusion must stay off)."""
-        return self.env == "reach" and self.dynamics == "mjx"
+        if self.env != "reach":
+            return False
+        from flexjax.params import sasaki_two_link
+        from flexjax.plants.mjx_arm import resolve_dynamics
+
+        spec, _ = sasaki_two_link(segments=self.segments, spring_layout=self.spring_layout, calibrated=self.calibrated)
+        return resolve_dynamics(self.dynamics, spec) == "mjx"
 
 
 # --------------------------------------------------------------- pieces
@@ -436,7 +443,7 @@ def policy_meta(config: TrainJobConfig, env, steps: int, action_repeat: int = 1)
             "randomize": config.randomize,
             "obs_size": int(env.observation_size)}
     if config.env == "reach":
-        meta.update(segments=config.segments, spring_layout=config.spring_layout, dynamics=config.dynamics,
+        meta.update(segments=config.segments, spring_layout=config.spring_layout, dynamics=env.plant.dynamics,
                     calibrated=config.calibrated,
                     episode_length=env.config.episode_length,
                     action_mode=config.action_mode)

@@ -116,7 +116,7 @@ def fuse_this_process() -> bool:
 
     For a process none of whose computations runs MJX, where jits that flexjax
     does not own (brax PPO's) cannot be given :func:`compiler_options`: ``flexjax
-    train`` of the toy env or of the reach arm with ``dynamics='chain'``.
+    train`` of the toy env or of the reach arm on the chain step (``dynamics='chain'``, or ``'auto'`` for a hinge arm).
     Measured on the 2-core CPU (brax PPO, reach arm with the chain step, 1
     segment, 16 envs): training 951 -> 3560 env steps/s, compile + first epoch
     75.6 -> 54.7 s. A fusion flag of the user's own is left alone. True if the

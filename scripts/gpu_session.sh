@@ -17,7 +17,7 @@
 #   bash scripts/gpu_session.sh gradrl    # 2 s gradient x 1024 + clean PPO/TRPO env-steps/s (4 fitted seg)
 #   bash scripts/gpu_session.sh fastest   # fitted 4 seg vs C MuJoCo up to the largest batch + stage profile
 #   BUDGET=330 DYN=chain bash scripts/gpu_session.sh rl   # experiment rl_rewards: 8 training jobs side by side
-#                                                          # + evals (DYN: the arm's dynamics, default mjx;
+#                                                          # + evals (DYN: the arm's dynamics, default auto;
 #                                                          # ACTION / PRESET: default target_position /
 #                                                          # reach_episode, the best on a CPU, docs/train.md)
 #   bash scripts/gpu_session.sh grad      # 2 s gradient x 1024, CUDA-graph loops, largest batch
@@ -25,6 +25,8 @@
 # Measured on 2026-12-13 (H100): training jobs and the 1024 x 2 s gradient did not finish compiling within
 # 80-120 s; the limits below allow for minutes of compile. 2026-12-19 (H200): the chain step's 2 s x 1024
 # gradient had not compiled after 220 s: give it a call of its own, FIT_LIMIT=0 GRAD_LIMIT=540 RL_LIMIT=0.
+# Since 2026-12-20 bench / train default to --dynamics auto (the chain step on these hinge arms); the sets
+# below that name no --dynamics and ran earlier measured mjx.step then.
 # Needs the py3.12 wheels in .whl (mujoco, mjx, brax and their missing deps). Every stage has its own
 # timeout so that a slow compile costs that stage only; logs and JSON land in $OUT.
 set -u -o pipefail
@@ -152,7 +154,7 @@ compile)  # GPU compile time: flag variants on the physics rollout; PPO's progra
   [ "${PROBE_LIMIT:-230}" -gt 0 ] && stage compile_probe "${PROBE_LIMIT:-230}" python3 scripts/gpu_compile_probe.py \
     --segments 4 --spring-layout fitted --batch 4096 --steps 20 --out "$OUT/compile_probe.json"
   JAX_LOG_COMPILES=1 XLA_FLAGS="${PPO_XLA_FLAGS:-}" stage ppo4f "${PPO_LIMIT:-330}" $FJ bench --sections ppo \
-    --segments 4 --spring-layout fitted --dynamics "${DYN:-mjx}" --rl-num-envs 4096 --rl-iterations 2 \
+    --segments 4 --spring-layout fitted --dynamics "${DYN:-auto}" --rl-num-envs 4096 --rl-iterations 2 \
     --out "$OUT/ppo4f.json"
   grep -E "Finished (XLA compilation|tracing|jaxpr)|Compiling" "$OUT/ppo4f.log" | tail -n 40
   ;;
@@ -172,7 +174,7 @@ fastest)  # the accurate cheap arm (4 fitted, 0.6 %) against C MuJoCo, up to the
   ;;
 rl)  # SPEC §3 experiments: reward forms, beta sweep, TRPO vs PPO; 8 jobs share the GPU, BUDGET s each
   stage rl $(( ${BUDGET:-330} + 220 )) $FJ experiment rl_rewards --set budget_s=${BUDGET:-330} --set parallel=8 \
-    --set dynamics="${DYN:-mjx}" --set action_mode="${ACTION:-target_position}" \
+    --set dynamics="${DYN:-auto}" --set action_mode="${ACTION:-target_position}" \
     --set ppo_preset="${PRESET:-reach_episode}" --out /tmp/rl
   mkdir -p "$OUT/rl"
   cp /tmp/rl/metrics.json /tmp/rl/*.png /tmp/rl/*.log "$OUT/rl/" 2>/dev/null

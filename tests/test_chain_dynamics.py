@@ -11,7 +11,8 @@ import pytest
 from flexjax import params as P
 from flexjax.mjx_import import import_mjx
 from flexjax.plants import chain_dynamics
-from flexjax.plants.mjx_arm import ArmPlant
+from flexjax.mjcf import build_model
+from flexjax.plants.mjx_arm import ArmPlant, resolve_dynamics
 from mujoco_reference import c_mujoco_servo_run
 
 
@@ -171,6 +172,23 @@ def test_unsupported_model_names_what_is_missing():
         ArmPlant(spec, prm, action_mode="torque", dynamics="chain")
     with pytest.raises(ValueError, match="dynamics"):
         ArmPlant(spec, prm, action_mode="torque", dynamics="featherstone")
+
+
+@pytest.mark.parametrize("joint_type", ["hinge2", "hinge3", "ball"])
+@pytest.mark.parametrize("variant", [dict(), dict(calibrated=True), dict(segments=4, spring_layout="fitted")])
+def test_auto_dynamics_takes_the_chain_exactly_where_it_models_the_arm(joint_type, variant):
+    """resolve_dynamics decides from the spec (no JAX backend may start); the model decides what the chain
+    step supports: the two must agree on every preset variant."""
+    kw = dict(segments=2, joint_type=joint_type) | variant
+    if joint_type == "ball" and kw.get("spring_layout") == "fitted":
+        pytest.skip("the fitted layout is a hinge layout")
+    spec, prm = P.sasaki_two_link(**kw)
+    supported = not chain_dynamics.unsupported(build_model(spec, prm))
+    assert resolve_dynamics("auto", spec) == ("chain" if supported else "mjx")
+    assert supported == (joint_type != "ball")
+    assert resolve_dynamics("mjx", spec) == "mjx" and resolve_dynamics("chain", spec) == "chain"
+    if kw["segments"] == 2 and not variant:
+        assert ArmPlant(spec, prm).dynamics == resolve_dynamics("auto", spec)  # the plant's default, resolved
 
 
 def test_observe_equals_c_mujoco_sensors():

@@ -1,4 +1,4 @@
-"""MJX arm: agreement with C MuJoCo (target mode, servo law in numpy), vmap over params, gradients vs finite differences."""
+"""MJX arm with `mjx.step` (`dynamics="mjx"`; the chain step: test_chain_dynamics.py): agreement with C MuJoCo (target mode, servo law in numpy), vmap over params, gradients vs finite differences."""
 
 import jax
 import jax.numpy as jnp
@@ -25,7 +25,7 @@ def servo_rollout():
     rollout of the 1-segment two-link arm over three cases, sine targets with the
     arm's own tip mass and with 0.3 kg, and a constant 5 deg step."""
     spec, prm = P.sasaki_two_link(segments=1)
-    plant = ArmPlant(spec, prm, action_mode="target")
+    plant = ArmPlant(spec, prm, action_mode="target", dynamics="mjx")
     t = np.arange(T_SERVO)[:, None] * plant.control_dt
     sine, step = _sine_targets(t), np.tile(STEP_TARGET, (T_SERVO, 1))
     plist = [prm, prm.replace(tip_mass=np.asarray(0.3)), prm]
@@ -86,7 +86,7 @@ def test_gradients_match_finite_differences():
     # Smallest chain (hub, drive, one segment spring): MJX's reverse-mode compile
     # time grows with tree depth (2 segments: 137 s of trace + compile, 1: 80 s).
     spec, prm = P.abduljabbar_one_link(segments=1)
-    plant = ArmPlant(spec, prm, action_mode="torque")
+    plant = ArmPlant(spec, prm, action_mode="torque", dynamics="mjx")
     T = 5
     base_actions = jnp.tile(jnp.array([0.02]), (T, 1))
 
@@ -127,7 +127,7 @@ def test_minimal_state_is_all_that_step_and_observe_read(saved_bytes_per_step):
     # Gradient checkpoints save ArmPlant.minimal_state per control step (flexjax.rollout);
     # the state rebuilt from it must step and observe exactly as the full one.
     spec, prm = P.abduljabbar_one_link(segments=1)  # smallest chain: one compile of step + observe
-    plant = ArmPlant(spec, prm, action_mode="target")
+    plant = ArmPlant(spec, prm, action_mode="target", dynamics="mjx")
     step_and_observe = jax.jit(lambda s, a: (plant.step(prm, s, a), plant.observe(prm, s)))
     state = plant.init(prm)
     for _ in range(3):  # moving, torques non-zero

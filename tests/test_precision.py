@@ -40,7 +40,7 @@ def _float32(tree):
 
 def _plants():
     spec, prm = abduljabbar_one_link(segments=1)  # the smallest MJX arm: tracing it is the cost here
-    yield "mjx_arm", ArmPlant(spec, prm, action_mode="target"), _float32(prm)
+    yield "mjx_arm", ArmPlant(spec, prm, action_mode="target", dynamics="mjx"), _float32(prm)
     for name, plant in (("modal", ModalBeamPlant()), ("rayleigh", RayleighChordPlant(n_links=1)),
                         ("flexjoint", FlexJointPlant())):
         yield name, plant, _float32(plant.default_params())

@@ -74,7 +74,7 @@ def test_fusion_on_for_analytic_plants_and_the_chain_step_and_it_fuses():
     from flexjax.params import sasaki_two_link
 
     spec, prm = sasaki_two_link(segments=1)
-    assert xla_flags.compiler_options(ArmPlant(spec, prm)) is None  # mjx.step keeps fusion off (PERF_NOTES entry 5)
+    assert xla_flags.compiler_options(ArmPlant(spec, prm, dynamics="mjx")) is None  # mjx.step keeps fusion off (PERF_NOTES entry 5)
     assert xla_flags.compiler_options(ArmPlant(spec, prm, dynamics="chain")) == xla_flags.FUSION_ON  # entry 13
 
     # The session runs with fusion disabled (conftest imports flexjax first); FUSION_ON brings it back.
@@ -106,8 +106,9 @@ _TRAIN_FLAGS = ("import os, sys, flexjax, flexjax.train as t; "
                 "from flexjax import cli; sys.exit(cli.main(sys.argv[1:]))")
 
 
+# [] : the default dynamics, "auto", resolves to the chain step without starting JAX's backend
 @pytest.mark.parametrize("args, fused", [(["--env", "toy"], True), (["--dynamics", "chain"], True),
-                                         (["--dynamics", "mjx"], False)])
+                                         (["--dynamics", "mjx"], False), ([], True)])
 def test_train_turns_fusion_on_for_jobs_without_mjx(tmp_path, args, fused):
     out = _fresh(_TRAIN_FLAGS, "train", *args, "--out", str(tmp_path / "run"), JAX_PLATFORMS="cpu")
     assert (xla_flags.CPU_FUSION_FLAG not in out) == fused and xla_flags.CPU_SCHEDULER_FLAG in out

@@ -35,8 +35,9 @@ def add_parser(p):
     p.add_argument("--joint-type", default="hinge2", choices=["hinge2", "hinge3", "ball"])
     p.add_argument("--spring-layout", default="uniform", choices=SPRING_LAYOUTS,
                    help="where the elastic joints sit (fitted: three bending modes within 0.6%% from 4 segments)")
-    p.add_argument("--dynamics", default="mjx", choices=["mjx", "chain"],
-                   help="how the arm is stepped: mjx.step, or flexjax's articulated-body chain step (same physics)")
+    p.add_argument("--dynamics", default="auto", choices=["auto", "mjx", "chain"],
+                   help="how the arm is stepped: auto (default: the chain step wherever it models the arm, else mjx.step), "
+                        "mjx.step, or flexjax's articulated-body chain step (same physics)")
     p.add_argument("--batch-sizes", default=d["batch_sizes"], help="MJX physics sweep; stops at the first OOM")
     p.add_argument("--steps", type=int, default=100, help="control steps (2 ms) per timed rollout (default 100)")
     p.add_argument("--repeats", type=int, default=3, help="timed runs after a warm-up; median reported")

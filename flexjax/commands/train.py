@@ -73,9 +73,9 @@ def add_parser(p: argparse.ArgumentParser):
     a("--segments", type=int, default=None, help="rigid segments per link of the arm (default 5)")
     a("--spring-layout", choices=SPRING_LAYOUTS, default=None,
       help="where the arm's elastic joints sit (default uniform; fitted: 3 modes within 0.6%% from 4 segments)")
-    a("--dynamics", choices=["mjx", "chain"], default=None,
-      help="how the arm is stepped: mjx.step (default) or flexjax's articulated-body chain step (same physics, "
-           "checked against C MuJoCo; faster)")
+    a("--dynamics", choices=["auto", "mjx", "chain"], default=None,
+      help="how the arm is stepped: auto (default: the chain step, which models every hinge preset), mjx.step, "
+           "or flexjax's articulated-body chain step (same physics, checked against C MuJoCo; faster)")
     a("--calibrated", action="store_true", default=None,
       help="the arm's drives identified against the published (upright) modes; tilted, its soft yaw drive "
            "gives a 0.3-0.6 Hz yaw mode (flexjax modes --posture) (default: the source's 23 N m/rad)")

@@ -127,9 +127,11 @@ class ReachConfig:
         cost choice of DESIGN.md; 1 for fast tests).
       spring_layout: ``'uniform'`` or ``'fitted'`` (:mod:`flexjax.spring_layout`;
         fitted: three bending modes within 0.6 % from 4 segments).
-      dynamics: ``'mjx'`` (``mjx.step``) or ``'chain'`` (the articulated-body
-        step of :mod:`flexjax.plants.chain_dynamics`; same physics, checked
-        against C MuJoCo).
+      dynamics: ``'auto'`` (default: ``'chain'`` wherever it models the arm,
+        :class:`~flexjax.plants.mjx_arm.ArmPlant`), ``'mjx'`` (``mjx.step``) or
+        ``'chain'`` (the articulated-body step of
+        :mod:`flexjax.plants.chain_dynamics`; same physics, checked against C
+        MuJoCo). ``env.plant.dynamics`` is the resolved choice.
       calibrated: the default arm's drive springs and dampers: False, the
         source's 23 N m/rad; True, those identified against the published
         modes (``sasaki_two_link(calibrated=True)``; fitted in the upright
@@ -156,7 +158,7 @@ class ReachConfig:
 
     segments: int = 5
     spring_layout: str = "uniform"
-    dynamics: str = "mjx"
+    dynamics: str = "auto"
     calibrated: bool = False
     episode_length: int = 500
     action_mode: str = "target_increment"

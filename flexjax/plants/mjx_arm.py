@@ -19,6 +19,10 @@ Action modes:
     (conditional-integration anti-windup, torque clipped to ``torque_limit``).
 
 Dynamics (how a substep and the sensors are computed):
+  * ``"auto"`` (default): ``"chain"`` for hinge joints (every model the
+    builder writes with them is a chain it models), ``"mjx"`` for
+    ``joint_type="ball"`` (:func:`resolve_dynamics`). The plant's ``dynamics``
+    reads the resolved choice after construction.
   * ``"mjx"``: ``mjx.step``.
   * ``"chain"``: :mod:`flexjax.plants.chain_dynamics`, MuJoCo's Euler step for
     a serial hinge chain by the articulated-body algorithm, on the same
@@ -52,7 +56,20 @@ from flexjax.spec import ArmSpec
 from flexjax.timestep import TimestepChoice, choose_timestep
 
 ACTION_MODES = ("torque", "target")
-DYNAMICS = ("mjx", "chain")
+DYNAMICS = ("auto", "mjx", "chain")
+
+
+def resolve_dynamics(dynamics: str, spec: ArmSpec) -> str:
+    """``"mjx"`` or ``"chain"`` for ``dynamics`` on the arm of ``spec``. ``"auto"`` takes the chain
+    step, the faster one (PERF_NOTES entries 13 and 16), for hinge joints: the segment model that
+    :func:`flexjax.mjcf.build_model` writes is then a serial hinge chain with nothing else
+    :func:`flexjax.plants.chain_dynamics.unsupported` names (tests/test_chain_dynamics.py checks it
+    for every joint type). Decided from the spec alone, so that no JAX backend starts (``flexjax
+    train`` sets XLA's flags from it first)."""
+    validate.choice("dynamics", dynamics, DYNAMICS)
+    if dynamics != "auto":
+        return dynamics
+    return "mjx" if spec.joint_type == "ball" else "chain"
 
 
 @struct.dataclass
@@ -86,18 +103,19 @@ class ArmPlant:
         and the compiled model's defaults. Per-call params override all values.
       action_mode: ``"torque"`` or ``"target"``.
       margin: stability margin of the chosen step (omega_max dt <= 2 margin).
-      dynamics: ``"mjx"`` or ``"chain"`` (module docstring).
+      dynamics: ``"auto"``, ``"mjx"`` or ``"chain"`` (module docstring); ``"auto"`` is replaced by
+        the one it resolves to.
     """
 
     spec: ArmSpec
     params: ArmParams
     action_mode: str = "target"
     margin: float = 0.5
-    dynamics: str = "mjx"
+    dynamics: str = "auto"
 
     def __post_init__(self):
         validate.choice("action_mode", self.action_mode, ACTION_MODES)
-        validate.choice("dynamics", self.dynamics, DYNAMICS)
+        object.__setattr__(self, "dynamics", resolve_dynamics(self.dynamics, self.spec))
         validate_params(self.spec, self.params)
         if self.spec.clamped:
             raise ValueError("spec.clamped: a clamped link has no actuated joints; use it for modal analysis only")
