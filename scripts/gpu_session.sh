@@ -134,13 +134,15 @@ together)  # compiles side by side (host work), timed parts one at a time under 
   # XLA's pass log: which pass was running when a compile outlasts the stage
   TF_CPP_MIN_LOG_LEVEL=0 TF_CPP_VMODULE=hlo_pass_pipeline=1,gpu_compiler=1 stage grad4f_chain "$lim" $FJ bench \
     $grad_args --dynamics chain --out "$OUT/grad4f_chain.json" &
-  # is LLVM's optimisation of the huge fused kernels where the chain gradient's compile goes?
-  XLA_FLAGS=--xla_llvm_disable_expensive_passes=true stage grad4f_chain_llvmcheap "$lim" $FJ bench $grad_args \
-    --dynamics chain --out "$OUT/grad4f_chain_llvmcheap.json" &
-  # or ptxas's -O3 on them (on a CPU the 3-step gradient spends 80 of its 188 s compile in HLO passes,
-  # the rest in code generation)
-  XLA_FLAGS=--xla_gpu_disable_gpuasm_optimizations=true stage grad4f_chain_ptxas_o0 "$lim" $FJ bench $grad_args \
-    --dynamics chain --out "$OUT/grad4f_chain_ptxas_o0.json" &
+  if [ "${FLAG_VARIANTS:-1}" = 1 ]; then  # FLAG_VARIANTS=0: XLA's defaults only (fewer processes and files)
+    # is LLVM's optimisation of the huge fused kernels where the chain gradient's compile goes?
+    XLA_FLAGS=--xla_llvm_disable_expensive_passes=true stage grad4f_chain_llvmcheap "$lim" $FJ bench $grad_args \
+      --dynamics chain --out "$OUT/grad4f_chain_llvmcheap.json" &
+    # or ptxas's -O3 on them (on a CPU the 3-step gradient spends 80 of its 188 s compile in HLO passes,
+    # the rest in code generation)
+    XLA_FLAGS=--xla_gpu_disable_gpuasm_optimizations=true stage grad4f_chain_ptxas_o0 "$lim" $FJ bench $grad_args \
+      --dynamics chain --out "$OUT/grad4f_chain_ptxas_o0.json" &
+  fi
   [ "${MJX_GRAD:-0}" = 1 ] && { stage grad4f_mjx "$lim" $FJ bench $grad_args --dynamics mjx --out "$OUT/grad4f_mjx.json" & }
   # RL holds the lock from its compile on (it compiles inside train), while the gradients still compile
   JAX_LOG_COMPILES=1 stage rl4f_chain "$lim" $FJ bench --sections ppo,trpo --segments 4 --spring-layout fitted \
