@@ -231,10 +231,15 @@ def exclusive_device(log: Callable[[str], None] | None = None):
             fcntl.flock(fh, fcntl.LOCK_UN)
 
 
-def _timed_runs(run: Callable[[], Any], repeats: int) -> dict:
-    """Warm-up + ``repeats`` timed calls of ``run`` (which must block), under :func:`exclusive_device`."""
-    with exclusive_device():
+def _timed_runs(run: Callable[[], Any], repeats: int, log: Callable[[str], None] | None = None) -> dict:
+    """Warm-up + ``repeats`` timed calls of ``run`` (which must block), under :func:`exclusive_device`.
+    With ``log``, the warm-up's time is logged as soon as it is known (for calls of a minute, whose
+    timed repeat a stage limit may cut off)."""
+    with exclusive_device(log):
+        t0 = time.perf_counter()
         run()
+        if log is not None:
+            log(f"  warm-up call {time.perf_counter() - t0:.3f} s")
         times = []
         for _ in range(repeats):
             t0 = time.perf_counter()
@@ -679,7 +684,7 @@ def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
             def run():
                 box["out"] = _block(compiled(theta0, states, actions))
 
-            timing = _timed_runs(run, max(1, min(cfg.repeats, 3)))
+            timing = _timed_runs(run, max(1, min(cfg.repeats, 3)), log)
         except Exception as exc:  # noqa: BLE001
             _stop_sweep_on_oom(exc, res, b, "grad", log)
             break

@@ -91,3 +91,11 @@ def test_exclusive_device_waits_for_a_lock_held_elsewhere(tmp_path, monkeypatch)
     monkeypatch.delenv("FLEXJAX_BENCH_LOCK")
     with bench.exclusive_device():  # unset: no lock, no file
         pass
+
+
+def test_timed_runs_warm_up_then_time_repeats_and_log_the_warm_up():
+    calls, lines = [], []
+    timing = bench._timed_runs(lambda: calls.append(1), 3, lines.append)
+    assert len(calls) == 4 and len(timing["times_s"]) == 3  # one warm-up, three timed
+    assert timing["min_s"] <= timing["median_s"] and all(t >= 0 for t in timing["times_s"])
+    assert len(lines) == 1 and lines[0].strip().startswith("warm-up call")
