@@ -148,6 +148,7 @@ def rollout_in_chunks(
     max_chunks: int = 20,
     on_compiled: Callable[[], None] | None = None,
     on_chunk: Callable[[int, int], None] | None = None,
+    compiler_options: dict | None = None,
 ) -> dict:
     """The observations of :func:`rollout` of open-loop ``actions`` [T, nu], run in chunks.
 
@@ -157,7 +158,8 @@ def rollout_in_chunks(
     observations are those of one rollout. The last chunk is padded with zero
     actions and its extra observations dropped (so no final state is returned).
     ``on_compiled()`` runs once the program is compiled, ``on_chunk(steps_done, T)``
-    after every chunk.
+    after every chunk. ``compiler_options``: of the chunk's jit
+    (:func:`flexjax.xla_flags.compiler_options` of the plant: XLA's CPU fusion back on where it is safe).
 
     Returns:
       ``ys``: the observation dict, numpy arrays [T, ...].
@@ -169,7 +171,8 @@ def rollout_in_chunks(
     n_chunks = min(max_chunks, -(-T // chunk_steps))
     chunk = -(-T // n_chunks)
     padded = jnp.concatenate([actions, jnp.zeros((n_chunks * chunk - T, *actions.shape[1:]), actions.dtype)])
-    compiled = jax.jit(lambda p, s, a: rollout(plant, p, s, a)).lower(params, state, padded[:chunk]).compile()
+    compiled = (jax.jit(lambda p, s, a: rollout(plant, p, s, a), compiler_options=compiler_options)
+                .lower(params, state, padded[:chunk]).compile())
     if on_compiled is not None:
         on_compiled()
     pieces = []

@@ -18,6 +18,7 @@ from flexjax.params import ArmParams
 from flexjax.plants.mjx_arm import ArmPlant
 from flexjax.rollout import rollout_in_chunks
 from flexjax.spec import ArmSpec
+from flexjax.xla_flags import compiler_options
 
 
 @dataclasses.dataclass(frozen=True)
@@ -67,9 +68,13 @@ class WithQpos:
 
 
 def run_step_experiment(
-    spec: ArmSpec, params: ArmParams, experiment: StepExperiment, verbose: bool = True, return_qpos: bool = False
+    spec: ArmSpec, params: ArmParams, experiment: StepExperiment, verbose: bool = True, return_qpos: bool = False,
+    dynamics: str = "auto",
 ):
     """Simulate the experiment; return a dict of numpy time series and timings.
+
+    ``dynamics``: how the arm is stepped (:class:`~flexjax.plants.mjx_arm.ArmPlant`; ``"auto"``:
+    the chain step for hinge arms, whose rollout is then jitted with XLA's CPU fusion on).
 
     With ``return_qpos=True`` the dict also holds ``qpos`` [T, nq], the full
     MuJoCo joint positions every control step (what :mod:`flexjax.render` draws).
@@ -77,7 +82,7 @@ def run_step_experiment(
     if len(experiment.moves) != spec.n_joints:
         raise ValueError(f"moves: need one angle per actuated joint ({spec.n_joints}), got {len(experiment.moves)}")
     t0 = time.perf_counter()
-    plant = ArmPlant(spec, params, action_mode="target")
+    plant = ArmPlant(spec, params, action_mode="target", dynamics=dynamics)
     targets = jnp.asarray(experiment.targets(spec.control_dt))
     if verbose:
         tc = plant.timestep_choice
@@ -85,7 +90,8 @@ def run_step_experiment(
             f"model: {spec.name}, segments {spec.segments}, {spec.joint_type}, {spec.spring_layout} springs, "
             f"nv = {plant.mj_model.nv}; "
             f"highest mode {tc.f_max_hz:.0f} Hz -> physics dt {tc.physics_dt * 1e6:.1f} us, "
-            f"{tc.substeps} substeps per {spec.control_dt * 1e3:.1f} ms; {len(targets)} control steps",
+            f"{tc.substeps} substeps per {spec.control_dt * 1e3:.1f} ms; {len(targets)} control steps; "
+            f"{plant.dynamics} dynamics",
             flush=True,
         )
     observed = WithQpos(plant) if return_qpos else plant
@@ -103,8 +109,8 @@ def run_step_experiment(
                   f"~{elapsed * (total - done) / done:.0f} s left", flush=True)
 
     # in chunks of one compiled program, so that a long CPU run reports progress
-    ys = rollout_in_chunks(observed, params, plant.init(params), targets,
-                           on_compiled=report_compiled, on_chunk=report_progress)
+    ys = rollout_in_chunks(observed, params, plant.init(params), targets, on_compiled=report_compiled,
+                           on_chunk=report_progress, compiler_options=compiler_options(plant))
     t1 = times["compiled"]
     t2 = time.perf_counter()
     if not np.all(np.isfinite(ys["q"])):

@@ -129,8 +129,9 @@ def test_backend_choice_respects_environment():
     assert render.choose_gl_backend({"PYOPENGL_PLATFORM": "osmesa"}) == "osmesa"
 
 
-@pytest.mark.slow
-def test_preview_matches_mjx_rollout():
+def test_preview_matches_the_simulated_rollout():
+    # flexjax simulate's rollout (default dynamics: the chain step, jitted with CPU fusion on) against
+    # the C MuJoCo preview; 10 s on a 2-core CPU (with mjx.step this was a slow test)
     import jax
 
     from flexjax.simulate import run_step_experiment
@@ -138,7 +139,7 @@ def test_preview_matches_mjx_rollout():
     spec, params = sasaki_two_link(segments=1)
     ex = StepExperiment(hold=0.3, back=0.1)
     with jax.enable_x64(True):
-        mjx_run = run_step_experiment(spec, params, ex, verbose=False, return_qpos=True)
+        sim_run = run_step_experiment(spec, params, ex, verbose=False, return_qpos=True)
     preview = render.preview_step_experiment(spec, params, ex)
-    np.testing.assert_allclose(preview["qpos"], mjx_run["qpos"], atol=1e-8)
-    np.testing.assert_allclose(preview["strain"], mjx_run["strain"], atol=1e-10)
+    np.testing.assert_allclose(preview["qpos"], sim_run["qpos"], atol=1e-8)
+    np.testing.assert_allclose(preview["strain"], sim_run["strain"], atol=1e-10)

@@ -78,3 +78,15 @@ def test_modes_cli_posture_reports_the_tilted_arm(tmp_path, capsys):
     assert axes[0] == "z" and f[0] < 1.0, (f[:4], axes[:4])
     assert main(["modes", "--posture", "0", "20", "--convergence"]) == 2
     assert "--posture: needs 3 motor angles" in capsys.readouterr().err
+
+
+def test_simulate_steps_the_chain_by_default_and_takes_dynamics(tmp_path, capsys):
+    from flexjax.cli import main
+
+    out = tmp_path / "sim"
+    assert main(["simulate", "--segments", "1", "--hold", "0.1", "--back", "0.05", "--out", str(out)]) == 0
+    assert "chain dynamics" in capsys.readouterr().out  # --dynamics auto on a hinge arm
+    assert (out / "summary.json").exists() and (out / "timeseries.npz").exists()
+    with pytest.raises(SystemExit):
+        main(["simulate", "--dynamics", "featherstone"])
+    assert "--dynamics" in capsys.readouterr().err

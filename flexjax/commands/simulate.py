@@ -27,6 +27,9 @@ def add_parser(p):
     p.add_argument("--hold", type=float, default=3.0, help="seconds to hold the move (paper: 10)")
     p.add_argument("--back", type=float, default=3.0, help="seconds after returning to vertical (paper: 10)")
     p.add_argument("--tip-mass", type=float, default=None, help="override the tip payload mass [kg]")
+    p.add_argument("--dynamics", default="auto", choices=["auto", "mjx", "chain"],
+                   help="how the arm is stepped: auto (default: flexjax's articulated-body chain step for hinge "
+                        "arms, else mjx.step), mjx (mjx.step) or chain (same physics, checked against C MuJoCo)")
     p.add_argument("--out", default="out/simulate", help="output folder")
     p.add_argument("--float64", action="store_true", help="simulate in float64")
 
@@ -67,7 +70,7 @@ def run(args) -> int:
     if "calibrated" in kwargs:
         print("drives: " + ("calibrated to the published modes (--no-calibrated: the source's)" if kwargs["calibrated"]
                             else "the source's 23 N m/rad, uncalibrated"), flush=True)
-    result = run_step_experiment(spec, prm, experiment)
+    result = run_step_experiment(spec, prm, experiment, dynamics=args.dynamics)
     out = pathlib.Path(args.out)
     series = {k: v for k, v in result.items() if k != "timing"}
     io.write_npz(out / "timeseries.npz", **series)
