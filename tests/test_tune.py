@@ -120,8 +120,8 @@ def test_lqr_tuning_gradient_beats_reference_and_matches_nelder_mead_and_grid():
     assert res.best_cost <= grid["cost"] + 1e-12
 
 
-@pytest.mark.slow
 def test_mjx_dsfb_gradient_matches_finite_differences():
+    # issue #4's check on the MuJoCo arm; in the CI set since the chain step became the default (36 s here)
     cfg = tn.DSFBTuneConfig(plant="mjx", tip_masses=(0.02453,), moves=(0.3,), T=5, segments=2)
     loss, _ = tn.make_dsfb_problem(cfg)
     m, mv = cfg.scenarios()
