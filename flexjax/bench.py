@@ -865,7 +865,7 @@ def _compile_probe(segments: int, joint_type: str, dynamics: str = "auto") -> di
 def bench_compile(cfg: BenchConfig, log: Callable[[str], None], deadline: float | None) -> dict:
     """Cold vs cached compile of one preset plant step, each in a fresh process."""
     segments = cfg.compile_segments or cfg.segments
-    res: dict[str, Any] = {"segments": segments, "joint_type": cfg.joint_type, "dynamics": cfg.dynamics, "runs": []}
+    res: dict[str, Any] = {"segments": segments, "joint_type": cfg.joint_type, "runs": []}
     with tempfile.TemporaryDirectory(prefix="flexjax-jax-cache-") as cache:
         env = dict(os.environ)
         env.update(JAX_COMPILATION_CACHE_DIR=cache, JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
@@ -886,7 +886,7 @@ def bench_compile(cfg: BenchConfig, log: Callable[[str], None], deadline: float 
             log(f"  compile {label}: trace+lower {row['trace_lower_s']:.1f} s, compile {row['compile_s']:.1f} s, "
                 f"process {wall:.1f} s")
         res["cache_files"] = len(os.listdir(cache))
-    res["dynamics"] = res["runs"][0]["dynamics"]  # resolved
+    res["dynamics"] = res["runs"][0]["dynamics"]  # as the probe's plant resolved cfg.dynamics
     cold, cached = res["runs"]
     res["targets"] = {"cold_lt_60s": cold["step_total_s"] < 60, "cached_lt_5s": cached["step_total_s"] < 5}
     return res

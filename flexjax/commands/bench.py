@@ -10,6 +10,7 @@ Examples:
 
 from __future__ import annotations
 
+from flexjax.plants import DYNAMICS
 from flexjax.spring_layout import SPRING_LAYOUTS
 
 
@@ -35,7 +36,7 @@ def add_parser(p):
     p.add_argument("--joint-type", default="hinge2", choices=["hinge2", "hinge3", "ball"])
     p.add_argument("--spring-layout", default="uniform", choices=SPRING_LAYOUTS,
                    help="where the elastic joints sit (fitted: three bending modes within 0.6%% from 4 segments)")
-    p.add_argument("--dynamics", default="auto", choices=["auto", "mjx", "chain"],
+    p.add_argument("--dynamics", default="auto", choices=DYNAMICS,
                    help="how the arm is stepped: auto (default: the chain step wherever it models the arm, else mjx.step), "
                         "mjx.step, or flexjax's articulated-body chain step (same physics)")
     p.add_argument("--batch-sizes", default=d["batch_sizes"], help="MJX physics sweep; stops at the first OOM")

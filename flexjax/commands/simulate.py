@@ -10,6 +10,7 @@ import dataclasses
 import math
 import pathlib
 
+from flexjax.plants import DYNAMICS
 from flexjax.spring_layout import SPRING_LAYOUTS
 
 
@@ -27,7 +28,7 @@ def add_parser(p):
     p.add_argument("--hold", type=float, default=3.0, help="seconds to hold the move (paper: 10)")
     p.add_argument("--back", type=float, default=3.0, help="seconds after returning to vertical (paper: 10)")
     p.add_argument("--tip-mass", type=float, default=None, help="override the tip payload mass [kg]")
-    p.add_argument("--dynamics", default="auto", choices=["auto", "mjx", "chain"],
+    p.add_argument("--dynamics", default="auto", choices=DYNAMICS,
                    help="how the arm is stepped: auto (default: flexjax's articulated-body chain step for hinge "
                         "arms, else mjx.step), mjx (mjx.step) or chain (same physics, checked against C MuJoCo)")
     p.add_argument("--out", default="out/simulate", help="output folder")

@@ -37,6 +37,7 @@ import argparse
 import json
 import pathlib
 
+from flexjax.plants import DYNAMICS
 from flexjax.spring_layout import SPRING_LAYOUTS
 from flexjax.train import ACTION_MODES, PPO_PRESETS, STRAIN_SOURCES  # jax-free, like the rest of flexjax.train's top level
 
@@ -73,7 +74,7 @@ def add_parser(p: argparse.ArgumentParser):
     a("--segments", type=int, default=None, help="rigid segments per link of the arm (default 5)")
     a("--spring-layout", choices=SPRING_LAYOUTS, default=None,
       help="where the arm's elastic joints sit (default uniform; fitted: 3 modes within 0.6%% from 4 segments)")
-    a("--dynamics", choices=["auto", "mjx", "chain"], default=None,
+    a("--dynamics", choices=DYNAMICS, default=None,
       help="how the arm is stepped: auto (default: the chain step, which models every hinge preset), mjx.step, "
            "or flexjax's articulated-body chain step (same physics, checked against C MuJoCo; faster)")
     a("--calibrated", action="store_true", default=None,

@@ -50,13 +50,12 @@ from flexjax.layout import Layout, model_arrays
 from flexjax.mjcf import SENSORS_PER_LINK, build_model
 from flexjax.mjx_import import import_mjx
 from flexjax.params import ArmParams, section_moduli, validate_params
-from flexjax.plants import chain_dynamics
+from flexjax.plants import DYNAMICS, chain_dynamics
 from flexjax.precision import exact_matmuls
 from flexjax.spec import ArmSpec
 from flexjax.timestep import TimestepChoice, choose_timestep
 
 ACTION_MODES = ("torque", "target")
-DYNAMICS = ("auto", "mjx", "chain")
 
 
 def resolve_dynamics(dynamics: str, spec: ArmSpec) -> str:
