@@ -50,6 +50,7 @@ from flexjax.mjx_import import import_mjx
 
 SECTIONS = ("modal", "mujoco", "mjwarp", "physics", "grad", "trpo", "ppo", "compile")
 GRAD_WRT = ("servo_gains", "tip_mass")
+GRAD_MODES = ("reverse", "forward")  # flexjax.autodiff.AD_MODES (kept literal: the CLI parser must not import jax)
 MUJOCO_CONTROLS = ("torque", "pd")
 
 
@@ -80,6 +81,8 @@ class BenchConfig:
       grad_batch_sizes: batch sizes of the gradient section.
       grad_steps: control steps of the differentiated rollout (1000 = 2 s).
       grad_wrt: ``servo_gains`` (kp, kd) or ``tip_mass``.
+      grad_mode: ``reverse`` (``jax.value_and_grad``, ``jax.checkpoint`` per control step) or
+        ``forward`` (one tangent per parameter through the plain rollout, :mod:`flexjax.autodiff`).
       rl_num_envs: parallel envs of the PPO / TRPO sections.
       rl_iterations: timed training iterations after the compiling one.
       rl_unroll_length: env steps per env per iteration (PPO unroll, TRPO rollout).
@@ -113,6 +116,7 @@ class BenchConfig:
     grad_batch_sizes: tuple[int, ...] = (1, 64, 1024)
     grad_steps: int = 1000
     grad_wrt: str = "servo_gains"
+    grad_mode: str = "reverse"
     rl_num_envs: int = 4096
     rl_iterations: int = 3
     rl_unroll_length: int = 20
@@ -159,6 +163,7 @@ class BenchConfig:
         validate.choice("mujoco_control", self.mujoco_control, MUJOCO_CONTROLS)
         validate.integer("grad_steps", self.grad_steps, 1)
         validate.choice("grad_wrt", self.grad_wrt, GRAD_WRT)
+        validate.choice("grad_mode", self.grad_mode, GRAD_MODES)
         validate.integer("rl_num_envs", self.rl_num_envs, 1)
         validate.integer("rl_iterations", self.rl_iterations, 1)
         validate.integer("rl_unroll_length", self.rl_unroll_length, 1)
@@ -624,10 +629,12 @@ def bench_mjwarp(cfg: BenchConfig, log: Callable[[str], None], deadline: float |
 # ------------------------------------------------------------------ gradient
 
 def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | None) -> dict:
-    """jax.grad of a closed-loop strain cost (servo in the loop), remat='step'."""
+    """Value and gradient of a closed-loop strain cost (servo in the loop): reverse mode with
+    remat='step', or forward mode (``cfg.grad_mode``)."""
     import jax
     import jax.numpy as jnp
 
+    from flexjax import autodiff
     from flexjax.plants.mjx_arm import ArmPlant
     from flexjax.rollout import rollout
 
@@ -642,11 +649,14 @@ def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
     else:
         theta0 = {"tip_mass": params_j.tip_mass}
 
+    # forward mode stores nothing, so a checkpoint would only add work
+    remat = "step" if cfg.grad_mode == "reverse" else "none"
+
     def cost(theta, states, actions):
         p = params_j.replace(**theta)
 
         def one(s, a):
-            _, ys = rollout(plant, p, s, a, remat="step")
+            _, ys = rollout(plant, p, s, a, remat=remat)
             # root strain in microstrain (O(1) numbers), time-integrated
             return jnp.sum((ys["strain"] * 1e6) ** 2) * plant.control_dt
 
@@ -654,10 +664,10 @@ def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
 
     # no CPU fusion here even for the chain step: its reverse pass compiled 3x slower fused (345 vs 114 s,
     # 4 fitted segments) and ran no faster (PERF_NOTES entry 13)
-    grad_fn = jax.jit(jax.value_and_grad(cost))
+    grad_fn = jax.jit(autodiff.value_and_grad(cost, cfg.grad_mode))
     res: dict[str, Any] = {
         "segments": cfg.segments, "joint_type": cfg.joint_type, "dynamics": plant.dynamics, "steps": steps,
-        "substeps": plant.substeps, "remat": "step", "wrt": cfg.grad_wrt,
+        "substeps": plant.substeps, "remat": remat, "mode": cfg.grad_mode, "wrt": cfg.grad_wrt,
         "cost": "mean over envs of sum_t (1e6 strain)^2 * dt, strain [n_links, 2] at the link roots; "
                 "servo step to a random held target in [-0.3, 0.3] rad",
         "rows": [], "oom": None, "skipped": [],
@@ -1001,7 +1011,8 @@ def format_table(result: dict) -> str:
                          f"{r['physics_steps_per_s']:>13.4g} phys/s")
     if "grad" in sec:
         g = sec["grad"]
-        lines.append(f"\ngrad ({g['steps']} control steps, remat=step, wrt {g['wrt']}):")
+        lines.append(f"\ngrad ({g['steps']} control steps, {g.get('mode', 'reverse')} mode, remat={g['remat']}, "
+                     f"wrt {g['wrt']}):")
         for r in g["rows"]:
             mem = (r.get("memory") or {}).get("temp_size_in_bytes")
             lines.append(f"{r['batch']:>7} compile {r['compile_s']:.1f} s, {r['median_s']:.3f} s/grad, "

@@ -75,15 +75,18 @@ def timeseries_loss(simulate: Callable[[Any], dict], target: dict, keys: tuple[s
     return loss
 
 
-def identify_timeseries(simulate, target, init_fields: dict, keys, steps: int = 50, optimizer="lbfgs", progress=print) -> TuneResult:
+def identify_timeseries(simulate, target, init_fields: dict, keys, steps: int = 50, optimizer="lbfgs", progress=print,
+                        ad_mode: str = "reverse") -> TuneResult:
     """Fit positive params (dict ``name -> value``) to ``target`` time series.
 
     ``simulate(fields) -> ys``; see :func:`timeseries_loss`. Log space, L-BFGS
-    by default (smooth small problems converge to ~1e-8 relative).
+    by default (smooth small problems converge to ~1e-8 relative). ``ad_mode``
+    ``"forward"`` differentiates the rollout in forward mode (a few fields over
+    a long series: nothing stored; :mod:`flexjax.autodiff`).
     """
     loss = timeseries_loss(simulate, target, tuple(keys))
     init = {k: jnp.asarray(v, float) for k, v in init_fields.items()}
-    return tune(loss, init, optimizer, steps, True, progress, tol_grad=1e-12)
+    return tune(loss, init, optimizer, steps, True, progress, tol_grad=1e-12, ad_mode=ad_mode)
 
 
 # --- modal plant synthetic problem ---------------------------------------------

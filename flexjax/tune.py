@@ -31,7 +31,11 @@ Gradient strategies of the closed loop (:func:`closed_loop`, ``gradient=``):
   **biased**: it ignores how the parameters shaped the state at each window
   start (e.g. the adapted gain k and the vibration left over from earlier
   windows), so it under-counts long-range effects; the bias vanishes as
-  ``window -> T`` (``window = T`` equals ``"full"`` exactly).
+  ``window -> T`` (``window = T`` equals ``"full"`` exactly);
+* ``"forward"``: forward-mode AD (:mod:`flexjax.autodiff`): one tangent per
+  tuned parameter rides along the plain rollout, so nothing is stored or
+  recomputed and there is no reverse pass. Exact like ``"full"``; the cheaper
+  choice for a few parameters over long horizons (on a GPU, PERF_NOTES entry 17).
 """
 
 from __future__ import annotations
@@ -45,14 +49,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from flexjax import costs, validate
+from flexjax import autodiff, costs, validate
 from flexjax.control.base import closed_loop_step, compose
 from flexjax.control.dsfb import DSFBConfig, DSFBParams, dsfb
 from flexjax.control.servo import ServoConfig, ServoParams, pid_servo
 from flexjax.rollout import checkpoint_body
 from flexjax.xla_flags import FUSION_ON
 
-GRADIENTS = ("full", "remat", "truncated")
+GRADIENTS = ("full", "remat", "truncated", "forward")
 
 
 # =============================================================================
@@ -138,6 +142,7 @@ def tune(
     every: int = 1,
     tol_grad: float = 0.0,
     compiler_options: dict | None = None,
+    ad_mode: str = "reverse",
 ) -> TuneResult:
     """Minimise ``loss_fn`` over a params pytree by a gradient method.
 
@@ -155,6 +160,8 @@ def tune(
       tol_grad: stop early when ||grad_z|| < tol_grad.
       compiler_options: of the jitted step (``flexjax.xla_flags.compiler_options(plant)``:
         CPU fusion back on for an analytic plant).
+      ad_mode: ``"reverse"`` or ``"forward"`` (:func:`flexjax.autodiff.value_and_grad`:
+        forward for a few params over a long horizon, no residuals stored).
 
     Returns:
       :class:`TuneResult`.
@@ -163,6 +170,7 @@ def tune(
 
     validate.integer("steps", steps, 1)
     validate.integer("every", every, 1)
+    validate.choice("ad_mode", ad_mode, autodiff.AD_MODES)
     if optimizer is None:
         optimizer = make_optimizer("adam")
     elif isinstance(optimizer, str):
@@ -177,7 +185,8 @@ def tune(
     )
 
     if is_lbfgs:
-        vg = optax.value_and_grad_from_state(f)
+        # reverse mode reuses the value and gradient of the line search's last point
+        vg = optax.value_and_grad_from_state(f) if ad_mode == "reverse" else _stateless(autodiff.value_and_grad(f, "forward"))
 
         @functools.partial(jax.jit, compiler_options=compiler_options)
         def step(z, s):
@@ -185,7 +194,7 @@ def tune(
             updates, s = optimizer.update(grad, s, z, value=value, grad=grad, value_fn=f)
             return optax.apply_updates(z, updates), s, value, grad
     else:
-        vg = jax.value_and_grad(f)
+        vg = autodiff.value_and_grad(f, ad_mode)
 
         @functools.partial(jax.jit, compiler_options=compiler_options)
         def step(z, s):
@@ -213,6 +222,10 @@ def tune(
     if final_cost < best_cost:
         best_cost, best_z = final_cost, z
     return TuneResult(to_natural(z, mask), to_natural(best_z, mask), final_cost, best_cost, history)
+
+
+def _stateless(vg):
+    return lambda z, state: vg(z)  # noqa: ARG005 - the signature of optax.value_and_grad_from_state's result
 
 
 def save_result(result: TuneResult, out_dir, name: str = "tune", extra: dict | None = None):
@@ -247,7 +260,9 @@ def closed_loop(plant, params, controller, cparams, pstate, refs, gradient: str 
       plant: step-API plant; params: its params.
       controller: :class:`flexjax.control.base.Controller`; cparams its params.
       pstate: initial plant state. refs: references ``[T, ...]``.
-      gradient: ``"full"`` | ``"remat"`` | ``"truncated"`` (module docstring).
+      gradient: ``"full"`` | ``"remat"`` | ``"truncated"`` | ``"forward"`` (module
+        docstring; ``"forward"`` builds the plain scan of ``"full"``, the mode of
+        differentiation is the caller's: ``tune(..., ad_mode="forward")``).
       window: window length for ``"truncated"`` (must divide T).
 
     Returns:
@@ -499,7 +514,12 @@ def tune_dsfb(cfg: DSFBTuneConfig, init=None, steps: int = 40, learning_rate: fl
 
     options = FUSION_ON if cfg.plant == "modal" else None
     return tune(lambda p: loss(p, m, mv), init, optax.adam(learning_rate), steps, True, progress,
-                compiler_options=options)
+                compiler_options=options, ad_mode=ad_mode_of(cfg.gradient))
+
+
+def ad_mode_of(gradient: str) -> str:
+    """The AD mode (:data:`flexjax.autodiff.AD_MODES`) of a closed-loop gradient strategy."""
+    return "forward" if gradient == "forward" else "reverse"
 
 
 # =============================================================================

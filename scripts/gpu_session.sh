@@ -21,6 +21,7 @@
 #                                                          # ACTION / PRESET: default target_position /
 #                                                          # reach_episode, the best on a CPU, docs/train.md)
 #   bash scripts/gpu_session.sh grad      # 2 s gradient x 1024, CUDA-graph loops, largest batch
+#   bash scripts/gpu_session.sh forward   # the 2 s gradient x 1024 in forward mode (servo gains, tip mass)
 #   SEG=5 BATCH=16384 python3 scripts/gpu_stage_profile.py   # per-stage cost of one substep
 # Measured on 2026-12-13 (H100): training jobs and the 1024 x 2 s gradient did not finish compiling within
 # 80-120 s; the limits below allow for minutes of compile. 2026-12-19 (H200): the chain step's 2 s x 1024
@@ -173,6 +174,21 @@ fastest)  # the accurate cheap arm (4 fitted, 0.6 %) against C MuJoCo, up to the
     --batch-sizes 4096,16384,65536,131072,262144 --mujoco-batch-sizes 4096 --steps 50 --repeats 3 \
     --compare-batch 0 --time-budget 220 --out "$OUT/fitted4.json"
   SEG=4 LAYOUT=fitted BATCH=16384 stage stages4f 120 python3 scripts/gpu_stage_profile.py
+  ;;
+forward)  # the 2 s gradient x 1024 in forward mode (flexjax.autodiff; PERF_NOTES entry 17): the six servo gains
+  # (batch 1024 and 4096) and the tip mass (one tangent); compiles side by side, timed parts under the lock
+  export FLEXJAX_BENCH_LOCK=/tmp/flexjax_bench.lock XLA_PYTHON_CLIENT_PREALLOCATE=false
+  lim=${LIMIT:-300}
+  fwd_args="--sections grad --segments 4 --spring-layout fitted --grad-steps ${GRAD_STEPS:-1000}
+    --repeats ${REPEATS:-2} --dynamics chain --grad-mode forward"
+  # GRAD_BATCH2= (empty): the gains at GRAD_BATCH only
+  gains_batches=${GRAD_BATCH:-1024}
+  [ -n "${GRAD_BATCH2-4096}" ] && gains_batches=$gains_batches,${GRAD_BATCH2-4096}
+  stage gradfwd_gains "$lim" $FJ bench $fwd_args --grad-batch-sizes "$gains_batches" \
+    --grad-wrt servo_gains --out "$OUT/gradfwd_gains.json" &
+  stage gradfwd_tipmass "$lim" $FJ bench $fwd_args --grad-batch-sizes "${GRAD_BATCH:-1024}" --grad-wrt tip_mass \
+    --out "$OUT/gradfwd_tipmass.json" &
+  wait
   ;;
 rl)  # SPEC §3 experiments: reward forms, beta sweep, TRPO vs PPO; 8 jobs share the GPU, BUDGET s each
   stage rl $(( ${BUDGET:-330} + 220 )) $FJ experiment rl_rewards --set budget_s=${BUDGET:-330} --set parallel=8 \

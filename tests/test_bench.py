@@ -99,3 +99,22 @@ def test_timed_runs_warm_up_then_time_repeats_and_log_the_warm_up():
     assert len(calls) == 4 and len(timing["times_s"]) == 3  # one warm-up, three timed
     assert timing["min_s"] <= timing["median_s"] and all(t >= 0 for t in timing["times_s"])
     assert len(lines) == 1 and lines[0].strip().startswith("warm-up call")
+
+
+@pytest.mark.slow  # 84 s cold on the 2-core host; tests/test_autodiff.py checks forward mode through the chain arm
+def test_grad_section_forward_mode_equals_reverse_mode():
+    """``--grad-mode forward`` measures the same gradient as reverse mode (1 segment, 4 steps, float32)."""
+    rows = {}
+    for mode in bench.GRAD_MODES:
+        cfg = bench.BenchConfig(sections=("grad",), segments=1, dynamics="chain", grad_batch_sizes=(2,),
+                                grad_steps=4, repeats=1, grad_mode=mode)
+        res = bench.bench_grad(cfg, lambda s: None, None)
+        assert res["mode"] == mode and res["remat"] == ("step" if mode == "reverse" else "none")
+        (rows[mode],) = res["rows"]
+        assert rows[mode]["grad_finite"]
+    assert rows["forward"]["cost"] == pytest.approx(rows["reverse"]["cost"], rel=1e-6)
+    for key, g in rows["reverse"]["grad"].items():
+        assert any(abs(x) > 0 for x in g)
+        assert rows["forward"]["grad"][key] == pytest.approx(g, rel=1e-4, abs=1e-6 * max(abs(x) for x in g))
+    with pytest.raises(ValueError, match="grad_mode"):
+        bench.BenchConfig(grad_mode="sideways")

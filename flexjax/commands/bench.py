@@ -54,6 +54,9 @@ def add_parser(p):
     p.add_argument("--grad-batch-sizes", default=d["grad_batch_sizes"])
     p.add_argument("--grad-steps", type=int, default=1000, help="control steps of the differentiated rollout (2 s)")
     p.add_argument("--grad-wrt", default="servo_gains", choices=["servo_gains", "tip_mass"])
+    p.add_argument("--grad-mode", default="reverse", choices=["reverse", "forward"],
+                   help="reverse: jax.value_and_grad with jax.checkpoint per control step; forward: one tangent per "
+                        "parameter through the plain rollout (nothing stored; few parameters)")
     p.add_argument("--rl-num-envs", type=int, default=4096)
     p.add_argument("--rl-iterations", type=int, default=3, help="timed training iterations after the compiling one")
     p.add_argument("--rl-unroll-length", type=int, default=20)
@@ -80,7 +83,7 @@ def run(args) -> int:
         mujoco_batch_sizes=_ints(args.mujoco_batch_sizes) if args.mujoco_batch_sizes else None,
         mujoco_threads=args.mujoco_threads, mujoco_max_seconds=args.mujoco_max_seconds,
         mujoco_control=args.mujoco_control, grad_batch_sizes=_ints(args.grad_batch_sizes),
-        grad_steps=args.grad_steps, grad_wrt=args.grad_wrt, rl_num_envs=args.rl_num_envs,
+        grad_steps=args.grad_steps, grad_wrt=args.grad_wrt, grad_mode=args.grad_mode, rl_num_envs=args.rl_num_envs,
         rl_iterations=args.rl_iterations, rl_unroll_length=args.rl_unroll_length, rl_segments=args.rl_segments,
         trpo_value_batch=args.trpo_value_batch, modal_segments=_ints(args.modal_segments),
         modal_joint_types=_strs(args.modal_joint_types) if args.modal_joint_types else None,

@@ -10,7 +10,10 @@ def add_parser(p):
     p.add_argument("--plant", choices=["modal", "mjx"], default="modal", help="dsfb plant (default modal; mjx is slow on CPU)")
     p.add_argument("--steps", type=int, default=None, help="optimiser iterations (default dsfb 30, lqr 40)")
     p.add_argument("--horizon", type=int, default=None, help="dsfb control steps per scenario (default modal 1000, mjx 10)")
-    p.add_argument("--gradient", choices=["full", "remat", "truncated"], default="full")
+    p.add_argument("--gradient", choices=["full", "remat", "truncated", "forward"], default="full",
+                   help="dsfb: backprop through the horizon (full), with jax.checkpoint per control step (remat), "
+                        "in windows (truncated, biased), or forward-mode AD (forward: one tangent per tuned param, "
+                        "nothing stored)")
     p.add_argument("--window", type=int, default=None, help="window for --gradient truncated")
     p.add_argument("--lr", type=float, default=0.2, help="Adam learning rate in log space (dsfb)")
     p.add_argument("--out", default="out/tune", help="output folder")
