@@ -34,7 +34,8 @@ CPU, docs/train.md),
 a handful of envs: checks the pipeline, not learning.
 
 Re-running into the same folder continues: a job with a ``summary.json`` is not
-retrained, one with checkpoints only (killed) resumes for another budget. A job
+retrained (nor re-evaluated if its ``eval/eval.json`` is there), one with
+checkpoints only (killed) resumes for another budget. A job
 whose training fails (the paper saw R14 training diverge above β ≈ 2.5e5–3e5)
 shows as NaN with its exit code. PPO's logged return is brax's deterministic
 evaluation, TRPO's the mean return of its stochastic training episodes; the
@@ -264,8 +265,15 @@ def run(out_dir: pathlib.Path, quick: bool = False, **options) -> dict:
     train = {n: 0 for n in done}
     train.update(run_parallel(todo, {n: out_dir / f"{n}.train.log" for n in todo}, int(s["parallel"])))
     trained = [n for n, rc in train.items() if rc == 0]
-    evals = run_parallel({n: eval_command(outs[n], s) for n in trained},
-                         {n: out_dir / f"{n}.eval.log" for n in trained}, int(s["parallel"]))
+    # an evaluation of the kept training is kept too (so that a folder copied back from a GPU machine without
+    # its checkpoints still gives the table and plots); one of a job trained in this run is redone
+    evaluated = [n for n in trained if n in done and (outs[n] / "eval" / "eval.json").is_file()]
+    if evaluated:
+        print(f"  already evaluated (kept): {', '.join(evaluated)}", flush=True)
+    to_eval = [n for n in trained if n not in evaluated]
+    evals = {n: 0 for n in evaluated}
+    evals.update(run_parallel({n: eval_command(outs[n], s) for n in to_eval},
+                              {n: out_dir / f"{n}.eval.log" for n in to_eval}, int(s["parallel"])))
     rows = {n: collect(j, outs[n]) for n, j in jobs.items()}
     for n in rows:
         rows[n].update(train_rc=train.get(n), eval_rc=evals.get(n))

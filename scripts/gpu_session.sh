@@ -191,14 +191,18 @@ forward)  # the 2 s gradient x 1024 in forward mode (flexjax.autodiff; PERF_NOTE
   wait
   ;;
 rl)  # SPEC §3 experiments: reward forms, beta sweep, TRPO vs PPO; 8 jobs share the GPU, BUDGET s each
-  stage rl $(( ${BUDGET:-330} + 220 )) $FJ experiment rl_rewards --set budget_s=${BUDGET:-330} --set parallel=8 \
+  # + 300 s: the evaluations (2026-12-20, H200: 150-180 s for 8 side by side) and the table / plots
+  stage rl $(( ${BUDGET:-330} + 300 )) $FJ experiment rl_rewards --set budget_s=${BUDGET:-330} --set parallel=8 \
     --set dynamics="${DYN:-auto}" --set action_mode="${ACTION:-target_position}" \
     --set ppo_preset="${PRESET:-reach_episode}" --out /tmp/rl
   mkdir -p "$OUT/rl"
   cp /tmp/rl/metrics.json /tmp/rl/*.png /tmp/rl/*.log "$OUT/rl/" 2>/dev/null
   for d in /tmp/rl/*/; do
-    n=$(basename "$d"); mkdir -p "$OUT/rl/$n"
-    cp "$d"progress.csv "$d"summary.json "$d"config.json "$d"eval/eval.json "$d"eval/*.png "$OUT/rl/$n/" 2>/dev/null
+    # the folder layout of the experiment, without checkpoints and policies: a re-run of rl_rewards into
+    # it here re-makes the table and plots (flexjax experiment rl_rewards --out <copy>)
+    n=$(basename "$d"); mkdir -p "$OUT/rl/$n/eval"
+    cp "$d"progress.csv "$d"summary.json "$d"config.json "$OUT/rl/$n/" 2>/dev/null
+    cp "$d"eval/eval.json "$d"eval/*.png "$OUT/rl/$n/eval/" 2>/dev/null
   done
   ;;
 *) echo "unknown stage set $1"; exit 2 ;;

@@ -87,6 +87,22 @@ def test_collect_plot_and_table_from_job_outputs(tmp_path):
     assert (cfg.action_mode, cfg.ppo_preset) == ("target_position", "reach_rep10")
 
 
+def test_rerun_over_trained_and_evaluated_jobs_runs_nothing_and_reports(tmp_path, monkeypatch, capsys):
+    """A results folder copied back from the GPU machine (no checkpoints, no policies) gives
+    the table, metrics.json and the plots without a training or evaluation subprocess."""
+    for k, job in enumerate(rl.job_list(quick=False)):
+        _fake_job(tmp_path / job.name, 5000 + k, [1e4, 3e4, 2e4], 0.01 * (k + 1), 1e-5, 0.02, 2e-5,
+                  [(-50.0, 0.2), (-20.0, 0.1), (-10.0, 0.05)])
+    started = []
+    monkeypatch.setattr(rl.subprocess, "Popen", lambda cmd, **kw: started.append(cmd))
+    metrics = rl.run(tmp_path, quick=False)
+    assert started == []
+    assert "already evaluated (kept)" in capsys.readouterr().out
+    assert json.loads((tmp_path / "metrics.json").read_text())["jobs"]["trpo_r12"]["eval_rc"] == 0
+    assert metrics["jobs"]["ppo_r12"]["nominal_final_tip_error"] == 0.01
+    assert all((tmp_path / f).stat().st_size > 5000 for f in ("beta_sweep.png", "learning_curves.png", "reward_forms.png"))
+
+
 def test_missing_outputs_give_nan_rows(tmp_path):
     job = rl.Job("ppo", "r14", 5e4)
     r = rl.collect(job, tmp_path / "never_ran")
