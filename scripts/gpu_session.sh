@@ -2,8 +2,8 @@
 # One device call's worth of measurements (see BENCHMARKS.md). Usage, on the GPU machine:
 #   bash scripts/gpu_session.sh bench     # CARE check, physics vs C MuJoCo (5 and 8 segments)
 #   bash scripts/gpu_session.sh fitted    # physics vs C MuJoCo, fitted spring layout (4 and 5 segments)
-#   REWARD=r14 bash scripts/gpu_session.sh ppo   # PPO training run + eval (one reward per call;
-#                                                 SEG=4 LAYOUT=fitted for the cheaper accurate arm)
+#   REWARD=r14 bash scripts/gpu_session.sh ppo   # one PPO job alone on the card + eval (BUDGET s of training;
+#                                                 4 fitted segments, reach_episode, target_position)
 #   bash scripts/gpu_session.sh trpo      # TRPO R14 training run + eval
 #   bash scripts/gpu_session.sh fixed     # after the precision fix: TF32 probe on the card, 4 fitted vs C,
 #                                         # 2 s gradient x 1024 (the first call of the next session)
@@ -70,12 +70,19 @@ fitted)  # the fitted spring layout: 4 segments within 0.5 % on three modes (5: 
     --batch-sizes 4096,65536 --mujoco-batch-sizes 4096 --steps 50 --repeats 3 --compare-batch 0 \
     --time-budget 150 --out "$OUT/fitted5.json"
   ;;
-ppo)  # PPO on the reach task, one reward per call (REWARD=r12|r14); compile + first eval take minutes
+ppo)  # one PPO job alone on the card (REWARD=r12|r14), then its evaluation: 4096 envs, 4 fitted segments, the
+  # CPU's best settings (reach_episode preset, target_position actions), BUDGET s of training, compile included
+  # (2026-12-20, H200: compile + first epoch 143 s, then 4.5e5 env steps/s, so 360 s is ~1e8 steps)
   r=${REWARD:-r14}
-  stage "ppo_$r" 420 $FJ train --algo ppo --reward "$r" --num-envs 4096 --timesteps "${PPO_STEPS:-20000000}" \
-    --segments "${SEG:-5}" --spring-layout "${LAYOUT:-uniform}" --out "/tmp/train_ppo_$r"
-  stage "eval_ppo_$r" 120 $FJ eval --policy "/tmp/train_ppo_$r" --episodes 64 --held-out 8 --out "$OUT/eval_ppo_$r"
+  # the budget is checked between evaluations: 41 of them over 2e8 steps are ~11 s apart at 4.5e5 steps/s
+  stage "ppo_$r" $(( ${BUDGET:-360} + 90 )) $FJ train --algo ppo --reward "$r" --num-envs "${RL_ENVS:-4096}" \
+    --timesteps "${PPO_STEPS:-200000000}" --time-budget "${BUDGET:-360}" --segments "${SEG:-4}" \
+    --spring-layout "${LAYOUT:-fitted}" --ppo-preset "${PRESET:-reach_episode}" \
+    --action-mode "${ACTION:-target_position}" --agent "{\"num_evals\": ${NUM_EVALS:-41}}" --out "/tmp/train_ppo_$r"
+  stage "eval_ppo_$r" 200 $FJ eval --policy "/tmp/train_ppo_$r" --episodes "${EPISODES:-64}" --held-out "${HELD_OUT:-8}" \
+    --out "$OUT/eval_ppo_$r"
   cp "/tmp/train_ppo_$r/progress.csv" "$OUT/train_ppo_$r.csv"
+  cp "/tmp/train_ppo_$r/summary.json" "$OUT/train_ppo_${r}_summary.json" 2>/dev/null
   ;;
 trpo)  # TRPO R14 (256 envs x 500 steps per update; value minibatches of 4096)
   stage trpo_r14 420 $FJ train --algo trpo --reward r14 --num-envs 256 --timesteps "${TRPO_STEPS:-5120000}" \
