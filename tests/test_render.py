@@ -143,3 +143,25 @@ def test_preview_matches_the_simulated_rollout():
     preview = render.preview_step_experiment(spec, params, ex)
     np.testing.assert_allclose(preview["qpos"], sim_run["qpos"], atol=1e-8)
     np.testing.assert_allclose(preview["strain"], sim_run["strain"], atol=1e-10)
+
+
+def test_compare_arms_in_one_vmapped_rollout_match_the_c_preview_each():
+    # flexjax render --engine mjx --compare: several arms in one vmapped, jitted rollout (the chain step,
+    # CPU fusion on, as flexjax simulate) against C MuJoCo's preview of each arm alone
+    import types
+
+    import jax
+
+    from flexjax.commands.render import _simulate
+
+    spec, params = sasaki_two_link(segments=1)
+    arms = [params.replace(tip_mass=np.asarray(m)) for m in (0.05, 0.2)]
+    ex = StepExperiment(hold=0.3, back=0.1)
+    with jax.enable_x64(True):
+        runs = _simulate(types.SimpleNamespace(engine="mjx"), spec, arms, ex)
+    assert len(runs) == 2
+    for arm, r in zip(arms, runs):
+        preview = render.preview_step_experiment(spec, arm, ex)
+        np.testing.assert_allclose(preview["qpos"], r["qpos"], atol=1e-8)
+        np.testing.assert_allclose(preview["strain"], r["strain"], atol=1e-10)
+    assert np.abs(runs[0]["strain"] - runs[1]["strain"]).max() > 1e-7  # the tip masses differ, so do the strains

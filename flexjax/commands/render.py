@@ -125,6 +125,7 @@ def _simulate(args, spec, prm_list, experiment):
     from flexjax.rollout import rollout_batch, stack_params
     from flexjax.simulate import WithQpos
     from flexjax.timestep import choose_timestep
+    from flexjax.xla_flags import compiler_options
 
     # The physics step is fixed by the nominal params: take the stiffest env's.
     nominal = min(prm_list, key=lambda p: choose_timestep(spec, p).physics_dt)
@@ -134,8 +135,11 @@ def _simulate(args, spec, prm_list, experiment):
     state = plant.init(nominal)
     states = jax.tree_util.tree_map(lambda x: jnp.stack([x] * n), state)
     actions = jnp.broadcast_to(targets, (n,) + targets.shape)
-    print(f"simulating {n} arms in one vmapped MJX rollout ({len(targets)} control steps; compiling ...)", flush=True)
-    _, ys = jax.jit(lambda p, s, a: rollout_batch(WithQpos(plant), p, s, a))(stack_params(prm_list), states, actions)
+    print(f"simulating {n} arms in one vmapped rollout ({plant.dynamics} step, {len(targets)} control steps; "
+          "compiling ...)", flush=True)
+    # XLA's CPU fusion back on where the step allows it, as flexjax simulate (flexjax.xla_flags)
+    rollout_fn = jax.jit(lambda p, s, a: rollout_batch(WithQpos(plant), p, s, a), compiler_options=compiler_options(plant))
+    _, ys = rollout_fn(stack_params(prm_list), states, actions)
     ys = jax.tree_util.tree_map(np.asarray, ys)
     if not np.all(np.isfinite(ys["qpos"])):
         raise FloatingPointError("simulation produced NaN/inf")
