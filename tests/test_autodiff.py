@@ -101,3 +101,17 @@ def test_forward_mode_through_the_chain_arm_equals_reverse():
     for k in theta:
         assert abs(float(g_r[k])) > 1e-8
         np.testing.assert_allclose(float(g_f[k]), float(g_r[k]), rtol=1e-10)
+
+
+def test_cli_choices_are_the_librarys():
+    """The parsers keep literal copies (building them imports no JAX); they must stay the library's."""
+    from flexjax import bench, cli
+
+    def choices(command, option):
+        parser = cli.build_parser(load=command)
+        sub = next(a for a in parser._actions if a.dest == "command").choices[command]
+        return tuple(next(a for a in sub._actions if option in a.option_strings).choices)
+
+    assert choices("tune", "--gradient") == tn.GRADIENTS
+    assert choices("bench", "--grad-mode") == bench.GRAD_MODES == autodiff.AD_MODES
+    assert choices("identify", "--ad-mode") == autodiff.AD_MODES

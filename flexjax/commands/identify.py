@@ -11,6 +11,9 @@ def add_parser(p):
                         "calibrate: fit the sasaki arm's drive stiffness/damping to 3/10/20 Hz and 10 s decay")
     p.add_argument("--segments", type=int, default=3, help="calibrate: segments per link (default 3)")
     p.add_argument("--steps", type=int, default=60, help="optimiser iterations")
+    p.add_argument("--ad-mode", choices=["reverse", "forward"], default="reverse",
+                   help="synthetic: differentiate the rollout in reverse or forward mode (forward: one tangent per "
+                        "identified parameter, nothing stored; flexjax.autodiff)")
     p.add_argument("--out", default="out/identify", help="output folder")
 
 
@@ -45,10 +48,10 @@ def run(args) -> int:
     start = dict(E=5.5e9, m_tip=3.0e-2)
     sim = idf.modal_timeseries_problem(tuple(truth))
     target = jax.tree_util.tree_map(np.asarray, sim({k: np.float64(v) for k, v in truth.items()}))
-    res = idf.identify_timeseries(sim, target, start, ("tip", "strain"), steps=args.steps)
+    res = idf.identify_timeseries(sim, target, start, ("tip", "strain"), steps=args.steps, ad_mode=args.ad_mode)
     got = {k: float(v) for k, v in res.best_params.items()}
     err = {k: got[k] / truth[k] - 1 for k in truth}
-    save_result(res, out, "synthetic", dict(truth=truth, start=start, identified=got, rel_error=err))
+    save_result(res, out, "synthetic", dict(truth=truth, start=start, identified=got, rel_error=err, ad_mode=args.ad_mode))
     print(f"identified {got}; relative error {err}")
     print(f"wrote {out}/synthetic.json")
     return 0
