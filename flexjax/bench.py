@@ -50,7 +50,8 @@ from flexjax.mjx_import import import_mjx
 
 SECTIONS = ("modal", "mujoco", "mjwarp", "physics", "grad", "trpo", "ppo", "compile")
 GRAD_WRT = ("servo_gains", "tip_mass")
-GRAD_MODES = ("reverse", "forward")  # flexjax.autodiff.AD_MODES (kept literal: the CLI parser must not import jax)
+GRAD_MODES = ("reverse", "forward")
+CHAIN_SUMS = ("reduce", "unrolled")  # flexjax.plants.chain_dynamics.SMALL_SUMS (literal for the same reason)  # flexjax.autodiff.AD_MODES (kept literal: the CLI parser must not import jax)
 MUJOCO_CONTROLS = ("torque", "pd")
 
 
@@ -67,6 +68,8 @@ class BenchConfig:
         where it models the arm), ``mjx`` (``mjx.step``) or ``chain``
         (:mod:`flexjax.plants.chain_dynamics`); physics, grad, trpo, ppo, compile. The JSON holds
         the resolved choice.
+      chain_sums: the chain step's small sums, ``reduce`` or ``unrolled`` (physics and grad
+        sections; :func:`flexjax.plants.chain_dynamics.small_sums`).
       batch_sizes: MJX physics sweep, ascending; stops at the first OOM.
       steps: control steps (2 ms each) per timed rollout.
       repeats: timed runs after the warm-up (the median is reported).
@@ -104,6 +107,7 @@ class BenchConfig:
     joint_type: str = "hinge2"
     spring_layout: str = "uniform"
     dynamics: str = "auto"
+    chain_sums: str = "reduce"
     batch_sizes: tuple[int, ...] = (1, 64, 1024, 4096, 16384, 65536)
     steps: int = 100
     repeats: int = 3
@@ -143,6 +147,7 @@ class BenchConfig:
         from flexjax.plants.mjx_arm import DYNAMICS
 
         validate.choice("dynamics", self.dynamics, DYNAMICS)
+        validate.choice("chain_sums", self.chain_sums, CHAIN_SUMS)
         for layout in self.modal_spring_layouts:
             validate.choice("modal_spring_layouts", layout, SPRING_LAYOUTS)
         for name in ("batch_sizes", "grad_batch_sizes", "modal_segments"):
@@ -428,10 +433,10 @@ def bench_physics(cfg: BenchConfig, log: Callable[[str], None], deadline: float 
     from flexjax.plants.mjx_arm import ArmPlant
 
     spec, prm = _arm(cfg.segments, cfg.joint_type, cfg.spring_layout)
-    plant = ArmPlant(spec, prm, action_mode="target", dynamics=cfg.dynamics)
+    plant = ArmPlant(spec, prm, action_mode="target", dynamics=cfg.dynamics, chain_sums=cfg.chain_sums)
     res: dict[str, Any] = {
         "segments": cfg.segments, "joint_type": cfg.joint_type, "spring_layout": cfg.spring_layout,
-        "dynamics": plant.dynamics,
+        "dynamics": plant.dynamics, "chain_sums": plant.chain_sums,
         "action_mode": "target",
         "substeps": plant.substeps, "physics_dt": plant.physics_dt, "control_dt": plant.control_dt,
         "nq": int(plant.mj_model.nq), "nv": int(plant.mj_model.nv), "per_env_params": cfg.per_env_params,
@@ -639,7 +644,7 @@ def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
     from flexjax.rollout import rollout
 
     spec, prm = _arm(cfg.segments, cfg.joint_type, cfg.spring_layout)
-    plant = ArmPlant(spec, prm, action_mode="target", dynamics=cfg.dynamics)
+    plant = ArmPlant(spec, prm, action_mode="target", dynamics=cfg.dynamics, chain_sums=cfg.chain_sums)
     dtype = jnp.result_type(float)
     params_j = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), prm)
     steps = cfg.grad_steps
@@ -666,7 +671,8 @@ def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
     # 4 fitted segments) and ran no faster (PERF_NOTES entry 13)
     grad_fn = jax.jit(autodiff.value_and_grad(cost, cfg.grad_mode))
     res: dict[str, Any] = {
-        "segments": cfg.segments, "joint_type": cfg.joint_type, "dynamics": plant.dynamics, "steps": steps,
+        "segments": cfg.segments, "joint_type": cfg.joint_type, "dynamics": plant.dynamics,
+        "chain_sums": plant.chain_sums, "steps": steps,
         "substeps": plant.substeps, "remat": remat, "mode": cfg.grad_mode, "wrt": cfg.grad_wrt,
         "cost": "mean over envs of sum_t (1e6 strain)^2 * dt, strain [n_links, 2] at the link roots; "
                 "servo step to a random held target in [-0.3, 0.3] rad",

@@ -1,6 +1,7 @@
 """How many GPU kernels one chain-dynamics control step launches, and what one substep costs.
 
     SEG=4 LAYOUT=fitted BATCH=4096 python3 scripts/gpu_kernel_count.py   # table + $OUT/kernels_chain.json
+    CHAIN_SUMS=unrolled ... python3 scripts/gpu_kernel_count.py              # $OUT/kernels_chain_unrolled.json
 
 Why: the chain step is straight-line elementwise code, yet a substep of the 4-fitted-segment
 arm took ~0.3 ms at batch 4096 on an H200 (PERF_NOTES entry 13), which is launch-bound
@@ -25,7 +26,9 @@ layout = os.environ.get("LAYOUT", "fitted")
 out_dir = os.environ.get("OUT", "/tmp")
 os.makedirs(out_dir, exist_ok=True)
 spec, prm = P.sasaki_two_link(segments=seg, spring_layout=layout)
-plant = ArmPlant(spec, prm, action_mode="target", dynamics="chain")
+sums = os.environ.get("CHAIN_SUMS", "reduce")  # PERF_NOTES entry 18
+tag = "" if sums == "reduce" else f"_{sums}"
+plant = ArmPlant(spec, prm, action_mode="target", dynamics="chain", chain_sums=sums)
 params = jax.tree_util.tree_map(jnp.asarray, prm)
 states = jax.vmap(lambda _: plant.init(params))(jnp.arange(B))
 actions = jnp.full((B, plant.action_size), 0.1, states.data.qpos.dtype)
@@ -33,13 +36,13 @@ actions = jnp.full((B, plant.action_size), 0.1, states.data.qpos.dtype)
 step = jax.jit(jax.vmap(lambda s, a: plant.step(params, s, a)))
 observe = jax.jit(jax.vmap(lambda s: plant.observe(params, s)["strain"]))
 report = {"device": jax.devices()[0].device_kind, "jax": jax.__version__, "segments": seg, "layout": layout,
-          "batch": B, "substeps": plant.substeps}
+          "batch": B, "substeps": plant.substeps, "chain_sums": sums}
 for name, fn, args in (("step", step, (states, actions)), ("observe", observe, (states,))):
     t0 = time.perf_counter()
     compiled = fn.lower(*args).compile()
     compile_s = time.perf_counter() - t0
     text = compiled.as_text()
-    with open(os.path.join(out_dir, f"kernels_chain_{name}.hlo.txt"), "w") as fh:
+    with open(os.path.join(out_dir, f"kernels_chain{tag}_{name}.hlo.txt"), "w") as fh:
         fh.write(text)
     # kernels XLA:GPU launches: fusions and custom calls, counted per computation
     per_comp, current = {}, None
@@ -63,7 +66,7 @@ for name, fn, args in (("step", step, (states, actions)), ("observe", observe, (
           f"{len(text.splitlines())} optimised HLO lines")
     for k, v in sorted(launching.items(), key=lambda kv: -kv[1]["fusion"])[:6]:
         print(f"   {k:<40} fusions {v['fusion']:>5}  custom calls {v['custom-call']:>3}  other ops {v['other']:>5}")
-path = os.path.join(out_dir, "kernels_chain.json")
+path = os.path.join(out_dir, f"kernels_chain{tag}.json")
 with open(path, "w") as fh:
     json.dump(report, fh, indent=1)
 print("wrote", path)

@@ -22,6 +22,7 @@
 #                                                          # reach_episode, the best on a CPU, docs/train.md)
 #   bash scripts/gpu_session.sh grad      # 2 s gradient x 1024, CUDA-graph loops, largest batch
 #   bash scripts/gpu_session.sh forward   # the 2 s gradient x 1024 in forward mode (servo gains, tip mass)
+#   bash scripts/gpu_session.sh sums      # chain step's small sums reduce vs unrolled: kernels, physics, forward grad
 #   SEG=5 BATCH=16384 python3 scripts/gpu_stage_profile.py   # per-stage cost of one substep
 # Measured on 2026-12-13 (H100): training jobs and the 1024 x 2 s gradient did not finish compiling within
 # 80-120 s; the limits below allow for minutes of compile. 2026-12-19 (H200): the chain step's 2 s x 1024
@@ -196,6 +197,22 @@ forward)  # the 2 s gradient x 1024 in forward mode (flexjax.autodiff; PERF_NOTE
   stage gradfwd_tipmass "$lim" $FJ bench $fwd_args --grad-batch-sizes "${GRAD_BATCH:-1024}" --grad-wrt tip_mass \
     --out "$OUT/gradfwd_tipmass.json" &
   wait
+  ;;
+sums)  # PERF_NOTES entry 18: the chain step's small sums as reduce ops vs as adds of slices, same call: kernels per
+  # substep, physics at 4096 / 65536 vs C MuJoCo, and the 2 s x 1024 gradient in forward mode (entry 17) for each
+  export FLEXJAX_BENCH_LOCK=/tmp/flexjax_bench.lock XLA_PYTHON_CLIENT_PREALLOCATE=false
+  lim=${LIMIT:-300}
+  for sums in reduce unrolled; do
+    CHAIN_SUMS=$sums BATCH=${KERNEL_BATCH:-4096} stage "kernels_$sums" "$lim" python3 scripts/gpu_kernel_count.py &
+    stage "physics_$sums" "$lim" $FJ bench --sections physics --segments 4 --spring-layout fitted --dynamics chain \
+      --chain-sums $sums --batch-sizes "${PHYS_BATCHES:-4096,65536}" --steps 50 --repeats 2 --compare-batch 0 \
+      --out "$OUT/physics_$sums.json" &
+    [ "${GRAD:-1}" = 1 ] && { stage "gradfwd_$sums" "$lim" $FJ bench --sections grad --segments 4 --spring-layout fitted \
+      --dynamics chain --chain-sums $sums --grad-mode forward --grad-batch-sizes "${GRAD_BATCH:-1024}" \
+      --grad-steps "${GRAD_STEPS:-1000}" --repeats 1 --out "$OUT/gradfwd_$sums.json" & }
+  done
+  wait
+  gzip "$OUT"/*.hlo.txt 2>/dev/null
   ;;
 rl)  # SPEC §3 experiments: reward forms, beta sweep, TRPO vs PPO; 8 jobs share the GPU, BUDGET s each
   # + 300 s: the evaluations (2026-12-20, H200: 150-180 s for 8 side by side) and the table / plots

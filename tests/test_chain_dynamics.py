@@ -214,3 +214,31 @@ def test_observe_equals_c_mujoco_sensors():
         np.testing.assert_allclose(np.asarray(ys["torque"][i]), per_link[:, 3:], rtol=0, atol=1e-10 * scale)
         np.testing.assert_allclose(np.asarray(ys["tip"][i]), d.sensordata[nl * 6 : nl * 6 + 3], atol=1e-13)
         np.testing.assert_allclose(np.asarray(ys["tip_vel"][i]), d.sensordata[nl * 6 + 3 : nl * 6 + 6], atol=1e-12)
+
+
+def test_unrolled_small_sums_give_the_same_step_and_sensors():
+    """chain_sums="unrolled" (adds of slices instead of reduce ops, PERF_NOTES entry 18) is the same
+    physics: a control step from a state far from rest and the sensors after it, float64."""
+    spec, prm = P.sasaki_two_link(segments=2, spring_layout="fitted")
+    plants = {m: ArmPlant(spec, prm, action_mode="target", dynamics="chain", chain_sums=m)
+              for m in chain_dynamics.SMALL_SUMS}
+    rng = np.random.default_rng(3)
+    with jax.enable_x64(True):
+        p = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float64), prm)
+        s0 = plants["reduce"].init(p)
+        nq = s0.data.qpos.shape[0]
+        s0 = s0.replace(data=s0.data.replace(qpos=s0.data.qpos + 0.05 * jnp.asarray(rng.normal(size=nq)),
+                                             qvel=jnp.asarray(rng.normal(size=nq))))
+        action = jnp.array([0.2, -0.3, 0.1])
+        out = {}
+        for mode, plant in plants.items():
+            step = jax.jit(lambda s, a, plant=plant: plant.step(p, s, a))
+            s1 = step(s0, action)
+            obs = jax.jit(lambda s, plant=plant: plant.observe(p, s))(s1)
+            out[mode] = (s1.data.qpos, s1.data.qvel, obs["strain"], obs["tip"])
+        assert chain_dynamics._small_sums == "reduce"  # the context is left as it was
+    for a, b in zip(out["reduce"], out["unrolled"]):
+        assert np.all(np.isfinite(np.asarray(a)))
+        np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=1e-10, atol=1e-12 * float(np.abs(a).max()))
+    with pytest.raises(ValueError, match="chain_sums"):
+        ArmPlant(spec, prm, dynamics="chain", chain_sums="sideways")

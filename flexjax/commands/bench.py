@@ -39,6 +39,9 @@ def add_parser(p):
     p.add_argument("--dynamics", default="auto", choices=DYNAMICS,
                    help="how the arm is stepped: auto (default: the chain step wherever it models the arm, else mjx.step), "
                         "mjx.step, or flexjax's articulated-body chain step (same physics)")
+    p.add_argument("--chain-sums", default="reduce", choices=["reduce", "unrolled"],
+                   help="the chain step's 3- and 6-term sums as reduce ops (default) or as adds of slices "
+                        "(all elementwise: an experiment for GPU fusion, PERF_NOTES entry 18)")
     p.add_argument("--batch-sizes", default=d["batch_sizes"], help="MJX physics sweep; stops at the first OOM")
     p.add_argument("--steps", type=int, default=100, help="control steps (2 ms) per timed rollout (default 100)")
     p.add_argument("--repeats", type=int, default=3, help="timed runs after a warm-up; median reported")
@@ -77,7 +80,7 @@ def run(args) -> int:
 
     cfg = bench.BenchConfig(
         sections=_strs(args.sections), segments=args.segments, joint_type=args.joint_type,
-        spring_layout=args.spring_layout, dynamics=args.dynamics,
+        spring_layout=args.spring_layout, dynamics=args.dynamics, chain_sums=args.chain_sums,
         batch_sizes=_ints(args.batch_sizes), steps=args.steps, repeats=args.repeats,
         per_env_params=args.per_env_params, compare_batch=args.compare_batch,
         mujoco_batch_sizes=_ints(args.mujoco_batch_sizes) if args.mujoco_batch_sizes else None,

@@ -31,15 +31,41 @@ and through ``jax.grad``.
 
 Small products are written as broadcast multiplies and sums, never
 ``dot_general``: under ``vmap`` a 3x3 ``matmul`` becomes a batched GEMM call of
-its own on a GPU, while elementwise code fuses.
+its own on a GPU, while elementwise code fuses. How their sums over 3 or 6 terms
+are written is :func:`small_sums`' choice: ``"reduce"`` (default, a ``reduce``
+op; fastest on a CPU) or ``"unrolled"`` (adds of slices, all elementwise: on a
+GPU a reduction ends a kernel, so this lets XLA fuse across products; PERF_NOTES
+entry 18).
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import functools
+import operator
 
+import jax
 import jax.numpy as jnp
 import numpy as np
+
+from flexjax import validate
+
+SMALL_SUMS = ("reduce", "unrolled")
+_small_sums = "reduce"  # read at trace time; set by small_sums()
+
+
+@contextlib.contextmanager
+def small_sums(mode: str):
+    """Trace the chain dynamics with its small sums written as ``mode`` (:data:`SMALL_SUMS`); same
+    values either way up to rounding (the order of the additions)."""
+    global _small_sums
+    validate.choice("small_sums", mode, SMALL_SUMS)
+    previous, _small_sums = _small_sums, mode
+    try:
+        yield
+    finally:
+        _small_sums = previous
 
 
 @dataclasses.dataclass(frozen=True)
@@ -143,12 +169,23 @@ def _coordinate_axis(axis) -> int:
 
 # ------------------------------------------------------------------ small linear algebra (fusable)
 
+def _contract(a, b, axis: int = -1):
+    """``sum(a * b, axis)`` (broadcasting), as a reduce or as adds of slices (:func:`small_sums`)."""
+    if _small_sums == "reduce":
+        return jnp.sum(a * b, axis=axis)
+    a, b = jnp.broadcast_arrays(a, b)
+    ax = axis % a.ndim
+    terms = [jax.lax.index_in_dim(a, i, ax, keepdims=False) * jax.lax.index_in_dim(b, i, ax, keepdims=False)
+             for i in range(a.shape[ax])]
+    return functools.reduce(operator.add, terms)
+
+
 def _mm(a, b):
-    return jnp.sum(a[..., :, :, None] * b[..., None, :, :], axis=-2)
+    return _contract(a[..., :, :, None], b[..., None, :, :], axis=-2)
 
 
 def _mv(a, v):
-    return jnp.sum(a * v[..., None, :], axis=-1)
+    return _contract(a, v[..., None, :], axis=-1)
 
 
 def _cross(a, b):
@@ -268,8 +305,8 @@ def articulated_body(model, structure: ChainStructure, qpos, qvel, ctrl, h):
             ia = link_inertia[k] + ia_child
             pa = _cross_force(vels[k], _mv(link_inertia[k], vels[k])) + pa_child
         u = _mv(ia, axes[k])
-        d = jnp.sum(axes[k] * u) + model.dof_armature[k] + h * damping[k]
-        us = force[k] - jnp.sum(axes[k] * pa)
+        d = _contract(axes[k], u) + model.dof_armature[k] + h * damping[k]
+        us = force[k] - _contract(axes[k], pa)
         u_vec[k], pivot[k], u_scalar[k] = u, d, us
         art_inertia[k], art_bias[k] = ia, pa
         ia_child = ia - u[:, None] * u[None, :] / d
@@ -279,7 +316,7 @@ def articulated_body(model, structure: ChainStructure, qpos, qvel, ctrl, h):
     qacc, accs = [], []
     for k in range(nv):
         a = a + bias_acc[k]
-        qdd = (u_scalar[k] - jnp.sum(u_vec[k] * a)) / pivot[k]
+        qdd = (u_scalar[k] - _contract(u_vec[k], a)) / pivot[k]
         a = a + axes[k] * qdd
         qacc.append(qdd)
         accs.append(a)

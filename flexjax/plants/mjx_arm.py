@@ -104,6 +104,9 @@ class ArmPlant:
       margin: stability margin of the chosen step (omega_max dt <= 2 margin).
       dynamics: ``"auto"``, ``"mjx"`` or ``"chain"`` (module docstring); ``"auto"`` is replaced by
         the one it resolves to.
+      chain_sums: how the chain step writes its 3- and 6-term sums
+        (:func:`flexjax.plants.chain_dynamics.small_sums`: ``"reduce"`` or ``"unrolled"``); same
+        physics, a different program for XLA (PERF_NOTES entry 18).
     """
 
     spec: ArmSpec
@@ -111,9 +114,11 @@ class ArmPlant:
     action_mode: str = "target"
     margin: float = 0.5
     dynamics: str = "auto"
+    chain_sums: str = "reduce"
 
     def __post_init__(self):
         validate.choice("action_mode", self.action_mode, ACTION_MODES)
+        validate.choice("chain_sums", self.chain_sums, chain_dynamics.SMALL_SUMS)
         object.__setattr__(self, "dynamics", resolve_dynamics(self.dynamics, self.spec))
         validate_params(self.spec, self.params)
         if self.spec.clamped:
@@ -265,8 +270,9 @@ class ArmPlant:
                 return (qpos, qvel, torque, t, integral), None
 
             d = state.data
-            (qpos, qvel, ctrl, t, integral), _ = jax.lax.scan(
-                substep, (d.qpos, d.qvel, d.ctrl, d.time, state.servo_integral), None, length=self.substeps)
+            with chain_dynamics.small_sums(self.chain_sums):  # the scan traces its body here
+                (qpos, qvel, ctrl, t, integral), _ = jax.lax.scan(
+                    substep, (d.qpos, d.qvel, d.ctrl, d.time, state.servo_integral), None, length=self.substeps)
             data = d.replace(qpos=qpos, qvel=qvel, ctrl=ctrl, time=t)
         else:
             def substep(carry, _):
@@ -297,8 +303,9 @@ class ArmPlant:
         nl = self.spec.n_links
         if self.dynamics == "chain":
             ids = self._site_ids
-            r = chain_dynamics.site_sensors(model, self._chain, data.qpos, data.qvel, data.ctrl,
-                                            ids["gauge"] + ids["root"] + [ids["tip"]])
+            with chain_dynamics.small_sums(self.chain_sums):
+                r = chain_dynamics.site_sensors(model, self._chain, data.qpos, data.qvel, data.ctrl,
+                                                ids["gauge"] + ids["root"] + [ids["tip"]])
             force, torque, tip, tip_vel = r["force"][:nl], r["torque"][nl : 2 * nl], r["pos"][-1], r["linvel"][-1]
         else:
             mjx = import_mjx()
