@@ -50,8 +50,8 @@ from flexjax.mjx_import import import_mjx
 
 SECTIONS = ("modal", "mujoco", "mjwarp", "physics", "grad", "trpo", "ppo", "compile")
 GRAD_WRT = ("servo_gains", "tip_mass")
-GRAD_MODES = ("reverse", "forward")
-CHAIN_SUMS = ("reduce", "unrolled")  # flexjax.plants.chain_dynamics.SMALL_SUMS (literal for the same reason)  # flexjax.autodiff.AD_MODES (kept literal: the CLI parser must not import jax)
+GRAD_MODES = ("reverse", "forward")  # flexjax.autodiff.AD_MODES (kept literal: the CLI parser must not import jax)
+CHAIN_SUMS = ("reduce", "unrolled")  # flexjax.plants.chain_dynamics.SMALL_SUMS (literal for the same reason)
 MUJOCO_CONTROLS = ("torque", "pd")
 
 

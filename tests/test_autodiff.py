@@ -115,3 +115,6 @@ def test_cli_choices_are_the_librarys():
     assert choices("tune", "--gradient") == tn.GRADIENTS
     assert choices("bench", "--grad-mode") == bench.GRAD_MODES == autodiff.AD_MODES
     assert choices("identify", "--ad-mode") == autodiff.AD_MODES
+    from flexjax.plants import chain_dynamics
+
+    assert choices("bench", "--chain-sums") == bench.CHAIN_SUMS == chain_dynamics.SMALL_SUMS
