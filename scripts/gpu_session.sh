@@ -231,5 +231,6 @@ rl)  # SPEC §3 experiments: reward forms, beta sweep, TRPO vs PPO; 8 jobs share
   ;;
 *) echo "unknown stage set $1"; exit 2 ;;
 esac
-# at most 8 files come back: bundle everything
+# at most 8 files come back: bundle everything (so append nothing to the device command line that writes to
+# $OUT: on 2026-12-20 a `tar czf results.tgz ...` after this script replaced its archive by an empty one)
 tar czf /tmp/results.tgz -C "$OUT" . && rm -rf "${OUT:?}"/* && mv /tmp/results.tgz "$OUT/" && ls -la "$OUT"
