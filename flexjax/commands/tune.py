@@ -10,10 +10,11 @@ def add_parser(p):
     p.add_argument("--plant", choices=["modal", "mjx"], default="modal", help="dsfb plant (default modal; mjx is slow on CPU)")
     p.add_argument("--steps", type=int, default=None, help="optimiser iterations (default dsfb 30, lqr 40)")
     p.add_argument("--horizon", type=int, default=None, help="dsfb control steps per scenario (default modal 1000, mjx 10)")
-    p.add_argument("--gradient", choices=["full", "remat", "truncated", "forward"], default="full",
-                   help="dsfb: backprop through the horizon (full), with jax.checkpoint per control step (remat), "
-                        "in windows (truncated, biased), or forward-mode AD (forward: one tangent per tuned param, "
-                        "nothing stored)")
+    # forward by default: three tuned params, the same gradient as full, faster here (docs/tune.md)
+    p.add_argument("--gradient", choices=["full", "remat", "truncated", "forward"], default="forward",
+                   help="dsfb: forward-mode AD (default: one tangent per tuned param, nothing stored), backprop "
+                        "through the horizon (full), with jax.checkpoint per control step (remat), or in windows "
+                        "(truncated, biased)")
     p.add_argument("--window", type=int, default=None, help="window for --gradient truncated")
     p.add_argument("--lr", type=float, default=0.2, help="Adam learning rate in log space (dsfb)")
     p.add_argument("--out", default="out/tune", help="output folder")
