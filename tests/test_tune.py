@@ -133,3 +133,17 @@ def test_mjx_dsfb_gradient_matches_finite_differences():
     err = np.abs(g - fd) / np.abs(fd)
     print(f"MJX DSFB grad {g}, FD {fd}, rel err {err}")
     assert np.all(np.abs(fd) > 0) and np.all(err < 1e-4)
+
+
+def test_tune_cli_dsfb_writes_result_with_the_forward_gradient_by_default(tmp_path):
+    import json
+
+    from flexjax import cli
+
+    out = tmp_path / "tune"
+    assert cli.main(["tune", "dsfb", "--steps", "2", "--horizon", "100", "--out", str(out)]) == 0
+    res = json.loads((out / "dsfb.json").read_text())
+    assert res["config"]["gradient"] == "forward" and len(res["history"]) == 2
+    assert all(np.isfinite(h["cost"]) and h["grad_norm"] > 0 for h in res["history"])
+    assert set(res["held_out_cost"]) == {"untuned", "tuned"} and (out / "dsfb_cost.png").stat().st_size > 0
+    assert cli.main(["tune", "dsfb", "--steps", "0", "--out", str(out)]) == 2
