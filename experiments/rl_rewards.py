@@ -180,6 +180,7 @@ def plot(out_dir: pathlib.Path, rows: dict[str, dict]) -> list[pathlib.Path]:
         for split, mark in (("nominal", "o-"), ("held_out", "s--")):
             axes[0, 0].plot(b, [r[f"{split}_final_tip_error"] * 1e3 for r in sweep], mark, label=split)
             axes[1, 0].plot(b, [r[f"{split}_strain_rms"] * 1e6 for r in sweep], mark, label=split)
+        _baseline_lines(axes[0, 0], axes[1, 0], sweep)
         axes[0, 0].set_ylabel("final tip error [mm]")
         axes[1, 0].set_ylabel("post-settle strain RMS [µε]")
         axes[1, 0].set_xlabel("β of R14 (dotted: the published best, 2.5e5)")
@@ -202,6 +203,8 @@ def plot(out_dir: pathlib.Path, rows: dict[str, dict]) -> list[pathlib.Path]:
             ax.set_xticks(x, [r["reward"].upper() for r in forms])
             ax.set_ylabel(label)
             ax.grid(alpha=0.3, axis="y")
+        _baseline_lines(axes[0, 0], axes[0, 1], forms)
+        for ax in axes[0]:
             ax.legend(fontsize=7)
         axes[0, 0].set_title("PPO: reward forms (β = 2.5e5)")
         files.append(save_figure(fig, out_dir / "reward_forms.png"))
@@ -222,6 +225,16 @@ def plot(out_dir: pathlib.Path, rows: dict[str, dict]) -> list[pathlib.Path]:
             ax.legend(fontsize=7)
         files.append(save_figure(fig, out_dir / "learning_curves.png"))
     return files
+
+
+def _baseline_lines(ax_tip, ax_strain, rows):
+    """The scripted servo baseline's nominal scores (the same targets for every job) as dashed lines."""
+    tip = [r["baseline_final_tip_error"] for r in rows if math.isfinite(r["baseline_final_tip_error"])]
+    strain = [r["baseline_strain_rms"] for r in rows if math.isfinite(r["baseline_strain_rms"])]
+    if tip:
+        ax_tip.axhline(np.mean(tip) * 1e3, ls="--", color="gray", lw=1, label="servo baseline")
+    if strain:
+        ax_strain.axhline(np.mean(strain) * 1e6, ls="--", color="gray", lw=1, label="servo baseline")
 
 
 def format_table(rows: dict[str, dict]) -> str:
