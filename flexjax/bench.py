@@ -46,12 +46,13 @@ from typing import Any, Callable
 import numpy as np
 
 from flexjax import validate
+from flexjax.autodiff import AD_MODES as GRAD_MODES
 from flexjax.mjx_import import import_mjx
+from flexjax.plants import DYNAMICS
+from flexjax.plants.chain_dynamics import SMALL_SUMS as CHAIN_SUMS
 
 SECTIONS = ("modal", "mujoco", "mjwarp", "physics", "grad", "trpo", "ppo", "compile")
 GRAD_WRT = ("servo_gains", "tip_mass")
-GRAD_MODES = ("reverse", "forward")  # flexjax.autodiff.AD_MODES (kept literal: the CLI parser must not import jax)
-CHAIN_SUMS = ("reduce", "unrolled")  # flexjax.plants.chain_dynamics.SMALL_SUMS (literal for the same reason)
 MUJOCO_CONTROLS = ("torque", "pd")
 
 
@@ -144,8 +145,6 @@ class BenchConfig:
         from flexjax.spring_layout import SPRING_LAYOUTS, spring_layout
 
         spring_layout(self.spring_layout, self.segments)  # ValueError naming the field and range
-        from flexjax.plants.mjx_arm import DYNAMICS
-
         validate.choice("dynamics", self.dynamics, DYNAMICS)
         validate.choice("chain_sums", self.chain_sums, CHAIN_SUMS)
         for layout in self.modal_spring_layouts:

@@ -159,7 +159,7 @@ class TrainJobConfig:
             from flexjax.spring_layout import spring_layout
 
             spring_layout(self.spring_layout, self.segments)
-        from flexjax.plants.mjx_arm import DYNAMICS
+        from flexjax.plants import DYNAMICS
 
         validate.choice("dynamics", self.dynamics, DYNAMICS)
         validate.boolean("calibrated", self.calibrated)

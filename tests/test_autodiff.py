@@ -104,7 +104,7 @@ def test_forward_mode_through_the_chain_arm_equals_reverse():
 
 
 def test_cli_choices_are_the_librarys():
-    """The parsers keep literal copies (building them imports no JAX); they must stay the library's."""
+    """The parsers offer exactly the library's choices."""
     from flexjax import bench, cli
 
     def choices(command, option):

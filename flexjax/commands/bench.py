@@ -10,6 +10,7 @@ Examples:
 
 from __future__ import annotations
 
+from flexjax.bench import CHAIN_SUMS, GRAD_MODES, GRAD_WRT
 from flexjax.plants import DYNAMICS
 from flexjax.spring_layout import SPRING_LAYOUTS
 
@@ -39,7 +40,7 @@ def add_parser(p):
     p.add_argument("--dynamics", default="auto", choices=DYNAMICS,
                    help="how the arm is stepped: auto (default: the chain step wherever it models the arm, else mjx.step), "
                         "mjx.step, or flexjax's articulated-body chain step (same physics)")
-    p.add_argument("--chain-sums", default="reduce", choices=["reduce", "unrolled"],
+    p.add_argument("--chain-sums", default="reduce", choices=CHAIN_SUMS,
                    help="the chain step's 3- and 6-term sums as reduce ops (default) or as adds of slices "
                         "(all elementwise: an experiment for GPU fusion, PERF_NOTES entry 18)")
     p.add_argument("--batch-sizes", default=d["batch_sizes"], help="MJX physics sweep; stops at the first OOM")
@@ -56,8 +57,8 @@ def add_parser(p):
                    help="C MuJoCo controls: open-loop torques, or MuJoCo position servos with the plant's kp/kd")
     p.add_argument("--grad-batch-sizes", default=d["grad_batch_sizes"])
     p.add_argument("--grad-steps", type=int, default=1000, help="control steps of the differentiated rollout (2 s)")
-    p.add_argument("--grad-wrt", default="servo_gains", choices=["servo_gains", "tip_mass"])
-    p.add_argument("--grad-mode", default="reverse", choices=["reverse", "forward"],
+    p.add_argument("--grad-wrt", default="servo_gains", choices=GRAD_WRT)
+    p.add_argument("--grad-mode", default="reverse", choices=GRAD_MODES,
                    help="reverse: jax.value_and_grad with jax.checkpoint per control step; forward: one tangent per "
                         "parameter through the plain rollout (nothing stored; few parameters)")
     p.add_argument("--rl-num-envs", type=int, default=4096)

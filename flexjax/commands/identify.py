@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import pathlib
 
+from flexjax.autodiff import AD_MODES
+
 
 def add_parser(p):
     p.add_argument("problem", choices=["synthetic", "calibrate"],
@@ -11,7 +13,7 @@ def add_parser(p):
                         "calibrate: fit the sasaki arm's drive stiffness/damping to 3/10/20 Hz and 10 s decay")
     p.add_argument("--segments", type=int, default=3, help="calibrate: segments per link (default 3)")
     p.add_argument("--steps", type=int, default=60, help="optimiser iterations")
-    p.add_argument("--ad-mode", choices=["reverse", "forward"], default="reverse",
+    p.add_argument("--ad-mode", choices=AD_MODES, default="reverse",
                    help="synthetic: differentiate the rollout in reverse or forward mode (forward: one tangent per "
                         "identified parameter, nothing stored; flexjax.autodiff)")
     p.add_argument("--out", default="out/identify", help="output folder")

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import pathlib
 
+from flexjax.tune import GRADIENTS
+
 
 def add_parser(p):
     p.add_argument("problem", choices=["dsfb", "lqr"], help="dsfb: adaptive strain-feedback alpha/beta/k0; lqr: weights a, p")
@@ -11,7 +13,7 @@ def add_parser(p):
     p.add_argument("--steps", type=int, default=None, help="optimiser iterations (default dsfb 30, lqr 40)")
     p.add_argument("--horizon", type=int, default=None, help="dsfb control steps per scenario (default modal 1000, mjx 10)")
     # forward by default: three tuned params, the same gradient as full, faster here (docs/tune.md)
-    p.add_argument("--gradient", choices=["full", "remat", "truncated", "forward"], default="forward",
+    p.add_argument("--gradient", choices=GRADIENTS, default="forward",
                    help="dsfb: forward-mode AD (default: one tangent per tuned param, nothing stored), backprop "
                         "through the horizon (full), with jax.checkpoint per control step (remat), or in windows "
                         "(truncated, biased)")
