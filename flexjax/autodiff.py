@@ -12,6 +12,14 @@ bound by kernel launches (PERF_NOTES entry 17).
 
 Forward mode cannot go through a ``jax.custom_vjp`` (e.g. the Riccati solvers
 of :mod:`flexjax.control.riccati`); JAX then raises at trace time.
+
+``"auto"`` (:func:`resolve_mode`) picks forward mode on a GPU or TPU for up to
+:data:`FORWARD_MAX_PARAMS` parameters and reverse mode otherwise. Measured
+(PERF_NOTES entry 17): on one H200 the 2 s x 1024 arm gradient takes 40.0 s in
+reverse mode and 11.6 s forward for six parameters, 9.75 s for one, so a
+tangent costs ~0.37 s there and forward stays ahead up to ~80 parameters; on
+a 2-core CPU, which is bound by arithmetic, reverse mode ran the six-parameter
+gradient 2x faster.
 """
 
 from __future__ import annotations
@@ -25,6 +33,22 @@ from jax.flatten_util import ravel_pytree
 from flexjax import validate
 
 AD_MODES = ("reverse", "forward")
+AUTO = "auto"
+AD_CHOICES = (AUTO,) + AD_MODES  # what a user may ask for
+# auto: forward mode on an accelerator for at most this many parameters (break-even measured ~80, H200)
+FORWARD_MAX_PARAMS = 32
+
+
+def resolve_mode(mode: str, x: Any) -> str:
+    """The AD mode (:data:`AD_MODES`) that ``mode`` (:data:`AD_CHOICES`) means for params ``x``
+    on JAX's default backend: ``"auto"`` is forward on a GPU / TPU for at most
+    :data:`FORWARD_MAX_PARAMS` scalars in ``x``, reverse otherwise."""
+    validate.choice("mode", mode, AD_CHOICES)
+    if mode != AUTO:
+        return mode
+    n_params = sum(int(jnp.size(leaf)) for leaf in jax.tree_util.tree_leaves(x))
+    on_accelerator = jax.default_backend() != "cpu"
+    return "forward" if on_accelerator and n_params <= FORWARD_MAX_PARAMS else "reverse"
 
 
 def value_and_grad(f: Callable[..., jax.Array], mode: str = "reverse") -> Callable[..., tuple]:
@@ -33,14 +57,17 @@ def value_and_grad(f: Callable[..., jax.Array], mode: str = "reverse") -> Callab
     Args:
       f: scalar function of a pytree of float arrays ``x`` (and of further
         arguments, not differentiated).
-      mode: ``"reverse"`` (``jax.value_and_grad``) or ``"forward"`` (one
+      mode: ``"reverse"`` (``jax.value_and_grad``), ``"forward"`` (one
         ``jax.jvp`` per parameter, vmapped over the unit basis, so the primal
-        is computed once and the tangents side by side).
+        is computed once and the tangents side by side) or ``"auto"``
+        (:func:`resolve_mode`, decided from ``x`` at the first trace).
 
     Returns:
       A function with the signature of ``jax.value_and_grad(f)``.
     """
-    validate.choice("mode", mode, AD_MODES)
+    validate.choice("mode", mode, AD_CHOICES)
+    if mode == AUTO:
+        return lambda x, *args: value_and_grad(f, resolve_mode(AUTO, x))(x, *args)
     if mode == "reverse":
         return jax.value_and_grad(f)
 

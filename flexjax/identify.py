@@ -76,13 +76,14 @@ def timeseries_loss(simulate: Callable[[Any], dict], target: dict, keys: tuple[s
 
 
 def identify_timeseries(simulate, target, init_fields: dict, keys, steps: int = 50, optimizer="lbfgs", progress=print,
-                        ad_mode: str = "reverse") -> TuneResult:
+                        ad_mode: str = "auto") -> TuneResult:
     """Fit positive params (dict ``name -> value``) to ``target`` time series.
 
     ``simulate(fields) -> ys``; see :func:`timeseries_loss`. Log space, L-BFGS
     by default (smooth small problems converge to ~1e-8 relative). ``ad_mode``
     ``"forward"`` differentiates the rollout in forward mode (a few fields over
-    a long series: nothing stored; :mod:`flexjax.autodiff`).
+    a long series: nothing stored; :mod:`flexjax.autodiff`); ``"auto"`` does so
+    on a GPU, reverse mode on a CPU (:func:`flexjax.autodiff.resolve_mode`).
     """
     loss = timeseries_loss(simulate, target, tuple(keys))
     init = {k: jnp.asarray(v, float) for k, v in init_fields.items()}
@@ -176,7 +177,9 @@ def identify_modal(target_freqs_hz, init_fields: dict, target_zeta=None, base=No
         return r
 
     init = {k: jnp.asarray(v, float) for k, v in init_fields.items()}
-    return tune(loss, init, "lbfgs", steps, True, progress, tol_grad=1e-12, compiler_options=FUSION_ON)
+    # reverse: a small eigenproblem, no horizon for forward mode to save on
+    return tune(loss, init, "lbfgs", steps, True, progress, tol_grad=1e-12, compiler_options=FUSION_ON,
+                ad_mode="reverse")
 
 
 # =============================================================================
@@ -389,7 +392,7 @@ def calibrate_sasaki(spec=None, params=None, targets: dict | None = None, steps:
 
     init = dict(k=jnp.asarray(params.drive_stiffness, float), d_scale=jnp.asarray(1.0))
     f0, dec0 = measure(params)
-    res = tune(loss, init, "lbfgs", steps, True, progress, every=10, tol_grad=1e-12)
+    res = tune(loss, init, "lbfgs", steps, True, progress, every=10, tol_grad=1e-12, ad_mode="reverse")  # eigenproblem
     best = apply(res.best_params)
     f1, dec1 = measure(best)
     report = dict(

@@ -142,7 +142,7 @@ def tune(
     every: int = 1,
     tol_grad: float = 0.0,
     compiler_options: dict | None = None,
-    ad_mode: str = "reverse",
+    ad_mode: str = "auto",
 ) -> TuneResult:
     """Minimise ``loss_fn`` over a params pytree by a gradient method.
 
@@ -160,8 +160,11 @@ def tune(
       tol_grad: stop early when ||grad_z|| < tol_grad.
       compiler_options: of the jitted step (``flexjax.xla_flags.compiler_options(plant)``:
         CPU fusion back on for an analytic plant).
-      ad_mode: ``"reverse"`` or ``"forward"`` (:func:`flexjax.autodiff.value_and_grad`:
-        forward for a few params over a long horizon, no residuals stored).
+      ad_mode: ``"reverse"``, ``"forward"`` (:func:`flexjax.autodiff.value_and_grad`:
+        forward for a few params over a long horizon, no residuals stored) or
+        ``"auto"`` (forward on a GPU for up to 32 params, else reverse:
+        :func:`flexjax.autodiff.resolve_mode`). A loss through a ``custom_vjp``
+        needs ``"reverse"``.
 
     Returns:
       :class:`TuneResult`.
@@ -170,13 +173,14 @@ def tune(
 
     validate.integer("steps", steps, 1)
     validate.integer("every", every, 1)
-    validate.choice("ad_mode", ad_mode, autodiff.AD_MODES)
+    validate.choice("ad_mode", ad_mode, autodiff.AD_CHOICES)
     if optimizer is None:
         optimizer = make_optimizer("adam")
     elif isinstance(optimizer, str):
         optimizer = make_optimizer(optimizer)
     mask = _mask(init_params, log_space)
     z = to_unconstrained(init_params, mask)
+    ad_mode = autodiff.resolve_mode(ad_mode, z)
     f = lambda z: loss_fn(to_natural(z, mask))  # noqa: E731
     opt_state = optimizer.init(z)
     # L-BFGS's state carries its line-search info; it needs value and value_fn.
@@ -597,8 +601,9 @@ def tune_lqr(cfg: LQRTuneConfig = LQRTuneConfig(), init=None, steps: int = 60, p
     """Tune (a, p) by L-BFGS in log space on :func:`lqr_metric`. Returns :class:`TuneResult`."""
     init = dict(LQR_REFERENCE) if init is None else dict(init)
     init = {k: jnp.asarray(v, float) for k, v in init.items()}
+    # reverse: the metric goes through the Riccati solver's custom_vjp, which forward mode cannot
     return tune(lambda w: lqr_metric(w, cfg), init, "lbfgs", steps, True, progress, tol_grad=1e-10,
-                compiler_options=FUSION_ON)
+                compiler_options=FUSION_ON, ad_mode="reverse")
 
 
 def nelder_mead_lqr(cfg: LQRTuneConfig = LQRTuneConfig(), init=None, xatol: float = 1e-4):

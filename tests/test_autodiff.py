@@ -114,7 +114,34 @@ def test_cli_choices_are_the_librarys():
 
     assert choices("tune", "--gradient") == tn.GRADIENTS
     assert choices("bench", "--grad-mode") == bench.GRAD_MODES == autodiff.AD_MODES
-    assert choices("identify", "--ad-mode") == autodiff.AD_MODES
+    assert choices("identify", "--ad-mode") == autodiff.AD_CHOICES
     from flexjax.plants import chain_dynamics
 
     assert choices("bench", "--chain-sums") == bench.CHAIN_SUMS == chain_dynamics.SMALL_SUMS
+
+
+def test_auto_mode_is_forward_on_an_accelerator_for_few_params_else_reverse(monkeypatch):
+    assert autodiff.resolve_mode("auto", X) == "reverse"  # this CPU
+    for mode in autodiff.AD_MODES:
+        assert autodiff.resolve_mode(mode, X) == mode
+    with pytest.raises(ValueError, match="mode"):
+        autodiff.resolve_mode("both", X)
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    assert autodiff.resolve_mode("auto", X) == "forward"  # 4 scalars
+    many = {"w": jnp.zeros(autodiff.FORWARD_MAX_PARAMS + 1)}
+    assert autodiff.resolve_mode("auto", many) == "reverse"
+    # "auto" under jit takes the path it resolves to: forward here, the same value and gradient
+    value_a, grad_a = jax.jit(autodiff.value_and_grad(_f, "auto"))(X, A)
+    value_r, grad_r = autodiff.value_and_grad(_f, "reverse")(X, A)
+    assert float(value_a) == pytest.approx(float(value_r), rel=1e-15)
+    for k in X:
+        np.testing.assert_allclose(np.asarray(grad_a[k]), np.asarray(grad_r[k]), rtol=1e-13)
+
+
+def test_tuners_through_a_custom_vjp_ask_for_reverse_mode(monkeypatch):
+    """On a GPU ``tune``'s default "auto" would pick forward mode for the LQR tuner's two weights,
+    which cannot go through the Riccati solver's custom_vjp: tune_lqr must say "reverse"."""
+    seen = {}
+    monkeypatch.setattr(tn, "tune", lambda *a, **kw: seen.update(kw))
+    tn.tune_lqr(tn.LQRTuneConfig(), steps=1, progress=None)
+    assert seen["ad_mode"] == "reverse"

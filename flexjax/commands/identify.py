@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pathlib
 
-from flexjax.autodiff import AD_MODES
+from flexjax.autodiff import AD_CHOICES
 
 
 def add_parser(p):
@@ -13,9 +13,10 @@ def add_parser(p):
                         "calibrate: fit the sasaki arm's drive stiffness/damping to 3/10/20 Hz and 10 s decay")
     p.add_argument("--segments", type=int, default=3, help="calibrate: segments per link (default 3)")
     p.add_argument("--steps", type=int, default=60, help="optimiser iterations")
-    p.add_argument("--ad-mode", choices=AD_MODES, default="reverse",
+    p.add_argument("--ad-mode", choices=AD_CHOICES, default="auto",
                    help="synthetic: differentiate the rollout in reverse or forward mode (forward: one tangent per "
-                        "identified parameter, nothing stored; flexjax.autodiff)")
+                        "identified parameter, nothing stored; flexjax.autodiff); auto (default): forward on a "
+                        "GPU, reverse on a CPU")
     p.add_argument("--out", default="out/identify", help="output folder")
 
 
@@ -50,10 +51,13 @@ def run(args) -> int:
     start = dict(E=5.5e9, m_tip=3.0e-2)
     sim = idf.modal_timeseries_problem(tuple(truth))
     target = jax.tree_util.tree_map(np.asarray, sim({k: np.float64(v) for k, v in truth.items()}))
-    res = idf.identify_timeseries(sim, target, start, ("tip", "strain"), steps=args.steps, ad_mode=args.ad_mode)
+    from flexjax.autodiff import resolve_mode
+
+    ad_mode = resolve_mode(args.ad_mode, start)  # what "auto" means here, for the record
+    res = idf.identify_timeseries(sim, target, start, ("tip", "strain"), steps=args.steps, ad_mode=ad_mode)
     got = {k: float(v) for k, v in res.best_params.items()}
     err = {k: got[k] / truth[k] - 1 for k in truth}
-    save_result(res, out, "synthetic", dict(truth=truth, start=start, identified=got, rel_error=err, ad_mode=args.ad_mode))
+    save_result(res, out, "synthetic", dict(truth=truth, start=start, identified=got, rel_error=err, ad_mode=ad_mode))
     print(f"identified {got}; relative error {err}")
     print(f"wrote {out}/synthetic.json")
     return 0
