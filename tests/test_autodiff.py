@@ -32,17 +32,23 @@ def test_forward_equals_reverse_and_central_differences():
         assert grad_f[k].shape == X[k].shape
 
 
+@jax.custom_vjp
+def _sin_vjp(x):
+    return jnp.sin(x)
+
+
+_sin_vjp.defvjp(lambda x: (jnp.sin(x), x), lambda x, ct: (jnp.cos(x) * ct,))
+
+
+def _through_custom_vjp(x):
+    return jnp.sum(_sin_vjp(x["u"]))
+
+
 def test_bad_mode_is_named_and_custom_vjp_is_refused_at_trace_time():
     with pytest.raises(ValueError, match="mode"):
         autodiff.value_and_grad(_f, "sideways")
-
-    @jax.custom_vjp
-    def g(x):
-        return jnp.sin(x)
-
-    g.defvjp(lambda x: (jnp.sin(x), x), lambda x, ct: (jnp.cos(x) * ct,))
     with pytest.raises(TypeError, match="custom_vjp"):
-        autodiff.value_and_grad(lambda x: jnp.sum(g(x["u"])), "forward")(X)
+        autodiff.value_and_grad(_through_custom_vjp, "forward")(X)
 
 
 SMALL = tn.DSFBTuneConfig(tip_masses=(0.03, 0.08), moves=(0.3,), T=300)
@@ -130,7 +136,9 @@ def test_auto_mode_is_forward_on_an_accelerator_for_few_params_else_reverse(monk
     assert autodiff.resolve_mode("auto", X) == "forward"  # 4 scalars
     many = {"w": jnp.zeros(autodiff.FORWARD_MAX_PARAMS + 1)}
     assert autodiff.resolve_mode("auto", many) == "reverse"
-    # "auto" under jit takes the path it resolves to: forward here, the same value and gradient
+    # "auto" takes the path it resolves to: forward here (a custom_vjp is refused), the same value and gradient
+    with pytest.raises(TypeError, match="custom_vjp"):
+        autodiff.value_and_grad(_through_custom_vjp, "auto")(X)
     value_a, grad_a = jax.jit(autodiff.value_and_grad(_f, "auto"))(X, A)
     value_r, grad_r = autodiff.value_and_grad(_f, "reverse")(X, A)
     assert float(value_a) == pytest.approx(float(value_r), rel=1e-15)
