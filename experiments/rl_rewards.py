@@ -30,7 +30,10 @@ Options (``flexjax experiment rl_rewards --set KEY=VALUE``): ``budget_s``
 (:data:`flexjax.agents.ppo.PRESETS`, default ``reach_episode``; both the best on a
 CPU, docs/train.md),
 ``ppo_envs`` (1024), ``trpo_envs`` (512), ``episodes`` / ``held_out`` (eval,
-64 / 8). Quick: two PPO jobs (R12, R14) and TRPO R14 on the 1-segment arm with
+64 / 8), ``jobs`` (the names of the jobs to train and evaluate in this run,
+comma-separated, e.g. ``jobs=ppo_r14_b5e+04,ppo_r14_b3.5e+05``; default all:
+the table and plots always show every job whose outputs are in the folder, so
+a sweep too long for one GPU call is run a few jobs at a time into one folder). Quick: two PPO jobs (R12, R14) and TRPO R14 on the 1-segment arm with
 a handful of envs: checks the pipeline, not learning.
 
 Re-running into the same folder continues: a job with a ``summary.json`` is not
@@ -81,10 +84,21 @@ def job_list(quick: bool) -> list[Job]:
 def defaults(quick: bool) -> dict:
     # action mode and PPO preset: the best on a CPU (docs/train.md)
     shared = dict(parallel=1, spring_layout="fitted", dynamics="auto", action_mode="target_position",
-                  ppo_preset="reach_episode")
+                  ppo_preset="reach_episode", jobs="all")
     if quick:
         return dict(shared, budget_s=60.0, segments=1, ppo_envs=16, trpo_envs=4, episodes=4, held_out=2)
     return dict(shared, budget_s=900.0, segments=4, ppo_envs=1024, trpo_envs=512, episodes=64, held_out=8)
+
+
+def select_jobs(jobs: dict[str, Job], selection) -> list[str]:
+    """The names of ``jobs`` that ``selection`` (``"all"``, ``"a,b"`` or a list of names) asks for."""
+    if selection == "all":
+        return list(jobs)
+    names = [n.strip() for n in selection.split(",")] if isinstance(selection, str) else list(selection)
+    unknown = [n for n in names if n not in jobs]
+    if unknown or not names:
+        raise ValueError(f"jobs: unknown {unknown or names!r}; choose 'all' or names from {', '.join(jobs)}")
+    return [n for n in jobs if n in names]
 
 
 def train_command(job: Job, out: pathlib.Path, s: dict, quick: bool) -> list[str]:
@@ -208,7 +222,7 @@ def plot(out_dir: pathlib.Path, rows: dict[str, dict]) -> list[pathlib.Path]:
             ax.legend(fontsize=7)
         axes[0, 0].set_title("PPO: reward forms (β = 2.5e5)")
         files.append(save_figure(fig, out_dir / "reward_forms.png"))
-    curves = [r for r in rows.values() if r["reward"] == "r14" and r["beta"] == BETA_REF]
+    curves = [r for r in rows.values() if r["reward"] == "r14" and r["beta"] == BETA_REF and r["curve"]["elapsed_s"]]
     if curves:
         fig, axes = _figure(2, 1, size=(6, 5))
         for r in curves:
@@ -266,15 +280,16 @@ def run(out_dir: pathlib.Path, quick: bool = False, **options) -> dict:
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     jobs = {j.name: j for j in job_list(quick)}
+    selected = select_jobs(jobs, s["jobs"])
     outs = {name: out_dir / name for name in jobs}
-    done = [n for n, d in outs.items() if (d / "summary.json").is_file()]
-    print(f"rl_rewards: {len(jobs)} jobs ({', '.join(jobs)}), {s['budget_s']:g} s each, {s['parallel']} at a time; "
-          f"{s['segments']} {s['spring_layout']} segments per link", flush=True)
+    done = [n for n in selected if (outs[n] / "summary.json").is_file()]
+    print(f"rl_rewards: {len(selected)} of {len(jobs)} jobs ({', '.join(selected)}), {s['budget_s']:g} s each, "
+          f"{s['parallel']} at a time; {s['segments']} {s['spring_layout']} segments per link", flush=True)
     t0 = time.time()
     if done:
         print(f"  already trained (kept): {', '.join(done)}", flush=True)
     todo = {n: train_command(j, outs[n], s, quick) + (["--resume"] if (outs[n] / "checkpoints").is_dir() else [])
-            for n, j in jobs.items() if n not in done}
+            for n, j in jobs.items() if n in selected and n not in done}
     train = {n: 0 for n in done}
     train.update(run_parallel(todo, {n: out_dir / f"{n}.train.log" for n in todo}, int(s["parallel"])))
     trained = [n for n, rc in train.items() if rc == 0]

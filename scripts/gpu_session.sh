@@ -228,10 +228,14 @@ sums)  # PERF_NOTES entry 18: the chain step's small sums as reduce ops vs as ad
   wait
   gzip "$OUT"/*.hlo.txt 2>/dev/null
   ;;
-rl)  # SPEC §3 experiments: reward forms, beta sweep, TRPO vs PPO; 8 jobs share the GPU, BUDGET s each
+rl)  # SPEC §3 experiments: reward forms, beta sweep, TRPO vs PPO; PARALLEL (8) jobs share the GPU, BUDGET s each
   # + 300 s: the evaluations (2026-12-20, H200: 150-180 s for 8 side by side) and the table / plots
-  stage rl $(( ${BUDGET:-330} + 300 )) $FJ experiment rl_rewards --set budget_s=${BUDGET:-330} --set parallel=8 \
-    --set dynamics="${DYN:-auto}" --set action_mode="${ACTION:-target_position}" \
+  # JOBS: a subset of the jobs, comma-separated (e.g. JOBS=ppo_r14_b5e+04,ppo_r14_b3.5e+05 PARALLEL=2
+  # PPO_ENVS=4096: a deeper sweep, a few jobs per call; copy each call's rl/ into one results folder and
+  # re-make the table and plots there with `flexjax experiment rl_rewards --out <folder>`)
+  stage rl $(( ${BUDGET:-330} + 300 )) $FJ experiment rl_rewards --set budget_s=${BUDGET:-330} \
+    --set parallel=${PARALLEL:-8} --set jobs="${JOBS:-all}" --set ppo_envs=${PPO_ENVS:-1024} \
+    --set trpo_envs=${TRPO_ENVS:-512} --set dynamics="${DYN:-auto}" --set action_mode="${ACTION:-target_position}" \
     --set ppo_preset="${PRESET:-reach_episode}" --out /tmp/rl
   mkdir -p "$OUT/rl"
   cp /tmp/rl/metrics.json /tmp/rl/*.png /tmp/rl/*.log "$OUT/rl/" 2>/dev/null

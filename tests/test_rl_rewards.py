@@ -103,6 +103,33 @@ def test_rerun_over_trained_and_evaluated_jobs_runs_nothing_and_reports(tmp_path
     assert all((tmp_path / f).stat().st_size > 5000 for f in ("beta_sweep.png", "learning_curves.png", "reward_forms.png"))
 
 
+def test_a_job_subset_is_trained_and_the_table_shows_every_job_in_the_folder(tmp_path, monkeypatch):
+    """A sweep run a few jobs per GPU call into one folder: only the selected jobs start; the rows
+    of jobs trained earlier (outputs in the folder) and of jobs never run (NaN) are all reported."""
+    _fake_job(tmp_path / "ppo_r12", 5000, [1e4, 3e4, 2e4], 0.01, 1e-5, 0.02, 2e-5,
+              [(-50.0, 0.2), (-20.0, 0.1), (-10.0, 0.05)])
+    started = []
+
+    class FinishedAtOnce:
+        def __init__(self, cmd, **kw):
+            started.append(cmd)
+            self.returncode = 0
+
+        def poll(self):
+            return 0
+
+    monkeypatch.setattr(rl.subprocess, "Popen", FinishedAtOnce)
+    monkeypatch.setattr(rl.time, "sleep", lambda s: None)
+    metrics = rl.run(tmp_path, quick=False, jobs="ppo_r14_b5e+04, ppo_r14_b3.5e+05", parallel=2)
+    trained = {cmd[cmd.index("--out") + 1] for cmd in started if "train" in cmd}
+    assert trained == {str(tmp_path / "ppo_r14_b5e+04"), str(tmp_path / "ppo_r14_b3.5e+05")}
+    assert metrics["jobs"]["ppo_r12"]["nominal_final_tip_error"] == 0.01  # trained in an earlier call
+    assert math.isnan(metrics["jobs"]["trpo_r12"]["steps"]) and len(metrics["jobs"]) == 8
+    assert rl.select_jobs({j.name: j for j in rl.job_list(False)}, ["trpo_r12"]) == ["trpo_r12"]
+    with pytest.raises(ValueError, match="jobs: unknown.*ppo_r15"):
+        rl.run(tmp_path, quick=False, jobs="ppo_r12,ppo_r15")
+
+
 def test_missing_outputs_give_nan_rows(tmp_path):
     job = rl.Job("ppo", "r14", 5e4)
     r = rl.collect(job, tmp_path / "never_ran")
