@@ -94,3 +94,22 @@ def test_reach_arm_new_target_and_randomised_arm_each_episode():
     np.testing.assert_allclose(np.asarray(end.pipeline_state.command), 0.0, atol=0)
     np.testing.assert_allclose(np.asarray(end.obs)[:, 13:16], _target(end), rtol=1e-6)  # obs: q qd strain tip target
     np.testing.assert_allclose(np.asarray(end.obs)[:, 10:13], np.tile([0, 0, 0.88], (B, 1)), atol=1e-6)
+
+
+@pytest.mark.parametrize("env_limit", [EPISODE, 10 * EPISODE])
+def test_a_time_limit_is_a_truncation_whichever_wrapper_sets_it(env_limit):
+    """brax's EpisodeWrapper writes ``truncation = 1 - done`` at its limit, so an env that ends its own
+    episode on time (the reach arm and the toy, ``done = truncation = 1``) got truncation 0 there, and PPO
+    took every time limit for a termination (no bootstrap). flexjax's wrap keeps the env's truncation."""
+    from flexjax.envs.toy import PointMassConfig
+
+    env = PointMassReach(PointMassConfig(episode_length=env_limit))
+    for fresh in (True, False):
+        states = _run(brax_wrappers.wrap(env, episode_length=EPISODE, fresh_resets=fresh), EPISODE)
+        for s in states[1:EPISODE]:
+            np.testing.assert_array_equal(np.asarray(s.info["truncation"]), np.zeros(B))
+        np.testing.assert_array_equal(np.asarray(states[EPISODE].done), np.ones(B))
+        np.testing.assert_array_equal(np.asarray(states[EPISODE].info["truncation"]), np.ones(B))
+    if env_limit == EPISODE:  # what brax's own wrap gives there
+        theirs = _run(brax_training.wrap(env, episode_length=EPISODE), EPISODE)
+        np.testing.assert_array_equal(np.asarray(theirs[EPISODE].info["truncation"]), np.zeros(B))

@@ -9,6 +9,17 @@ targets, arms (``randomize``) and sensor noise are drawn per episode.
 
 :func:`wrap` is brax's ``envs.training.wrap`` (Vmap or DomainRandomizationVmap,
 then Episode) with that auto-reset; pass it as ``ppo.train(wrap_env_fn=wrap)``.
+
+It also keeps the env's own ``info['truncation']``. brax's ``EpisodeWrapper``
+sets ``truncation = 1 - done`` at its step limit, so an env that ends its
+episode on time itself (``done = truncation = 1``, as flexjax's reach and toy
+envs do, with the same 500-step episode as PPO's ``episode_length``) came out
+with truncation 0: brax PPO then took every time limit for a termination and
+bootstrapped no value there (a bias towards zero value at the end of every
+episode, which TRPO, reading the env's truncation, never had).
+:class:`TruncationKeepingEpisodeWrapper` is brax's wrapper with
+``truncation = max(brax's, the env's)``.
+
 Only this module imports brax: import it where brax is known to be there.
 """
 
@@ -71,15 +82,46 @@ class FreshAutoResetWrapper(Wrapper):
         )
 
 
+_ENV_TRUNCATION = "env_truncation"
+
+
+class _RecordEnvTruncation(Wrapper):
+    """Copies the env's ``info['truncation']`` to a key that brax's EpisodeWrapper leaves alone."""
+
+    def reset(self, rng: jax.Array) -> State:
+        state = self.env.reset(rng)
+        state.info[_ENV_TRUNCATION] = jnp.zeros_like(state.done)
+        return state
+
+    def step(self, state: State, action: jax.Array) -> State:
+        state = self.env.step(state, action)
+        state.info[_ENV_TRUNCATION] = state.info.get("truncation", jnp.zeros_like(state.done))
+        return state
+
+
+class TruncationKeepingEpisodeWrapper(brax_training.EpisodeWrapper):
+    """brax's EpisodeWrapper, whose ``truncation`` is also 1 where the env itself truncated (module docstring)."""
+
+    def __init__(self, env: Env, episode_length: int, action_repeat: int):
+        super().__init__(_RecordEnvTruncation(env), episode_length, action_repeat)
+
+    def step(self, state: State, action: jax.Array) -> State:
+        state = super().step(state, action)
+        # the env's truncation of the last repeated step: a time limit inside the repeat ends the episode too
+        state.info["truncation"] = jnp.maximum(state.info["truncation"], state.info[_ENV_TRUNCATION])
+        return state
+
+
 def wrap(env: Env, episode_length: int = 1000, action_repeat: int = 1,
-         randomization_fn: Callable | None = None) -> Wrapper:
-    """brax's ``envs.training.wrap`` with :class:`FreshAutoResetWrapper` as the auto-reset."""
+         randomization_fn: Callable | None = None, fresh_resets: bool = True) -> Wrapper:
+    """brax's ``envs.training.wrap`` with the env's truncation kept (:class:`TruncationKeepingEpisodeWrapper`)
+    and, with ``fresh_resets``, :class:`FreshAutoResetWrapper` as the auto-reset (else brax's)."""
     if randomization_fn is None:
         env = brax_training.VmapWrapper(env)
     else:
         env = brax_training.DomainRandomizationVmapWrapper(env, randomization_fn)
-    env = brax_training.EpisodeWrapper(env, episode_length, action_repeat)
-    return FreshAutoResetWrapper(env)
+    env = TruncationKeepingEpisodeWrapper(env, episode_length, action_repeat)
+    return FreshAutoResetWrapper(env) if fresh_resets else brax_training.AutoResetWrapper(env)
 
 
-__all__ = ["FreshAutoResetWrapper", "wrap"]
+__all__ = ["FreshAutoResetWrapper", "TruncationKeepingEpisodeWrapper", "wrap"]

@@ -17,6 +17,7 @@ way for PPO and TRPO policies.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Any, Callable
 
@@ -280,10 +281,10 @@ def train_ppo(
         deterministic_eval=config.deterministic_eval, network_factory=network_factory, seed=seed,
         progress_fn=_progress, policy_params_fn=_params_hook,
     )
-    if config.fresh_resets:
-        from flexjax.agents import brax_wrappers
+    from flexjax.agents import brax_wrappers
 
-        kwargs["wrap_env_fn"] = brax_wrappers.wrap
+    # always flexjax's wrap: it keeps the env's time-limit truncation (brax's own loses it)
+    kwargs["wrap_env_fn"] = functools.partial(brax_wrappers.wrap, fresh_resets=config.fresh_resets)
     if eval_env is not None:
         kwargs["eval_env"] = eval_env
     if restore_params is not None:
