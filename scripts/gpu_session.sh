@@ -57,6 +57,18 @@ stage() {  # stage NAME SECONDS CMD...: run with a timeout, log to $OUT/NAME.log
   echo "=== $name rc=$rc $(date +%T)"
 }
 
+# the arm of the gradient / small-sums / graphs sets: 4 fitted segments, the chain step; NAME's JSON in $OUT
+physics4() {  # physics4 NAME [bench args...]: physics at PHYS_BATCHES, no C MuJoCo baseline; limit $lim
+  local name=$1; shift
+  stage "$name" "${lim:-300}" $FJ bench --sections physics --segments 4 --spring-layout fitted --dynamics chain \
+    --batch-sizes "${PHYS_BATCHES:-4096,65536}" --steps 50 --repeats 2 --compare-batch 0 "$@" --out "$OUT/$name.json"
+}
+gradfwd4() {  # gradfwd4 NAME [bench args...]: the 2 s (GRAD_STEPS) gradient in forward mode; limit $lim
+  local name=$1; shift
+  stage "$name" "${lim:-300}" $FJ bench --sections grad --segments 4 --spring-layout fitted --dynamics chain \
+    --grad-mode forward --grad-steps "${GRAD_STEPS:-1000}" "$@" --out "$OUT/$name.json"
+}
+
 case "${1:-bench}" in
 bench)
   stage care 60 python3 scripts/gpu_care_check.py
@@ -201,15 +213,11 @@ forward)  # the 2 s gradient x 1024 in forward mode (flexjax.autodiff; PERF_NOTE
   # (batch 1024 and 4096) and the tip mass (one tangent); compiles side by side, timed parts under the lock
   export FLEXJAX_BENCH_LOCK=/tmp/flexjax_bench.lock XLA_PYTHON_CLIENT_PREALLOCATE=false
   lim=${LIMIT:-300}
-  fwd_args="--sections grad --segments 4 --spring-layout fitted --grad-steps ${GRAD_STEPS:-1000}
-    --repeats ${REPEATS:-2} --dynamics chain --grad-mode forward"
   # GRAD_BATCH2= (empty): the gains at GRAD_BATCH only
   gains_batches=${GRAD_BATCH:-1024}
   [ -n "${GRAD_BATCH2-4096}" ] && gains_batches=$gains_batches,${GRAD_BATCH2-4096}
-  stage gradfwd_gains "$lim" $FJ bench $fwd_args --grad-batch-sizes "$gains_batches" \
-    --grad-wrt servo_gains --out "$OUT/gradfwd_gains.json" &
-  stage gradfwd_tipmass "$lim" $FJ bench $fwd_args --grad-batch-sizes "${GRAD_BATCH:-1024}" --grad-wrt tip_mass \
-    --out "$OUT/gradfwd_tipmass.json" &
+  gradfwd4 gradfwd_gains --grad-batch-sizes "$gains_batches" --grad-wrt servo_gains --repeats "${REPEATS:-2}" &
+  gradfwd4 gradfwd_tipmass --grad-batch-sizes "${GRAD_BATCH:-1024}" --grad-wrt tip_mass --repeats "${REPEATS:-2}" &
   wait
   ;;
 sums)  # PERF_NOTES entry 18: the chain step's small sums as reduce ops vs as adds of slices, same call: kernels per
@@ -218,12 +226,9 @@ sums)  # PERF_NOTES entry 18: the chain step's small sums as reduce ops vs as ad
   lim=${LIMIT:-300}
   for sums in reduce unrolled; do
     CHAIN_SUMS=$sums BATCH=${KERNEL_BATCH:-4096} stage "kernels_$sums" "$lim" python3 scripts/gpu_kernel_count.py &
-    stage "physics_$sums" "$lim" $FJ bench --sections physics --segments 4 --spring-layout fitted --dynamics chain \
-      --chain-sums $sums --batch-sizes "${PHYS_BATCHES:-4096,65536}" --steps 50 --repeats 2 --compare-batch 0 \
-      --out "$OUT/physics_$sums.json" &
-    [ "${GRAD:-1}" = 1 ] && { stage "gradfwd_$sums" "$lim" $FJ bench --sections grad --segments 4 --spring-layout fitted \
-      --dynamics chain --chain-sums $sums --grad-mode forward --grad-batch-sizes "${GRAD_BATCH:-1024}" \
-      --grad-steps "${GRAD_STEPS:-1000}" --repeats 1 --out "$OUT/gradfwd_$sums.json" & }
+    physics4 "physics_$sums" --chain-sums $sums &
+    [ "${GRAD:-1}" = 1 ] && { gradfwd4 "gradfwd_$sums" --chain-sums $sums --grad-batch-sizes "${GRAD_BATCH:-1024}" \
+      --repeats 1 & }
   done
   wait
   gzip "$OUT"/*.hlo.txt 2>/dev/null
@@ -255,12 +260,9 @@ graphs)  # CUDA graphs for while loops (XLA command buffers with WHILE / CONDITI
   graphs_flag="--xla_gpu_enable_command_buffer=${GRAPH_CMDS:-FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE}"
   for mode in default loops; do
     flags=""; [ $mode = loops ] && flags=$graphs_flag
-    XLA_FLAGS="$flags" stage "physics_$mode" "$lim" $FJ bench --sections physics --segments 4 --spring-layout fitted \
-      --dynamics chain --batch-sizes "${PHYS_BATCHES:-4096,65536}" --steps 50 --repeats 2 --compare-batch 0 \
-      --out "$OUT/physics_$mode.json" &
-    XLA_FLAGS="$flags" stage "gradfwd_$mode" "$lim" $FJ bench --sections grad --segments 4 --spring-layout fitted \
-      --dynamics chain --grad-mode forward --grad-wrt "${GRAD_WRT:-tip_mass}" --grad-batch-sizes "${GRAD_BATCH:-1024}" \
-      --grad-steps "${GRAD_STEPS:-1000}" --repeats 1 --out "$OUT/gradfwd_$mode.json" &
+    XLA_FLAGS="$flags" physics4 "physics_$mode" &
+    XLA_FLAGS="$flags" gradfwd4 "gradfwd_$mode" --grad-wrt "${GRAD_WRT:-tip_mass}" \
+      --grad-batch-sizes "${GRAD_BATCH:-1024}" --repeats 1 &
   done
   wait
   ;;
