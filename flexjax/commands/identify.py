@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pathlib
 
-from flexjax.autodiff import AD_CHOICES
+from flexjax.autodiff import AD_CHOICES, resolve_mode
 
 
 def add_parser(p):
@@ -51,8 +51,6 @@ def run(args) -> int:
     start = dict(E=5.5e9, m_tip=3.0e-2)
     sim = idf.modal_timeseries_problem(tuple(truth))
     target = jax.tree_util.tree_map(np.asarray, sim({k: np.float64(v) for k, v in truth.items()}))
-    from flexjax.autodiff import resolve_mode
-
     ad_mode = resolve_mode(args.ad_mode, start)  # what "auto" means here, for the record
     res = idf.identify_timeseries(sim, target, start, ("tip", "strain"), steps=args.steps, ad_mode=ad_mode)
     got = {k: float(v) for k, v in res.best_params.items()}
