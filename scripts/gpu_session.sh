@@ -5,6 +5,7 @@
 #   REWARD="r12 r14" bash scripts/gpu_session.sh ppo    # PPO jobs alone on the card + evals (BUDGET s of
 #                                                       # training; 4 fitted segments, reach_episode)
 #   REWARD=r14 bash scripts/gpu_session.sh trpo         # the same with TRPO (TRPO_ENVS envs per update)
+#   PPO_REWARD="r12 r14" TRPO_REWARD=r12 bash scripts/gpu_session.sh rl2   # PPO and TRPO jobs side by side
 #   BUDGET=330 DYN=chain bash scripts/gpu_session.sh rl   # experiment rl_rewards: 8 training jobs side by side
 #                                                          # + evals (DYN: the arm's dynamics, default auto;
 #                                                          # ACTION / PRESET: default target_position /
@@ -87,35 +88,42 @@ fitted)  # the fitted spring layout: 4 segments within 0.5 % on three modes (5: 
     --batch-sizes 4096,65536 --mujoco-batch-sizes 4096 --steps 50 --repeats 3 --compare-batch 0 \
     --time-budget 150 --out "$OUT/fitted5.json"
   ;;
-ppo|trpo)  # training jobs of one algorithm alone on the card (REWARD=r12, or REWARD="r12 r14" side by side), then
-  # their evaluations; 4 fitted segments, target_position actions. PPO: 4096 envs, the reach_episode preset
+ppo|trpo|rl2)  # training jobs alone on the card (REWARD=r12, or REWARD="r12 r14" side by side), then their
+  # evaluations; 4 fitted segments, target_position actions. rl2: PPO_REWARD jobs of PPO and TRPO_REWARD jobs of
+  # TRPO side by side (e.g. PPO_REWARD="r12 r14" TRPO_REWARD=r12). PPO: 4096 envs, the reach_episode preset
   # (2026-12-20, H200: compile + first epoch 143 s, then 4.5e5 env steps/s alone, 2.3e5 each for two jobs).
   # TRPO: TRPO_ENVS (256) envs x 500 steps per update; its learning goes by updates, not env steps (on
   # 2026-12-20 TRPO R14 at 512 envs on a card shared by 8 made 20 updates in 330 s and stayed flat).
   # BUDGET s of training, compile included; the evaluations get EVAL_LIMIT s so that the call ends inside the
   # device's 600 s. PPO checks the budget between evaluations: 41 over PPO_STEPS (2e8) are ~11 s apart.
-  algo=$1
-  if [ "$algo" = ppo ]; then
-    algo_args=(--num-envs "${RL_ENVS:-4096}" --timesteps "${PPO_STEPS:-200000000}" --ppo-preset "${PRESET:-reach_episode}"
-      --agent "{\"num_evals\": ${NUM_EVALS:-41}}")
-  else
-    algo_args=(--num-envs "${TRPO_ENVS:-256}" --timesteps "${TRPO_STEPS:-1000000000}")
-  fi
-  for r in ${REWARD:-r14}; do
-    rm -rf "/tmp/train_${algo}_$r"  # a warm machine keeps /tmp between calls; train refuses a used folder
-    stage "${algo}_$r" $(( ${BUDGET:-360} + 90 )) $FJ train --algo "$algo" --reward "$r" "${algo_args[@]}" \
+  case $1 in
+  ppo) PPO_REWARD=${REWARD:-r14}; TRPO_REWARD="" ;;
+  trpo) PPO_REWARD=""; TRPO_REWARD=${REWARD:-r14} ;;
+  *) PPO_REWARD=${PPO_REWARD:-}; TRPO_REWARD=${TRPO_REWARD:-} ;;
+  esac
+  ppo_args=(--num-envs "${RL_ENVS:-4096}" --timesteps "${PPO_STEPS:-200000000}" --ppo-preset "${PRESET:-reach_episode}"
+    --agent "{\"num_evals\": ${NUM_EVALS:-41}}")
+  trpo_args=(--num-envs "${TRPO_ENVS:-256}" --timesteps "${TRPO_STEPS:-1000000000}")
+  jobs=()
+  for r in $PPO_REWARD; do jobs+=("ppo_$r"); done
+  for r in $TRPO_REWARD; do jobs+=("trpo_$r"); done
+  for job in "${jobs[@]}"; do
+    algo=${job%%_*} r=${job#*_}
+    if [ "$algo" = ppo ]; then algo_args=("${ppo_args[@]}"); else algo_args=("${trpo_args[@]}"); fi
+    rm -rf "/tmp/train_$job"  # a warm machine keeps /tmp between calls; train refuses a used folder
+    stage "$job" $(( ${BUDGET:-360} + 90 )) $FJ train --algo "$algo" --reward "$r" "${algo_args[@]}" \
       --time-budget "${BUDGET:-360}" --segments "${SEG:-4}" --spring-layout "${LAYOUT:-fitted}" \
-      --action-mode "${ACTION:-target_position}" --out "/tmp/train_${algo}_$r" &
+      --action-mode "${ACTION:-target_position}" --out "/tmp/train_$job" &
   done
   wait
-  for r in ${REWARD:-r14}; do
-    stage "eval_${algo}_$r" "${EVAL_LIMIT:-200}" $FJ eval --policy "/tmp/train_${algo}_$r" --episodes "${EPISODES:-64}" \
-      --held-out "${HELD_OUT:-8}" --out "$OUT/eval_${algo}_$r" &
+  for job in "${jobs[@]}"; do
+    stage "eval_$job" "${EVAL_LIMIT:-200}" $FJ eval --policy "/tmp/train_$job" --episodes "${EPISODES:-64}" \
+      --held-out "${HELD_OUT:-8}" --out "$OUT/eval_$job" &
   done
   wait
-  for r in ${REWARD:-r14}; do
-    cp "/tmp/train_${algo}_$r/progress.csv" "$OUT/train_${algo}_$r.csv"
-    cp "/tmp/train_${algo}_$r/summary.json" "$OUT/train_${algo}_${r}_summary.json" 2>/dev/null
+  for job in "${jobs[@]}"; do
+    cp "/tmp/train_$job/progress.csv" "$OUT/train_$job.csv"
+    cp "/tmp/train_$job/summary.json" "$OUT/train_${job}_summary.json" 2>/dev/null
   done
   rm -f "$OUT"/eval_*/trajectories.npz  # 3 MB each; the figures and eval.json are what is kept
   ;;
