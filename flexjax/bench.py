@@ -51,7 +51,7 @@ from flexjax.mjx_import import import_mjx
 from flexjax.plants import DYNAMICS
 from flexjax.plants.chain_dynamics import SMALL_SUMS as CHAIN_SUMS
 
-SECTIONS = ("modal", "mujoco", "mjwarp", "physics", "grad", "trpo", "ppo", "compile")
+SECTIONS = ("modal", "steps", "mujoco", "mjwarp", "physics", "grad", "trpo", "ppo", "compile")
 GRAD_WRT = ("servo_gains", "tip_mass")
 MUJOCO_CONTROLS = ("torque", "pd")
 
@@ -71,6 +71,11 @@ class BenchConfig:
         the resolved choice.
       chain_sums: the chain step's small sums, ``reduce`` or ``unrolled`` (physics and grad
         sections; :func:`flexjax.plants.chain_dynamics.small_sums`).
+      margin: stability margin of the physics step (:func:`flexjax.timestep.choose_timestep`,
+        omega_max dt <= 2 margin; default 0.5) for the mujoco, physics and grad sections, so that
+        a ratio compares the same step; a larger one means fewer substeps (PERF_NOTES entry 20).
+      step_margins: the steps section's margins: each one's substeps and its closed-loop
+        deviation from a fine step in C MuJoCo (:mod:`flexjax.step_accuracy`).
       batch_sizes: MJX physics sweep, ascending; stops at the first OOM.
       steps: control steps (2 ms each) per timed rollout.
       repeats: timed runs after the warm-up (the median is reported).
@@ -109,6 +114,8 @@ class BenchConfig:
     spring_layout: str = "uniform"
     dynamics: str = "auto"
     chain_sums: str = "reduce"
+    margin: float = 0.5
+    step_margins: tuple[float, ...] = (0.5, 0.7, 0.85)
     batch_sizes: tuple[int, ...] = (1, 64, 1024, 4096, 16384, 65536)
     steps: int = 100
     repeats: int = 3
@@ -147,6 +154,11 @@ class BenchConfig:
         spring_layout(self.spring_layout, self.segments)  # ValueError naming the field and range
         validate.choice("dynamics", self.dynamics, DYNAMICS)
         validate.choice("chain_sums", self.chain_sums, CHAIN_SUMS)
+        from flexjax.timestep import MAX_FORCED_FRACTION
+
+        validate.in_range("margin", self.margin, 0.0, MAX_FORCED_FRACTION, lo_open=True)
+        for mg in self.step_margins:
+            validate.in_range("step_margins", mg, 0.0, MAX_FORCED_FRACTION, lo_open=True)
         for layout in self.modal_spring_layouts:
             validate.choice("modal_spring_layouts", layout, SPRING_LAYOUTS)
         for name in ("batch_sizes", "grad_batch_sizes", "modal_segments"):
@@ -432,10 +444,11 @@ def bench_physics(cfg: BenchConfig, log: Callable[[str], None], deadline: float 
     from flexjax.plants.mjx_arm import ArmPlant
 
     spec, prm = _arm(cfg.segments, cfg.joint_type, cfg.spring_layout)
-    plant = ArmPlant(spec, prm, action_mode="target", dynamics=cfg.dynamics, chain_sums=cfg.chain_sums)
+    plant = ArmPlant(spec, prm, action_mode="target", dynamics=cfg.dynamics, chain_sums=cfg.chain_sums,
+                     margin=cfg.margin)
     res: dict[str, Any] = {
         "segments": cfg.segments, "joint_type": cfg.joint_type, "spring_layout": cfg.spring_layout,
-        "dynamics": plant.dynamics, "chain_sums": plant.chain_sums,
+        "dynamics": plant.dynamics, "chain_sums": plant.chain_sums, "margin": plant.margin,
         "action_mode": "target",
         "substeps": plant.substeps, "physics_dt": plant.physics_dt, "control_dt": plant.control_dt,
         "nq": int(plant.mj_model.nq), "nv": int(plant.mj_model.nv), "per_env_params": cfg.per_env_params,
@@ -484,7 +497,8 @@ def bench_physics(cfg: BenchConfig, log: Callable[[str], None], deadline: float 
 
 # ------------------------------------------------------------------ C MuJoCo
 
-def c_model(segments: int, joint_type: str, control: str = "torque", spring_layout: str = "uniform"):
+def c_model(segments: int, joint_type: str, control: str = "torque", spring_layout: str = "uniform",
+            margin: float = 0.5):
     """The MJX arm's MjModel (same physics step), sensors off as in the MJX substeps.
 
     ``control='pd'`` turns each motor into a MuJoCo position servo with the
@@ -497,7 +511,7 @@ def c_model(segments: int, joint_type: str, control: str = "torque", spring_layo
     from flexjax.timestep import choose_timestep
 
     spec, prm = _arm(segments, joint_type, spring_layout)
-    choice = choose_timestep(spec, prm, include_servo=True)
+    choice = choose_timestep(spec, prm, margin, include_servo=True)
     m = build_model(spec, prm, timestep=choice.physics_dt)
     m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
     if control == "pd":
@@ -515,7 +529,7 @@ def bench_mujoco(cfg: BenchConfig, log: Callable[[str], None], deadline: float |
     import mujoco
     from mujoco import rollout as mj_rollout
 
-    spec, prm, choice, m = c_model(cfg.segments, cfg.joint_type, cfg.mujoco_control, cfg.spring_layout)
+    spec, prm, choice, m = c_model(cfg.segments, cfg.joint_type, cfg.mujoco_control, cfg.spring_layout, cfg.margin)
     substeps = choice.substeps
     nthread = cfg.mujoco_threads or os.cpu_count() or 1
     nu = m.nu
@@ -538,7 +552,7 @@ def bench_mujoco(cfg: BenchConfig, log: Callable[[str], None], deadline: float |
     single = (time.perf_counter() - t0) / n_single
 
     res: dict[str, Any] = {
-        "segments": cfg.segments, "joint_type": cfg.joint_type, "substeps": substeps,
+        "segments": cfg.segments, "joint_type": cfg.joint_type, "substeps": substeps, "margin": cfg.margin,
         "physics_dt": choice.physics_dt, "nthread": nthread, "control": cfg.mujoco_control,
         "control_note": (
             "open-loop torques 0.3 x torque_limit x sin(2 pi 2 Hz t + phase) held over each 2 ms control step "
@@ -643,7 +657,8 @@ def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
     from flexjax.rollout import rollout
 
     spec, prm = _arm(cfg.segments, cfg.joint_type, cfg.spring_layout)
-    plant = ArmPlant(spec, prm, action_mode="target", dynamics=cfg.dynamics, chain_sums=cfg.chain_sums)
+    plant = ArmPlant(spec, prm, action_mode="target", dynamics=cfg.dynamics, chain_sums=cfg.chain_sums,
+                     margin=cfg.margin)
     dtype = jnp.result_type(float)
     params_j = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), prm)
     steps = cfg.grad_steps
@@ -671,7 +686,7 @@ def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
     grad_fn = jax.jit(autodiff.value_and_grad(cost, cfg.grad_mode))
     res: dict[str, Any] = {
         "segments": cfg.segments, "joint_type": cfg.joint_type, "dynamics": plant.dynamics,
-        "chain_sums": plant.chain_sums, "steps": steps,
+        "chain_sums": plant.chain_sums, "margin": plant.margin, "steps": steps,
         "substeps": plant.substeps, "remat": remat, "mode": cfg.grad_mode, "wrt": cfg.grad_wrt,
         "cost": "mean over envs of sum_t (1e6 strain)^2 * dt, strain [n_links, 2] at the link roots; "
                 "servo step to a random held target in [-0.3, 0.3] rad",
@@ -847,6 +862,20 @@ def bench_modal(cfg: BenchConfig, log: Callable[[str], None], deadline: float | 
     return res
 
 
+def bench_steps(cfg: BenchConfig, log: Callable[[str], None], deadline: float | None) -> dict:
+    """Accuracy of larger physics steps (:func:`flexjax.step_accuracy.step_margin_errors`)."""
+    from flexjax.step_accuracy import step_margin_errors
+
+    spec, prm = _arm(cfg.segments, cfg.joint_type, cfg.spring_layout)
+    res = step_margin_errors(spec, prm, margins=tuple(sorted(cfg.step_margins)))
+    res.update(segments=cfg.segments, joint_type=cfg.joint_type, spring_layout=cfg.spring_layout)
+    for r in res["rows"]:
+        log(f"  margin {r['margin']:.2f}: {r['substeps']:>3} substeps (omega dt {r['stability_number']:.2f}), "
+            f"vs {res['reference_substeps']} substeps: tip {r['tip_max_m'] * 1e3:.3f} mm max, "
+            f"root moment {100 * r['moment_rel_rms']:.3f} % RMS")
+    return res
+
+
 # ------------------------------------------------------------------ compile cache
 
 def _compile_probe(segments: int, joint_type: str, dynamics: str = "auto") -> dict:
@@ -910,7 +939,7 @@ def bench_compile(cfg: BenchConfig, log: Callable[[str], None], deadline: float 
 # ------------------------------------------------------------------ driver
 
 _RUNNERS = {
-    "modal": bench_modal, "mujoco": bench_mujoco, "mjwarp": bench_mjwarp, "physics": bench_physics,
+    "modal": bench_modal, "steps": bench_steps, "mujoco": bench_mujoco, "mjwarp": bench_mjwarp, "physics": bench_physics,
     "grad": bench_grad, "trpo": bench_trpo, "ppo": bench_ppo, "compile": bench_compile,
 }
 
@@ -1033,6 +1062,13 @@ def format_table(result: dict) -> str:
                          f"{' '.join(f'{e * 100:+6.1f}%' for e in r['error_vs_euler_bernoulli'])}  "
                          f"f_max {r['arm_highest_mode_hz']:7.0f} Hz  substeps {r['substeps']:>4}  "
                          f"C {r['c_control_step_s'] * 1e6:7.0f} us/ctrl")
+    if "steps" in sec:
+        st = sec["steps"]
+        lines.append(f"\nphysics step margin (C MuJoCo servo steps, {st['duration_s']:g} s, vs "
+                     f"{st['reference_substeps']} substeps):")
+        for r in st["rows"]:
+            lines.append(f"  margin {r['margin']:.2f} substeps {r['substeps']:>3} omega*dt {r['stability_number']:.2f}  "
+                         f"tip max {r['tip_max_m'] * 1e3:.3f} mm  root moment {100 * r['moment_rel_rms']:.3f} % RMS")
     if "compile" in sec:
         for r in sec["compile"]["runs"]:
             lines.append(f"\ncompile {r['run']}: step total {r['step_total_s']:.1f} s "

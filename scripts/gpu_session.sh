@@ -27,7 +27,7 @@
 #   bash scripts/gpu_session.sh sums      # chain step's small sums reduce vs unrolled: kernels, physics, forward grad
 #   bash scripts/gpu_session.sh graphs    # XLA command buffers capturing the loops vs default: physics, forward grad
 #   bash scripts/gpu_session.sh issue6    # issue #6's targets in one call: physics vs C MuJoCo, forward grad
-#                                         # (six gains, default and CUDA-graph loops; tip mass)
+#                                         # (six gains: default, CUDA-graph loops, step margins 0.7 / 0.85)
 #   SEG=5 BATCH=16384 python3 scripts/gpu_stage_profile.py   # per-stage cost of one substep
 # Compile takes minutes on these cards (2026-12-20, H200: PPO's first epoch 143 s, the 2 s x 1024 reverse
 # gradient 155 s, forward 55-100 s); the limits below allow for it. bench / train default to --dynamics auto
@@ -278,8 +278,9 @@ graphs)  # CUDA graphs for while loops (XLA command buffers with WHILE / CONDITI
   ;;
 issue6)  # issue #6's GPU targets in one call (for a card they were never measured on, e.g. an H100): 4 fitted
   # segments, chain step, physics vs C MuJoCo on all cores up to batch 262144, the 2 s x 1024 forward-mode
-  # gradient w.r.t. the six servo gains with XLA's defaults and with the loops as CUDA graphs (entry 19), and
-  # w.r.t. the tip mass; compiles side by side, timed parts one at a time under the lock
+  # gradient w.r.t. the six servo gains with XLA's defaults, with the loops as CUDA graphs (entry 19) and with
+  # larger step margins (MARGINS; entry 20), TIP_MASS=1: w.r.t. the tip mass too; compiles side by side, timed
+  # parts one at a time under the lock
   export FLEXJAX_BENCH_LOCK=/tmp/flexjax_bench.lock XLA_PYTHON_CLIENT_PREALLOCATE=false
   lim=${LIMIT:-330}
   PHYS_BATCHES=${PHYS_BATCHES:-4096,65536,262144} physics4 physics_vs_c --sections mujoco,physics \
@@ -288,7 +289,10 @@ issue6)  # issue #6's GPU targets in one call (for a card they were never measur
     flags=""; [ $mode = loops ] && flags="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE"
     XLA_FLAGS="$flags" gradfwd4 "gradfwd_gains_$mode" --grad-wrt servo_gains --grad-batch-sizes 1024 --repeats 2 &
   done
-  gradfwd4 gradfwd_tipmass --grad-wrt tip_mass --grad-batch-sizes 1024 --repeats 2 &
+  for margin in ${MARGINS-0.7 0.85}; do  # fewer substeps (PERF_NOTES entry 20): 0.7 -> 12, 0.85 -> 10 (default 0.5: 17)
+    gradfwd4 "gradfwd_gains_margin$margin" --grad-wrt servo_gains --grad-batch-sizes 1024 --repeats 2 --margin "$margin" &
+  done
+  [ "${TIP_MASS:-0}" = 1 ] && { gradfwd4 gradfwd_tipmass --grad-wrt tip_mass --grad-batch-sizes 1024 --repeats 2 & }
   wait
   ;;
 *) echo "unknown stage set $1"; exit 2 ;;

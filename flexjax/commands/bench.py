@@ -10,7 +10,7 @@ Examples:
 
 from __future__ import annotations
 
-from flexjax.bench import CHAIN_SUMS, GRAD_MODES, GRAD_WRT
+from flexjax.bench import CHAIN_SUMS, GRAD_MODES, GRAD_WRT, SECTIONS
 from flexjax.plants import DYNAMICS
 from flexjax.spring_layout import SPRING_LAYOUTS
 
@@ -20,6 +20,13 @@ def _ints(text: str) -> tuple[int, ...]:
         return tuple(int(x) for x in text.split(",") if x.strip())
     except ValueError:
         raise ValueError(f"expected comma-separated integers, got {text!r}") from None
+
+
+def _floats(name: str, text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise ValueError(f"{name}: expected comma-separated numbers, got {text!r}") from None
 
 
 def _strs(text: str) -> tuple[str, ...]:
@@ -32,7 +39,7 @@ def add_parser(p):
         grad_batch_sizes="1,64,1024", modal_segments="2,3,5,8,11",
     )
     p.add_argument("--sections", default=d["sections"],
-                   help=f"comma-separated: modal,mujoco,mjwarp,physics,grad,trpo,ppo,compile (default {d['sections']})")
+                   help=f"comma-separated: {','.join(SECTIONS)} (default {d['sections']})")
     p.add_argument("--segments", type=int, default=5, help="segments per link of sasaki_two_link (default 5)")
     p.add_argument("--joint-type", default="hinge2", choices=["hinge2", "hinge3", "ball"])
     p.add_argument("--spring-layout", default="uniform", choices=SPRING_LAYOUTS,
@@ -43,6 +50,11 @@ def add_parser(p):
     p.add_argument("--chain-sums", default="reduce", choices=CHAIN_SUMS,
                    help="the chain step's 3- and 6-term sums as reduce ops (default) or as adds of slices "
                         "(all elementwise: an experiment for GPU fusion, PERF_NOTES entry 18)")
+    p.add_argument("--margin", type=float, default=0.5,
+                   help="stability margin of the physics step, omega_max dt <= 2 margin, in (0, 0.9] (default 0.5; "
+                        "larger: fewer substeps, see PERF_NOTES entry 20); mujoco, physics and grad sections")
+    p.add_argument("--step-margins", default="0.5,0.7,0.85",
+                   help="steps section: margins whose closed-loop error vs a fine step is measured in C MuJoCo")
     p.add_argument("--batch-sizes", default=d["batch_sizes"], help="MJX physics sweep; stops at the first OOM")
     p.add_argument("--steps", type=int, default=100, help="control steps (2 ms) per timed rollout (default 100)")
     p.add_argument("--repeats", type=int, default=3, help="timed runs after a warm-up; median reported")
@@ -82,6 +94,7 @@ def run(args) -> int:
     cfg = bench.BenchConfig(
         sections=_strs(args.sections), segments=args.segments, joint_type=args.joint_type,
         spring_layout=args.spring_layout, dynamics=args.dynamics, chain_sums=args.chain_sums,
+        margin=args.margin, step_margins=_floats("step_margins", args.step_margins),
         batch_sizes=_ints(args.batch_sizes), steps=args.steps, repeats=args.repeats,
         per_env_params=args.per_env_params, compare_batch=args.compare_batch,
         mujoco_batch_sizes=_ints(args.mujoco_batch_sizes) if args.mujoco_batch_sizes else None,
