@@ -507,7 +507,7 @@ def c_model(segments: int, joint_type: str, control: str = "torque", spring_layo
     """
     import mujoco
 
-    from flexjax.mjcf import build_model
+    from flexjax.mjcf import build_model, use_position_servos
     from flexjax.timestep import choose_timestep
 
     spec, prm = _arm(segments, joint_type, spring_layout)
@@ -515,13 +515,7 @@ def c_model(segments: int, joint_type: str, control: str = "torque", spring_layo
     m = build_model(spec, prm, timestep=choice.physics_dt)
     m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
     if control == "pd":
-        kp, kd = np.asarray(prm.servo_kp), np.asarray(prm.servo_kd)
-        m.actuator_gaintype[:] = int(mujoco.mjtGain.mjGAIN_FIXED)
-        m.actuator_biastype[:] = int(mujoco.mjtBias.mjBIAS_AFFINE)
-        m.actuator_gainprm[:, 0] = kp
-        m.actuator_biasprm[:, :3] = np.stack([np.zeros_like(kp), -kp, -kd], axis=1)
-        m.actuator_forcelimited[:] = 1
-        m.actuator_forcerange[:] = np.stack([-prm.torque_limit, prm.torque_limit], axis=1)
+        use_position_servos(m, prm)
     return spec, prm, choice, m
 
 

@@ -135,6 +135,23 @@ def build_model(spec: ArmSpec, params: ArmParams, timestep: float | None = None)
     return mujoco.MjModel.from_xml_string(build_xml(spec, params, timestep))
 
 
+def use_position_servos(model, params: ArmParams):
+    """Turn ``model``'s torque motors, in place, into MuJoCo position servos with the plant
+    servo's kp and kd and its torque limit: ``tau = kp (ctrl - q) - kd qdot``, clipped, evaluated
+    every physics step (the plant's servo without its integral term), so C MuJoCo runs closed loop."""
+    import mujoco
+
+    kp, kd = np.asarray(params.servo_kp, float), np.asarray(params.servo_kd, float)
+    limit = np.asarray(params.torque_limit, float)
+    model.actuator_gaintype[:] = int(mujoco.mjtGain.mjGAIN_FIXED)
+    model.actuator_biastype[:] = int(mujoco.mjtBias.mjBIAS_AFFINE)
+    model.actuator_gainprm[:, 0] = kp
+    model.actuator_biasprm[:, :3] = np.stack([np.zeros_like(kp), -kp, -kd], axis=1)
+    model.actuator_forcelimited[:] = 1
+    model.actuator_forcerange[:] = np.stack([-limit, limit], axis=1)
+    return model
+
+
 def write_preset_assets(folder) -> list:
     """Write ``<preset>.xml`` for every preset into ``folder`` (used to refresh assets/)."""
     import pathlib

@@ -27,20 +27,10 @@ def servo_model(spec: ArmSpec, params: ArmParams, margin: float):
     Each motor's actuator becomes ``tau = kp (target - q) - kd qdot`` clipped to the torque
     limit (the plant's servo without its integral term), evaluated every physics step.
     """
-    import mujoco
-
-    from flexjax.mjcf import build_model
+    from flexjax.mjcf import build_model, use_position_servos
 
     choice = choose_timestep(spec, params, margin, include_servo=True)
-    m = build_model(spec, params, timestep=choice.physics_dt)
-    kp, kd = np.asarray(params.servo_kp, float), np.asarray(params.servo_kd, float)
-    m.actuator_gaintype[:] = int(mujoco.mjtGain.mjGAIN_FIXED)
-    m.actuator_biastype[:] = int(mujoco.mjtBias.mjBIAS_AFFINE)
-    m.actuator_gainprm[:, 0] = kp
-    m.actuator_biasprm[:, :3] = np.stack([np.zeros_like(kp), -kp, -kd], axis=1)
-    m.actuator_forcelimited[:] = 1
-    limit = np.asarray(params.torque_limit, float)
-    m.actuator_forcerange[:] = np.stack([-limit, limit], axis=1)
+    m = use_position_servos(build_model(spec, params, timestep=choice.physics_dt), params)
     return m, choice
 
 
