@@ -215,6 +215,7 @@ def make_eval_env(meta: dict, env: str | None = None, segments: int | None = Non
     rc = ReachConfig(segments=int(segments or meta.get("segments", 5)),
                      spring_layout=meta.get("spring_layout", "uniform"),
                      dynamics=meta.get("dynamics", "mjx"),
+                     margin=float(meta.get("margin", 0.5)),  # the physics step the policy was trained at
                      calibrated=bool(meta.get("calibrated", False)),
                      episode_length=int(meta.get("episode_length", 500)),
                      action_mode=meta.get("action_mode", "target_increment"),

@@ -90,6 +90,8 @@ class TrainJobConfig:
       dynamics: ``'auto'``, ``'mjx'`` or ``'chain'``: how the reach arm is stepped
         (:class:`~flexjax.envs.reach.ReachConfig`; auto: the chain step, which models
         every hinge preset).
+      margin: the reach arm's physics-step margin (:class:`~flexjax.envs.reach.ReachConfig`;
+        default 0.5; larger: fewer substeps, docs/physics.md).
       calibrated: the reach arm's drives identified against the published modes
         (:class:`~flexjax.envs.reach.ReachConfig`); False: the source's.
       episode_length: control steps per episode; None: the env's (reach 500, toy 50).
@@ -125,6 +127,7 @@ class TrainJobConfig:
     segments: int = 5
     spring_layout: str = "uniform"
     dynamics: str = "auto"
+    margin: float = 0.5
     calibrated: bool = False
     episode_length: int | None = None
     unroll_length: int | None = None
@@ -162,6 +165,9 @@ class TrainJobConfig:
         from flexjax.plants import DYNAMICS
 
         validate.choice("dynamics", self.dynamics, DYNAMICS)
+        from flexjax.timestep import MAX_FORCED_FRACTION
+
+        validate.in_range("margin", self.margin, 0.0, MAX_FORCED_FRACTION, lo_open=True)
         validate.boolean("calibrated", self.calibrated)
         if self.episode_length is not None:
             validate.integer("episode_length", self.episode_length, 1)
@@ -240,7 +246,7 @@ def make_env(config: TrainJobConfig):
 
     kw = {} if config.episode_length is None else {"episode_length": config.episode_length}
     rc = ReachConfig(segments=config.segments, spring_layout=config.spring_layout, dynamics=config.dynamics,
-                     calibrated=config.calibrated,
+                     margin=config.margin, calibrated=config.calibrated,
                      reward=rw.RewardConfig(kind=config.reward, beta=config.beta, strain_source=config.strain_source),
                      randomize=config.randomize, action_mode=config.action_mode, **kw)
     return ReachEnv(rc)
@@ -444,7 +450,7 @@ def policy_meta(config: TrainJobConfig, env, steps: int, action_repeat: int = 1)
             "obs_size": int(env.observation_size)}
     if config.env == "reach":
         meta.update(segments=config.segments, spring_layout=config.spring_layout, dynamics=env.plant.dynamics,
-                    calibrated=config.calibrated,
+                    margin=config.margin, calibrated=config.calibrated,
                     episode_length=env.config.episode_length,
                     action_mode=config.action_mode)
     else:

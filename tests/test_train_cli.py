@@ -231,6 +231,29 @@ def test_dynamics_flag_reaches_the_plant_and_the_eval_env():
             make(dynamics="featherstone")
 
 
+def test_margin_flag_sets_the_physics_step_of_the_plant_and_the_eval_env():
+    # --margin 0.85 -> TrainJobConfig -> ReachEnv's plant (10 instead of 17 substeps, 4 fitted segments) ->
+    # policy meta -> flexjax eval's env (nothing compiles)
+    from flexjax.commands import train as train_cmd
+    from flexjax.envs.reach import ReachConfig
+    from flexjax.evaluate import make_eval_env
+    from flexjax.train import TrainJobConfig, make_env, policy_meta
+
+    parse = cli.build_parser(load="train").parse_args
+    args = ["train", "--segments", "4", "--spring-layout", "fitted", "--num-envs", "2"]
+    job = train_cmd.resolve(parse(args + ["--margin", "0.85"]))
+    env = make_env(job)
+    assert env.plant.substeps == 10 and env.plant.margin == 0.85
+    meta = policy_meta(job, env, steps=0)
+    assert make_eval_env(meta).plant.substeps == 10
+    # a policy saved before the option existed was trained at the default step
+    assert make_eval_env({k: v for k, v in meta.items() if k != "margin"}).plant.substeps == 17
+    assert make_env(train_cmd.resolve(parse(args))).plant.substeps == 17
+    for make in (TrainJobConfig, ReachConfig):
+        with pytest.raises(ValueError, match=r"margin: must be in \(0.0, 0.9\]"):
+            make(margin=0.95)
+
+
 def test_strain_source_flag_reaches_the_reward_and_the_eval_env():
     # --strain-source -> TrainJobConfig -> the env's reward -> policy meta -> flexjax eval's env (nothing compiles)
     from flexjax.commands import train as train_cmd

@@ -42,7 +42,7 @@ from flexjax.spring_layout import SPRING_LAYOUTS
 from flexjax.train import ACTION_MODES, PPO_PRESETS, STRAIN_SOURCES  # jax-free, like the rest of flexjax.train's top level
 
 # flag dest -> TrainJobConfig field (same names); used to name the flag in errors
-_FIELDS = ("algo", "env", "reward", "beta", "strain_source", "num_envs", "timesteps", "segments", "spring_layout", "dynamics", "calibrated",
+_FIELDS = ("algo", "env", "reward", "beta", "strain_source", "num_envs", "timesteps", "segments", "spring_layout", "dynamics", "margin", "calibrated",
            "episode_length", "unroll_length", "seed", "out", "resume", "checkpoint_every", "randomize", "action_mode",
            "num_devices", "ppo_preset", "agent", "float64", "tensorboard", "coordinator", "num_processes", "process_id",
            "quiet", "time_budget_s")
@@ -77,6 +77,9 @@ def add_parser(p: argparse.ArgumentParser):
     a("--dynamics", choices=DYNAMICS, default=None,
       help="how the arm is stepped: auto (default: the chain step, which models every hinge preset), mjx.step, "
            "or flexjax's articulated-body chain step (same physics, checked against C MuJoCo; faster)")
+    a("--margin", type=float, default=None,
+      help="physics-step margin, omega_max dt <= 2 margin, in (0, 0.9] (default 0.5; 0.7 / 0.85: 12 / 10 instead of "
+           "17 substeps for 4 fitted segments, at a small first-order error: docs/physics.md)")
     a("--calibrated", action="store_true", default=None,
       help="the arm's drives identified against the published (upright) modes; tilted, its soft yaw drive "
            "gives a 0.3-0.6 Hz yaw mode (flexjax modes --posture) (default: the source's 23 N m/rad)")

@@ -76,6 +76,7 @@ from flexjax.params import ArmParams, sasaki_two_link
 from flexjax.spring_layout import spring_layout
 from flexjax.plants.mjx_arm import DYNAMICS, ArmPlant, ArmState
 from flexjax.spec import ArmSpec
+from flexjax.timestep import MAX_FORCED_FRACTION
 
 try:  # brax is the optional 'rl' extra; its State / Env are the interface we match
     import_mjx()  # before brax, which imports mjx and would print its Warp notice
@@ -132,6 +133,9 @@ class ReachConfig:
         ``'chain'`` (the articulated-body step of
         :mod:`flexjax.plants.chain_dynamics`; same physics, checked against C
         MuJoCo). ``env.plant.dynamics`` is the resolved choice.
+      margin: stability margin of the physics step (omega_max dt <= 2 margin, in (0, 0.9]);
+        0.5 (default): 17 substeps per 2 ms for 4 fitted segments, 0.7: 12, 0.85: 10, at a
+        small first-order error (docs/physics.md, "The physics step's margin").
       calibrated: the default arm's drive springs and dampers: False, the
         source's 23 N m/rad; True, those identified against the published
         modes (``sasaki_two_link(calibrated=True)``; fitted in the upright
@@ -159,6 +163,7 @@ class ReachConfig:
     segments: int = 5
     spring_layout: str = "uniform"
     dynamics: str = "auto"
+    margin: float = 0.5
     calibrated: bool = False
     episode_length: int = 500
     action_mode: str = "target_increment"
@@ -179,6 +184,7 @@ class ReachConfig:
         validate.integer("segments", self.segments, 1, 64)
         spring_layout(self.spring_layout, self.segments)  # ValueError naming the field and range
         validate.choice("dynamics", self.dynamics, DYNAMICS)
+        validate.in_range("margin", self.margin, 0.0, MAX_FORCED_FRACTION, lo_open=True)
         validate.boolean("calibrated", self.calibrated)
         validate.integer("episode_length", self.episode_length, 1)
         validate.choice("action_mode", self.action_mode, ACTION_MODES)
@@ -285,7 +291,7 @@ class ReachEnv(_EnvBase):
         self.spec = spec
         self.params = params
         self.plant = ArmPlant(spec, params, action_mode="torque" if c.action_mode == "torque" else "target",
-                              dynamics=c.dynamics)
+                              dynamics=c.dynamics, margin=c.margin)
         self._use_command = c.include_command and c.action_mode != "torque"
 
     # --- Brax Env interface -----------------------------------------------------
