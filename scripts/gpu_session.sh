@@ -279,13 +279,14 @@ graphs)  # CUDA graphs for while loops (XLA command buffers with WHILE / CONDITI
 issue6)  # issue #6's GPU targets in one call (for a card they were never measured on, e.g. an H100): 4 fitted
   # segments, chain step, physics vs C MuJoCo on all cores up to batch 262144, the 2 s x 1024 forward-mode
   # gradient w.r.t. the six servo gains with XLA's defaults, with the loops as CUDA graphs (entry 19) and with
-  # larger step margins (MARGINS; entry 20), TIP_MASS=1: w.r.t. the tip mass too, PHYS=0: no physics; REPEATS
+  # larger step margins (MARGINS; entry 20; MODES="default": no CUDA-graph run), TIP_MASS=1: w.r.t. the tip mass
+  # too, PHYS=0: no physics; REPEATS
   # timed runs after the warm-up; compiles side by side, timed parts one at a time under the lock
   export FLEXJAX_BENCH_LOCK=/tmp/flexjax_bench.lock XLA_PYTHON_CLIENT_PREALLOCATE=false
   lim=${LIMIT:-330}
   [ "${PHYS:-1}" = 1 ] && { PHYS_BATCHES=${PHYS_BATCHES:-4096,65536,262144} physics4 physics_vs_c \
     --sections mujoco,physics --mujoco-batch-sizes 4096 & }
-  for mode in default loops; do
+  for mode in ${MODES-default loops}; do
     flags=""; [ $mode = loops ] && flags="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE"
     XLA_FLAGS="$flags" gradfwd4 "gradfwd_gains_$mode" --grad-wrt servo_gains --grad-batch-sizes 1024 --repeats "${REPEATS:-2}" &
   done
