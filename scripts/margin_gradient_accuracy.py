@@ -51,6 +51,12 @@ def run(margin: float, envs: int, steps: int) -> dict:
             "tip": np.asarray(ys["tip"]), "wall_s": time.perf_counter() - t0}
 
 
+def _rel_err_max(x: np.ndarray, ref: np.ndarray) -> float:
+    """Largest per-entry |x / ref - 1|; an entry that is zero in both counts as exact."""
+    diff = np.abs(x - ref)
+    return float(np.max(np.divide(diff, np.abs(ref), out=np.where(diff == 0, 0.0, np.inf), where=ref != 0)))
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--margins", default="0.5,0.7,0.85")
@@ -65,7 +71,7 @@ def main():
         r = run(m, args.envs, args.steps)
         rows.append({
             "margin": m, "substeps": r["substeps"], "cost_rel_err": (r["cost"] - ref["cost"]) / ref["cost"],
-            "grad_rel_err_max": max(float(np.max(np.abs(r["grad"][k] / ref["grad"][k] - 1))) for k in r["grad"]),
+            "grad_rel_err_max": max(_rel_err_max(r["grad"][k], ref["grad"][k]) for k in r["grad"]),
             "strain_rms_dev_rel": float(np.sqrt(np.mean((r["strain"] - ref["strain"]) ** 2))
                                         / np.sqrt(np.mean(ref["strain"] ** 2))),
             "tip_max_dev_m": float(np.max(np.linalg.norm(r["tip"] - ref["tip"], axis=-1))),
