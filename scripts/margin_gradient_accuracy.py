@@ -11,7 +11,6 @@ errors and writes them as JSON. CPU: about 8 minutes for 4 envs x 1000 steps, th
 from __future__ import annotations
 
 import argparse
-import json
 import time
 
 import jax
