@@ -60,6 +60,8 @@ stage() {  # stage NAME SECONDS CMD...: run with a timeout, log to $OUT/NAME.log
   echo "=== $name rc=$rc $(date +%T)"
 }
 
+# XLA command buffers that capture while loops and conditionals too (CUDA graphs for the scans; PERF_NOTES 19)
+LOOPS_FLAG="--xla_gpu_enable_command_buffer=${GRAPH_CMDS:-FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE}"
 # the arm of the gradient / small-sums / graphs sets: 4 fitted segments, the chain step; NAME's JSON in $OUT
 physics4() {  # physics4 NAME [bench args...]: physics at PHYS_BATCHES, no C MuJoCo baseline; limit $lim
   local name=$1; shift
@@ -267,9 +269,8 @@ graphs)  # CUDA graphs for while loops (XLA command buffers with WHILE / CONDITI
   # forward-mode gradient (tip mass) with XLA's default command buffers and with the loops captured too
   export FLEXJAX_BENCH_LOCK=/tmp/flexjax_bench.lock XLA_PYTHON_CLIENT_PREALLOCATE=false
   lim=${LIMIT:-300}
-  graphs_flag="--xla_gpu_enable_command_buffer=${GRAPH_CMDS:-FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE}"
   for mode in default loops; do
-    flags=""; [ $mode = loops ] && flags=$graphs_flag
+    flags=""; [ $mode = loops ] && flags=$LOOPS_FLAG
     XLA_FLAGS="$flags" physics4 "physics_$mode" &
     XLA_FLAGS="$flags" gradfwd4 "gradfwd_$mode" --grad-wrt "${GRAD_WRT:-tip_mass}" \
       --grad-batch-sizes "${GRAD_BATCH:-1024}" --repeats 1 &
@@ -279,15 +280,15 @@ graphs)  # CUDA graphs for while loops (XLA command buffers with WHILE / CONDITI
 issue6)  # issue #6's GPU targets in one call (for a card they were never measured on, e.g. an H100): 4 fitted
   # segments, chain step, physics vs C MuJoCo on all cores up to batch 262144, the 2 s x 1024 forward-mode
   # gradient w.r.t. the six servo gains with XLA's defaults, with the loops as CUDA graphs (entry 19) and with
-  # larger step margins (MARGINS; entry 20; MODES="default": no CUDA-graph run), TIP_MASS=1: w.r.t. the tip mass
-  # too, PHYS=0: no physics; REPEATS
-  # timed runs after the warm-up; compiles side by side, timed parts one at a time under the lock
+  # larger step margins (MARGINS; entry 20). MODES="default": no CUDA-graph run; TIP_MASS=1: w.r.t. the tip mass
+  # too; PHYS=0: no physics; REPEATS timed runs after the warm-up. Compiles side by side, timed parts one at a
+  # time under the lock
   export FLEXJAX_BENCH_LOCK=/tmp/flexjax_bench.lock XLA_PYTHON_CLIENT_PREALLOCATE=false
   lim=${LIMIT:-330}
   [ "${PHYS:-1}" = 1 ] && { PHYS_BATCHES=${PHYS_BATCHES:-4096,65536,262144} physics4 physics_vs_c \
     --sections mujoco,physics --mujoco-batch-sizes 4096 & }
   for mode in ${MODES-default loops}; do
-    flags=""; [ $mode = loops ] && flags="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE"
+    flags=""; [ $mode = loops ] && flags=$LOOPS_FLAG
     XLA_FLAGS="$flags" gradfwd4 "gradfwd_gains_$mode" --grad-wrt servo_gains --grad-batch-sizes 1024 --repeats "${REPEATS:-2}" &
   done
   for margin in ${MARGINS-0.7 0.85}; do  # fewer substeps (PERF_NOTES entry 20): 0.7 -> 12, 0.85 -> 10 (default 0.5: 17)
