@@ -67,6 +67,7 @@ BETA_RANGE = (1e4, 3.5e5)
 STRAIN_SOURCES = ("paper", "torque")
 ACTION_MODES = ("target_increment", "target_position", "torque")  # == flexjax.envs.reach.ACTION_MODES
 PPO_PRESETS = ("reach", "reach_rep10", "reach_episode", "cpu_small")  # == tuple(flexjax.agents.ppo.PRESETS)
+MAX_MARGIN = 0.9  # == flexjax.timestep.MAX_FORCED_FRACTION
 
 
 @dataclasses.dataclass(frozen=True)
@@ -165,9 +166,7 @@ class TrainJobConfig:
         from flexjax.plants import DYNAMICS
 
         validate.choice("dynamics", self.dynamics, DYNAMICS)
-        from flexjax.timestep import MAX_FORCED_FRACTION
-
-        validate.in_range("margin", self.margin, 0.0, MAX_FORCED_FRACTION, lo_open=True)
+        validate.in_range("margin", self.margin, 0.0, MAX_MARGIN, lo_open=True)
         validate.boolean("calibrated", self.calibrated)
         if self.episode_length is not None:
             validate.integer("episode_length", self.episode_length, 1)

@@ -68,6 +68,9 @@ def test_reward_config_checks():
     from flexjax import train  # its jax-free copies of the ranges
 
     assert train.BETA_RANGE == rw.BETA_RANGE and train.STRAIN_SOURCES == rw.STRAIN_SOURCES
+    from flexjax.timestep import MAX_FORCED_FRACTION
+
+    assert train.MAX_MARGIN == MAX_FORCED_FRACTION
     assert train.TrainJobConfig().strain_source == rw.default_config().strain_source
 
 
