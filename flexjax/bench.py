@@ -360,6 +360,14 @@ def _arm(segments: int, joint_type: str, spring_layout: str = "uniform"):
 
 # ------------------------------------------------------------------ physics (MJX)
 
+def strain_cost(strain, control_dt: float):
+    """The grad section's cost of one env's rollout: root strain [T, n_links, 2] in microstrain
+    (O(1) numbers), squared and time-integrated."""
+    import jax.numpy as jnp
+
+    return jnp.sum((strain * 1e6) ** 2) * control_dt
+
+
 def servo_step_inputs(s0, batch: int, steps: int, action_size: int, key, dtype):
     """``(states, actions)``: ``s0`` for ``batch`` envs and, per env, a step to a random target in
     [-0.3, 0.3] rad held for ``steps`` control steps (the arm moves and rings). The benchmarks'
@@ -670,8 +678,7 @@ def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
 
         def one(s, a):
             _, ys = rollout(plant, p, s, a, remat=remat)
-            # root strain in microstrain (O(1) numbers), time-integrated
-            return jnp.sum((ys["strain"] * 1e6) ** 2) * plant.control_dt
+            return strain_cost(ys["strain"], plant.control_dt)
 
         return jnp.mean(jax.vmap(one)(states, actions))
 

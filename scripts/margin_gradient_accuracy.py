@@ -20,7 +20,7 @@ import numpy as np
 jax.config.update("jax_enable_x64", True)
 
 from flexjax import autodiff, io  # noqa: E402
-from flexjax.bench import servo_step_inputs  # noqa: E402
+from flexjax.bench import servo_step_inputs, strain_cost  # noqa: E402
 from flexjax.params import sasaki_two_link  # noqa: E402
 from flexjax.plants.mjx_arm import ArmPlant  # noqa: E402
 from flexjax.rollout import rollout  # noqa: E402
@@ -40,7 +40,7 @@ def run(margin: float, envs: int, steps: int) -> dict:
 
     def cost(th):
         ys = trajectories(th)
-        return jnp.mean(jnp.sum((ys["strain"] * 1e6) ** 2, axis=(1, 2, 3)) * plant.control_dt)
+        return jnp.mean(jax.vmap(strain_cost, in_axes=(0, None))(ys["strain"], plant.control_dt))
 
     t0 = time.perf_counter()
     value, grad = jax.jit(autodiff.value_and_grad(cost, "forward"))(theta)

@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from flexjax import autodiff, io
-from flexjax.bench import servo_step_inputs
+from flexjax.bench import servo_step_inputs, strain_cost
 from flexjax.params import sasaki_two_link
 from flexjax.plants.mjx_arm import ArmPlant
 from flexjax.rollout import rollout
@@ -39,7 +39,7 @@ def programs(margin: float, batch: int, grad_batch: int, steps: int):
     def cost(th):
         p = p0.replace(**th)
         ys = jax.vmap(lambda s, a: rollout(plant, p, s, a)[1])(s_grad, a_grad)
-        return jnp.mean(jnp.sum((ys["strain"] * 1e6) ** 2, axis=(1, 2, 3)) * plant.control_dt)
+        return jnp.mean(jax.vmap(strain_cost, in_axes=(0, None))(ys["strain"], plant.control_dt))
 
     grad = jax.jit(autodiff.value_and_grad(cost, "forward"))
     jax.block_until_ready(physics(s_phys, a_phys))
