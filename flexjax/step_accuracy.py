@@ -34,12 +34,16 @@ def servo_model(spec: ArmSpec, params: ArmParams, margin: float):
     return m, choice
 
 
-def servo_step_trajectory(spec: ArmSpec, params: ArmParams, margin: float, target, duration: float) -> dict:
+def servo_step_trajectory(spec: ArmSpec, params: ArmParams, margin: float, target, duration: float,
+                          model=None) -> dict:
     """Tip position [T, 3] and link-root moments [T, n_links, 3] at every control step of a
-    servo step to the joint ``target`` (rad, one per motor) held for ``duration`` s."""
+    servo step to the joint ``target`` (rad, one per motor) held for ``duration`` s.
+
+    ``model``: ``servo_model(spec, params, margin)``'s result, to reuse over several targets.
+    """
     import mujoco
 
-    m, choice = servo_model(spec, params, margin)
+    m, choice = model or servo_model(spec, params, margin)
     d = mujoco.MjData(m)
     d.ctrl[:] = np.asarray(target, float)
     n_links = spec.n_links
@@ -84,10 +88,14 @@ def step_margin_errors(
     validate.integer("n_targets", n_targets, 1, 1000)
     n_motor = len(np.atleast_1d(np.asarray(params.servo_kp)))
     targets = np.random.default_rng(seed).uniform(-target_range, target_range, (n_targets, n_motor))
-    ref = [servo_step_trajectory(spec, params, reference_margin, tg, duration) for tg in targets]
+    def runs_at(mg):  # one model (modal analysis + MjModel) per margin, one MjData per target
+        model = servo_model(spec, params, mg)
+        return [servo_step_trajectory(spec, params, mg, tg, duration, model=model) for tg in targets]
+
+    ref = runs_at(reference_margin)
     rows = []
     for mg in margins:
-        runs = [servo_step_trajectory(spec, params, mg, tg, duration) for tg in targets]
+        runs = runs_at(mg)
         tip_err = max(float(np.max(np.linalg.norm(r["tip"] - f["tip"], axis=-1))) for r, f in zip(runs, ref))
         diff = np.concatenate([(r["moment"] - f["moment"]).ravel() for r, f in zip(runs, ref)])
         scale = np.concatenate([f["moment"].ravel() for f in ref])
