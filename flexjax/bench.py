@@ -114,7 +114,7 @@ class BenchConfig:
     spring_layout: str = "uniform"
     dynamics: str = "auto"
     chain_sums: str = "reduce"
-    margin: float = 0.5
+    margin: float = 0.5  # == flexjax.timestep.DEFAULT_MARGIN (tested)
     step_margins: tuple[float, ...] = (0.5, 0.7, 0.85)
     batch_sizes: tuple[int, ...] = (1, 64, 1024, 4096, 16384, 65536)
     steps: int = 100
@@ -154,7 +154,7 @@ class BenchConfig:
         spring_layout(self.spring_layout, self.segments)  # ValueError naming the field and range
         validate.choice("dynamics", self.dynamics, DYNAMICS)
         validate.choice("chain_sums", self.chain_sums, CHAIN_SUMS)
-        from flexjax.timestep import MAX_FORCED_FRACTION
+        from flexjax.timestep import MAX_FORCED_FRACTION  # lazy: the module costs ~0.3 s (scipy) at CLI start
 
         validate.in_range("margin", self.margin, 0.0, MAX_FORCED_FRACTION, lo_open=True)
         for mg in self.step_margins:

@@ -67,7 +67,7 @@ BETA_RANGE = (1e4, 3.5e5)
 STRAIN_SOURCES = ("paper", "torque")
 ACTION_MODES = ("target_increment", "target_position", "torque")  # == flexjax.envs.reach.ACTION_MODES
 PPO_PRESETS = ("reach", "reach_rep10", "reach_episode", "cpu_small")  # == tuple(flexjax.agents.ppo.PRESETS)
-MAX_MARGIN = 0.9  # == flexjax.timestep.MAX_FORCED_FRACTION
+MAX_MARGIN = 0.9  # == flexjax.timestep.MAX_FORCED_FRACTION (TrainJobConfig.margin's 0.5: DEFAULT_MARGIN)
 
 
 @dataclasses.dataclass(frozen=True)

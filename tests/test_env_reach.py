@@ -71,6 +71,9 @@ def test_reward_config_checks():
     from flexjax.timestep import MAX_FORCED_FRACTION
 
     assert train.MAX_MARGIN == MAX_FORCED_FRACTION
+    from flexjax.envs.reach import ReachConfig
+
+    assert train.TrainJobConfig().margin == ReachConfig().margin
     assert train.TrainJobConfig().strain_source == rw.default_config().strain_source
 
 

@@ -46,6 +46,9 @@ def test_the_servo_step_moves_the_arm_and_a_diverging_step_is_reported(fitted4):
 def test_bench_margin_sets_the_c_model_step(fitted4):
     _, _, choice, m = bench.c_model(4, "hinge2", spring_layout="fitted", margin=0.7)
     assert choice.substeps == 12 and m.opt.timestep == pytest.approx(0.002 / 12)
+    from flexjax.timestep import DEFAULT_MARGIN
+
+    assert bench.BenchConfig().margin == DEFAULT_MARGIN
     with pytest.raises(ValueError, match="step_margins: must be in"):
         bench.BenchConfig(step_margins=(0.5, 1.2))
     with pytest.raises(ValueError, match="margin: must be in"):

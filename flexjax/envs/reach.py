@@ -76,7 +76,7 @@ from flexjax.params import ArmParams, sasaki_two_link
 from flexjax.spring_layout import spring_layout
 from flexjax.plants.mjx_arm import DYNAMICS, ArmPlant, ArmState
 from flexjax.spec import ArmSpec
-from flexjax.timestep import MAX_FORCED_FRACTION
+from flexjax.timestep import DEFAULT_MARGIN, MAX_FORCED_FRACTION
 
 try:  # brax is the optional 'rl' extra; its State / Env are the interface we match
     import_mjx()  # before brax, which imports mjx and would print its Warp notice
@@ -163,7 +163,7 @@ class ReachConfig:
     segments: int = 5
     spring_layout: str = "uniform"
     dynamics: str = "auto"
-    margin: float = 0.5
+    margin: float = DEFAULT_MARGIN
     calibrated: bool = False
     episode_length: int = 500
     action_mode: str = "target_increment"
