@@ -547,11 +547,13 @@ def bench_mujoco(cfg: BenchConfig, log: Callable[[str], None], deadline: float |
     # Per-step cost of one env on one thread: the floor the batched runs divide.
     d1 = mujoco.MjData(m)
     n_single = max(200, substeps * 50)
-    t0 = time.perf_counter()
-    for k in range(n_single):
-        d1.ctrl[:] = 0.3 * limit * np.sin(2 * np.pi * 2.0 * k * choice.physics_dt) if cfg.mujoco_control == "torque" else 0.2
-        mujoco.mj_step(m, d1)
-    single = (time.perf_counter() - t0) / n_single
+    with exclusive_device(log):
+        t0 = time.perf_counter()
+        for k in range(n_single):
+            d1.ctrl[:] = (0.3 * limit * np.sin(2 * np.pi * 2.0 * k * choice.physics_dt)
+                          if cfg.mujoco_control == "torque" else 0.2)
+            mujoco.mj_step(m, d1)
+        single = (time.perf_counter() - t0) / n_single
 
     res: dict[str, Any] = {
         "segments": cfg.segments, "joint_type": cfg.joint_type, "substeps": substeps, "margin": cfg.margin,
@@ -603,12 +605,16 @@ def bench_mujoco(cfg: BenchConfig, log: Callable[[str], None], deadline: float |
             # skip_checks passes our buffers straight to C: check them once here
             ref = mj_rollout.rollout(m, mujoco.MjData(m), x0, ctrl[:1], nstep=substeps)[0]
             assert ref.shape == (1, substeps, nstate), ref.shape
-            final = run()  # warm-up (thread pool, caches)
-            times = []
-            for _ in range(cfg.repeats):
-                t0 = time.perf_counter()
-                final = run()
-                times.append(time.perf_counter() - t0)
+            # under the device lock too: these runs use every CPU core, so another bench process's
+            # compile beside them would slow C MuJoCo and flatter the ratio (2026-12-21: a 16-thread
+            # run beside four compiles reached 60 % of the 16 x its single-thread rate)
+            with exclusive_device(log):
+                final = run()  # warm-up (thread pool, caches)
+                times = []
+                for _ in range(cfg.repeats):
+                    t0 = time.perf_counter()
+                    final = run()
+                    times.append(time.perf_counter() - t0)
             t = statistics.median(times)
             control = b * cfg.steps / t
             res["rows"].append({

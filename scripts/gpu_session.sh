@@ -109,6 +109,9 @@ ppo|trpo|rl2)  # training jobs alone on the card (REWARD=r12, or REWARD="r12 r14
   jobs=()
   for r in $PPO_REWARD; do jobs+=("ppo_$r"); done
   for r in $TRPO_REWARD; do jobs+=("trpo_$r"); done
+  # jobs side by side share the card's memory: JAX preallocates 75 % of it per process, and on 2026-12-21 (H100,
+  # 80 GB) the second of two PPO jobs ran out of it in its first evaluation (what experiments/rl_rewards.py does)
+  [ ${#jobs[@]} -gt 1 ] && export XLA_PYTHON_CLIENT_MEM_FRACTION=${XLA_PYTHON_CLIENT_MEM_FRACTION:-$(python3 -c "print(f'{min(0.75, 0.9 / ${#jobs[@]}):.3f}')")}
   for job in "${jobs[@]}"; do
     algo=${job%%_*} r=${job#*_}
     if [ "$algo" = ppo ]; then algo_args=("${ppo_args[@]}"); else algo_args=("${trpo_args[@]}"); fi

@@ -93,6 +93,34 @@ def test_exclusive_device_waits_for_a_lock_held_elsewhere(tmp_path, monkeypatch)
         pass
 
 
+def test_c_mujoco_timing_waits_for_the_device_lock(tmp_path, monkeypatch):
+    """C MuJoCo's timed runs use every core: another bench process's compile must not run beside them."""
+    import fcntl
+    import threading
+
+    lock = tmp_path / "bench.lock"
+    monkeypatch.setenv("FLEXJAX_BENCH_LOCK", str(lock))
+    cfg = bench.BenchConfig(sections=("mujoco",), segments=1, steps=2, repeats=1, mujoco_batch_sizes=(2,),
+                            mujoco_threads=1)
+    held = threading.Event()
+
+    def hold_for_a_while():
+        with open(lock, "a") as other:
+            fcntl.flock(other, fcntl.LOCK_EX)
+            held.set()
+            threading.Event().wait(3.0)  # longer than building the C model, so the wait is logged (> 1 s)
+            fcntl.flock(other, fcntl.LOCK_UN)
+
+    holder = threading.Thread(target=hold_for_a_while)
+    holder.start()
+    held.wait(5)
+    lines = []
+    res = bench.bench_mujoco(cfg, lines.append, None)
+    holder.join(5)
+    assert any("waited" in line for line in lines), lines
+    assert [r["batch"] for r in res["rows"]] == [2] and res["rows"][0]["finite"]
+
+
 def test_timed_runs_warm_up_then_time_repeats_and_log_the_warm_up():
     calls, lines = [], []
     timing = bench._timed_runs(lambda: calls.append(1), 3, lines.append)
