@@ -54,6 +54,9 @@ import numpy as np
 from flexjax import validate
 
 
+ACTION_RULES = ("mean", "expected")
+
+
 @dataclasses.dataclass(frozen=True)
 class EvalConfig:
     """Evaluation settings.
@@ -67,6 +70,9 @@ class EvalConfig:
       held_out_noise: add the held-out sensor noise on the held-out arms.
       action_repeat: env steps each policy action is held for, as in training
         (brax PPO's ``action_repeat``; ``flexjax eval`` takes it from the policy).
+      action_rule: ``"mean"`` (:func:`~flexjax.agents.networks.deterministic_action`,
+        what ``flexjax export`` deploys) or ``"expected"`` (TRPO only: the mean of
+        the clipped sampled action, :func:`~flexjax.agents.networks.expected_clipped_action`).
     """
 
     episodes: int = 16
@@ -76,9 +82,11 @@ class EvalConfig:
     settle_fraction: float = 0.5
     held_out_noise: bool = True
     action_repeat: int = 1
+    action_rule: str = "mean"
 
     def __post_init__(self):
         validate.integer("episodes", self.episodes, 1)
+        validate.choice("action_rule", self.action_rule, ACTION_RULES)
         validate.integer("action_repeat", self.action_repeat, 1)
         validate.integer("held_out", self.held_out, 0)
         validate.integer("seed", self.seed, 0, 2**31 - 1)
@@ -253,7 +261,7 @@ def has_servo_baseline(env) -> bool:
 
 
 def rollout(env, snapshot, keys, params=None, noise=None, action_repeat: int = 1,
-            controller=None) -> dict[str, np.ndarray]:
+            controller=None, action_rule: str = "mean") -> dict[str, np.ndarray]:
     """Deterministic-policy episodes, batched over ``keys`` [B] (and ``params`` [B], reach only).
 
     The policy acts at steps 0, ``action_repeat``, 2 ``action_repeat``, ...; its
@@ -279,6 +287,8 @@ def rollout(env, snapshot, keys, params=None, noise=None, action_repeat: int = 1
     if params is not None and not reach:
         raise ValueError("held_out: perturbed arms need the reach env")
 
+    policy_action = nets.expected_clipped_action if action_rule == "expected" else nets.deterministic_action
+
     def record(state):
         if reach:
             from flexjax.envs import rewards as rw
@@ -292,7 +302,7 @@ def rollout(env, snapshot, keys, params=None, noise=None, action_repeat: int = 1
 
         def body(carry, t):
             s, held = carry
-            act = (lambda: controller(env, s)) if controller else (lambda: nets.deterministic_action(snapshot, s.obs))
+            act = (lambda: controller(env, s)) if controller else (lambda: policy_action(snapshot, s.obs))
             a = jax.lax.cond(t % action_repeat == 0, act, lambda: held)
             s = env.step(s, a)
             out = record(s)
@@ -370,7 +380,7 @@ def evaluate_policy(snapshot, env, config: EvalConfig | None = None) -> dict:
     key = jax.random.PRNGKey(config.seed)
     k_nom, k_held = jax.random.split(key)
     nominal_keys = jax.random.split(k_nom, config.episodes)
-    traj = rollout(env, snapshot, nominal_keys, action_repeat=config.action_repeat)
+    traj = rollout(env, snapshot, nominal_keys, action_repeat=config.action_repeat, action_rule=config.action_rule)
     results = {"nominal": summarize(traj, config, eps_st), "held_out": None, "baseline": None, "dt": dt,
                "eps_st": eps_st, "trajectories": {"nominal": traj, "held_out": None},
                "config": dataclasses.asdict(config)}
@@ -385,7 +395,7 @@ def evaluate_policy(snapshot, env, config: EvalConfig | None = None) -> dict:
         arms = rnd.held_out_set(env.params, rcfg, config.held_out, seed=config.seed)
         noise = rnd.held_out_noise(rcfg) if config.held_out_noise else None
         traj_h = rollout(env, snapshot, jax.random.split(k_held, config.held_out), params=arms, noise=noise,
-                         action_repeat=config.action_repeat)
+                         action_repeat=config.action_repeat, action_rule=config.action_rule)
         results["held_out"] = summarize(traj_h, config, eps_st)
         results["trajectories"]["held_out"] = traj_h
         results["held_out_arms"] = {f: np.asarray(getattr(arms, rnd.FACTORS[f][0])) for f in rnd.FACTORS}

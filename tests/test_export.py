@@ -55,6 +55,25 @@ def test_numpy_policy_matches_jax(tmp_path, activation, transform, obs_clip, out
         np.testing.assert_allclose(got, np.clip(h @ np.asarray(L[2]["w"]) + np.asarray(L[2]["b"]), -1, 1), atol=1e-12)
 
 
+def test_expected_clipped_action_is_the_mean_of_the_clipped_sampled_action():
+    # reference: Monte Carlo over the TRPO sampling rule, clip(mean + std * noise, -1, 1)
+    snap = _snapshot()
+    snap = snap.replace(params=dict(snap.params, log_std=jnp.log(jnp.array([0.2, 0.7, 1.5]))))
+    obs = jnp.asarray(np.random.default_rng(3).normal(loc=2.0, scale=4.0, size=(6, 5)))
+    mean = np.asarray(nets.mlp_apply(snap.params["layers"], nets.normalise(snap.normaliser, obs, 3.0))[:, :3])
+    assert np.abs(mean).max() > 1.0 and np.abs(mean).min() < 1.0  # both sides of the bounds are exercised
+    noise = np.random.default_rng(4).standard_normal((400_000, 1, 3))
+    mc = np.clip(mean + np.array([0.2, 0.7, 1.5]) * noise, -1, 1).mean(axis=0)
+    got = np.asarray(nets.expected_clipped_action(snap, obs))
+    np.testing.assert_allclose(got, mc, atol=6e-3)  # MC standard error <= 1 / sqrt(4e5) = 1.6e-3
+    # a vanishing std gives the deterministic action back
+    sharp = snap.replace(params=dict(snap.params, log_std=jnp.full(3, -12.0)))
+    np.testing.assert_allclose(np.asarray(nets.expected_clipped_action(sharp, obs)),
+                               np.asarray(nets.deterministic_action(sharp, obs)), atol=1e-5)
+    with pytest.raises(ValueError, match="action_rule"):
+        nets.expected_clipped_action(_snapshot(transform="tanh", out_mult=2), obs)
+
+
 def test_params_to_numpy_and_raw_export(tmp_path):
     snap = _snapshot()
     d = nets.policy_params_to_numpy(snap.params)

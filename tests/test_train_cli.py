@@ -154,6 +154,23 @@ def test_eval_toy_matches_an_independent_numpy_rollout(toy_run, tmp_path, capsys
     assert "--held-out" in capsys.readouterr().err
 
 
+def test_eval_action_rule_expected_runs_the_mean_sampled_action(toy_run, tmp_path, capsys):
+    from flexjax import evaluate as ev
+
+    outs = {}
+    for rule in ("mean", "expected"):
+        outs[rule] = tmp_path / rule
+        assert cli.main(["eval", "--policy", str(toy_run), "--env", "toy", "--episodes", "4", "--held-out", "0",
+                         "--action-rule", rule, "--out", str(outs[rule])]) == 0
+    res = {r: json.loads((o / "eval.json").read_text()) for r, o in outs.items()}
+    assert res["expected"]["config"]["action_rule"] == "expected"
+    # the toy policy's std is far from 0, so the rules move the point differently
+    a, b = (np.array(res[r]["nominal"]["per_episode"]["final_tip_error"]) for r in ("mean", "expected"))
+    assert np.abs(a - b).max() > 1e-4
+    with pytest.raises(ValueError, match="action_rule"):
+        ev.EvalConfig(action_rule="sampled")
+
+
 def test_eval_holds_each_action_for_the_policys_action_repeat(toy_run):
     # a policy trained with action_repeat 3 acts every 3rd step in eval, as in training;
     # reference: the same episode stepped here with the numpy policy, action held by hand

@@ -264,6 +264,31 @@ def deterministic_action(snapshot: PolicySnapshot, obs: jax.Array) -> jax.Array:
     return jnp.clip(out, -1.0, 1.0)
 
 
+def expected_clipped_action(snapshot: PolicySnapshot, obs: jax.Array) -> jax.Array:
+    """E[clip(mean + std * noise, -1, 1)], noise ~ N(0, 1): the action a TRPO policy applies on
+    average while training (its sampled actions are clipped), [..., A].
+
+    Why: with position targets the servo low-passes the sampled target, so the arm follows this
+    mean rather than ``clip(mean)`` (:func:`deterministic_action`); the two differ where the mean
+    is within a few std of a bound. Closed form of the clipped normal's mean, with
+    ``a = (-1 - m) / s``, ``b = (1 - m) / s``:
+    ``m (Phi(b) - Phi(a)) + s (phi(a) - phi(b)) - Phi(a) + 1 - Phi(b)``.
+    """
+    from jax.scipy.stats import norm
+
+    if snapshot.action_transform != "clip" or snapshot.params.get("log_std") is None:
+        raise ValueError("action_rule: 'expected' needs a clipped-Gaussian policy with its log_std (TRPO), got "
+                         f"action_transform={snapshot.action_transform!r}"
+                         + ("" if snapshot.params.get("log_std") is not None else " without log_std"))
+    clip = snapshot.obs_clip if math.isfinite(snapshot.obs_clip) else None
+    x = normalise(snapshot.normaliser, obs, clip)
+    m = mlp_apply(snapshot.params["layers"], x, snapshot.activation)[..., : snapshot.action_size]
+    s = jnp.exp(snapshot.params["log_std"]).astype(m.dtype)
+    a, b = (-1.0 - m) / s, (1.0 - m) / s
+    lo, hi = norm.cdf(a), norm.cdf(b)
+    return m * (hi - lo) + s * (norm.pdf(a) - norm.pdf(b)) - lo + (1.0 - hi)
+
+
 def policy_params_to_numpy(params: dict) -> dict[str, np.ndarray]:
     """Flat numpy dict ``{'w0', 'b0', 'w1', ..., 'log_std'?}`` of policy params.
 

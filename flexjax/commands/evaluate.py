@@ -31,6 +31,9 @@ def add_parser(p):
     a("--settle-fraction", type=float, default=0.5,
       help="post-settle window starts at this fraction of the episode (default 0.5)")
     a("--no-held-out-noise", action="store_true", help="no sensor noise on the held-out arms")
+    a("--action-rule", choices=["mean", "expected"], default="mean",
+      help="mean (default): the deterministic action flexjax export deploys; expected (TRPO policies): "
+           "E[clip(mean + std noise)], the action the sampled policy applied on average in training")
     a("--float64", action="store_true", help="evaluate in float64")
     a("--out", default=None, help="output folder (default: <policy folder>/eval)")
 
@@ -50,7 +53,7 @@ def run(args) -> int:
     try:
         cfg = ev.EvalConfig(episodes=args.episodes, held_out=held_out, seed=args.seed, success_tol=args.success_tol,
                             settle_fraction=args.settle_fraction, held_out_noise=not args.no_held_out_noise,
-                            action_repeat=int(meta.get("action_repeat", 1)))
+                            action_repeat=int(meta.get("action_repeat", 1)), action_rule=args.action_rule)
     except ValueError as exc:
         field, _, rest = str(exc).partition(":")
         raise ValueError(f"--{field.replace('_', '-')}:{rest}") from exc
