@@ -98,6 +98,8 @@ ppo|trpo|rl2)  # training jobs alone on the card (REWARD=r12, or REWARD="r12 r14
   # 2026-12-20 TRPO R14 at 512 envs on a card shared by 8 made 20 updates in 330 s and stayed flat).
   # BUDGET s of training, compile included; the evaluations get EVAL_LIMIT s so that the call ends inside the
   # device's 600 s. PPO checks the budget between evaluations: 41 over PPO_STEPS (2e8) are ~11 s apart.
+  # TRPO_AGENT: TRPO settings as JSON (e.g. '{"max_kl": 0.05}'); each TRPO policy is evaluated twice, the second
+  # time with --action-rule expected (EVAL_EXPECTED=0: once). Processes side by side split the card's memory.
   case $1 in
   ppo) PPO_REWARD=${REWARD:-r14}; TRPO_REWARD="" ;;
   trpo) PPO_REWARD=""; TRPO_REWARD=${REWARD:-r14} ;;
@@ -106,12 +108,16 @@ ppo|trpo|rl2)  # training jobs alone on the card (REWARD=r12, or REWARD="r12 r14
   ppo_args=(--num-envs "${RL_ENVS:-4096}" --timesteps "${PPO_STEPS:-200000000}" --ppo-preset "${PRESET:-reach_episode}"
     --agent "{\"num_evals\": ${NUM_EVALS:-41}}")
   trpo_args=(--num-envs "${TRPO_ENVS:-256}" --timesteps "${TRPO_STEPS:-1000000000}")
+  [ -n "${TRPO_AGENT:-}" ] && trpo_args+=(--agent "$TRPO_AGENT")  # e.g. TRPO_AGENT='{"max_kl": 0.05}'
   jobs=()
   for r in $PPO_REWARD; do jobs+=("ppo_$r"); done
   for r in $TRPO_REWARD; do jobs+=("trpo_$r"); done
   # jobs side by side share the card's memory: JAX preallocates 75 % of it per process, and on 2026-12-21 (H100,
   # 80 GB) the second of two PPO jobs ran out of it in its first evaluation (what experiments/rl_rewards.py does)
-  [ ${#jobs[@]} -gt 1 ] && export XLA_PYTHON_CLIENT_MEM_FRACTION=${XLA_PYTHON_CLIENT_MEM_FRACTION:-$(python3 -c "print(f'{min(0.75, 0.9 / ${#jobs[@]}):.3f}')")}
+  share_memory() {  # share_memory N: N processes side by side on the card
+    [ "$1" -gt 1 ] && export XLA_PYTHON_CLIENT_MEM_FRACTION=${MEM_FRACTION:-$(python3 -c "print(f'{min(0.75, 0.9 / $1):.3f}')")}
+  }
+  share_memory ${#jobs[@]}
   for job in "${jobs[@]}"; do
     algo=${job%%_*} r=${job#*_}
     if [ "$algo" = ppo ]; then algo_args=("${ppo_args[@]}"); else algo_args=("${trpo_args[@]}"); fi
@@ -121,9 +127,16 @@ ppo|trpo|rl2)  # training jobs alone on the card (REWARD=r12, or REWARD="r12 r14
       --action-mode "${ACTION:-target_position}" --out "/tmp/train_$job" &
   done
   wait
+  evals=${#jobs[@]}
+  [ "${EVAL_EXPECTED:-1}" = 1 ] && for job in "${jobs[@]}"; do [ "${job%%_*}" = trpo ] && evals=$((evals + 1)); done
+  share_memory $evals
   for job in "${jobs[@]}"; do
     stage "eval_$job" "${EVAL_LIMIT:-200}" $FJ eval --policy "/tmp/train_$job" --episodes "${EPISODES:-64}" \
       --held-out "${HELD_OUT:-8}" --out "$OUT/eval_$job" &
+    # TRPO: the policy again with the mean of its clipped sampled action (docs/train.md)
+    [ "${job%%_*}" = trpo ] && [ "${EVAL_EXPECTED:-1}" = 1 ] && stage "eval_expected_$job" "${EVAL_LIMIT:-200}" \
+      $FJ eval --policy "/tmp/train_$job" --episodes "${EPISODES:-64}" --held-out "${HELD_OUT:-8}" \
+      --action-rule expected --out "$OUT/eval_expected_$job" &
   done
   wait
   for job in "${jobs[@]}"; do
