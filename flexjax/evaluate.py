@@ -375,6 +375,10 @@ def evaluate_policy(snapshot, env, config: EvalConfig | None = None) -> dict:
     if config.held_out and not reach:
         raise ValueError(f"held_out: perturbed arms need the reach env, got held_out={config.held_out} "
                          "with the toy env (use 0)")
+    if config.action_rule == "expected":  # refuse a policy it does not apply to before minutes of compiling
+        from flexjax.agents import networks as nets
+
+        nets.expected_clipped_action(snapshot, np.zeros(snapshot.obs_size, np.float32))
     eps_st = float(env.config.reward.eps_st) if reach else 0.0
     dt = float(env.dt) if reach else float(env.config.dt)
     key = jax.random.PRNGKey(config.seed)

@@ -169,6 +169,11 @@ def test_eval_action_rule_expected_runs_the_mean_sampled_action(toy_run, tmp_pat
     assert np.abs(a - b).max() > 1e-4
     with pytest.raises(ValueError, match="action_rule"):
         ev.EvalConfig(action_rule="sampled")
+    # a tanh-normal (PPO) policy is refused before anything compiles
+    ppo_like = nets.PolicySnapshot(params={"layers": nets.mlp_init(jax.random.PRNGKey(0), [4, 8, 4])},
+                                   normaliser=nets.normaliser_init(4), action_size=2, action_transform="tanh")
+    with pytest.raises(ValueError, match="action_rule: 'expected' needs a clipped-Gaussian"):
+        ev.evaluate_policy(ppo_like, PointMassReach(), ev.EvalConfig(action_rule="expected", held_out=0))
 
 
 def test_eval_holds_each_action_for_the_policys_action_repeat(toy_run):
