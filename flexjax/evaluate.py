@@ -54,9 +54,6 @@ import numpy as np
 from flexjax import validate
 
 
-ACTION_RULES = ("mean", "expected")
-
-
 @dataclasses.dataclass(frozen=True)
 class EvalConfig:
     """Evaluation settings.
@@ -70,9 +67,9 @@ class EvalConfig:
       held_out_noise: add the held-out sensor noise on the held-out arms.
       action_repeat: env steps each policy action is held for, as in training
         (brax PPO's ``action_repeat``; ``flexjax eval`` takes it from the policy).
-      action_rule: ``"mean"`` (:func:`~flexjax.agents.networks.deterministic_action`,
-        what ``flexjax export`` deploys) or ``"expected"`` (TRPO only: the mean of
-        the clipped sampled action, :func:`~flexjax.agents.networks.expected_clipped_action`).
+      action_rule: ``"mean"`` (the policy's deterministic action as trained, what
+        ``flexjax export`` deploys by default) or ``"expected"`` (TRPO only: the mean
+        of the clipped sampled action, :func:`~flexjax.agents.networks.with_action_rule`).
     """
 
     episodes: int = 16
@@ -86,7 +83,7 @@ class EvalConfig:
 
     def __post_init__(self):
         validate.integer("episodes", self.episodes, 1)
-        validate.choice("action_rule", self.action_rule, ACTION_RULES)
+        validate.choice("action_rule", self.action_rule, ("mean", "expected"))  # networks.ACTION_RULES
         validate.integer("action_repeat", self.action_repeat, 1)
         validate.integer("held_out", self.held_out, 0)
         validate.integer("seed", self.seed, 0, 2**31 - 1)
@@ -261,7 +258,7 @@ def has_servo_baseline(env) -> bool:
 
 
 def rollout(env, snapshot, keys, params=None, noise=None, action_repeat: int = 1,
-            controller=None, action_rule: str = "mean") -> dict[str, np.ndarray]:
+            controller=None) -> dict[str, np.ndarray]:
     """Deterministic-policy episodes, batched over ``keys`` [B] (and ``params`` [B], reach only).
 
     The policy acts at steps 0, ``action_repeat``, 2 ``action_repeat``, ...; its
@@ -287,8 +284,6 @@ def rollout(env, snapshot, keys, params=None, noise=None, action_repeat: int = 1
     if params is not None and not reach:
         raise ValueError("held_out: perturbed arms need the reach env")
 
-    policy_action = nets.expected_clipped_action if action_rule == "expected" else nets.deterministic_action
-
     def record(state):
         if reach:
             from flexjax.envs import rewards as rw
@@ -302,7 +297,7 @@ def rollout(env, snapshot, keys, params=None, noise=None, action_repeat: int = 1
 
         def body(carry, t):
             s, held = carry
-            act = (lambda: controller(env, s)) if controller else (lambda: policy_action(snapshot, s.obs))
+            act = (lambda: controller(env, s)) if controller else (lambda: nets.deterministic_action(snapshot, s.obs))
             a = jax.lax.cond(t % action_repeat == 0, act, lambda: held)
             s = env.step(s, a)
             out = record(s)
@@ -375,16 +370,15 @@ def evaluate_policy(snapshot, env, config: EvalConfig | None = None) -> dict:
     if config.held_out and not reach:
         raise ValueError(f"held_out: perturbed arms need the reach env, got held_out={config.held_out} "
                          "with the toy env (use 0)")
-    if config.action_rule == "expected":  # refuse a policy it does not apply to before minutes of compiling
-        from flexjax.agents import networks as nets
+    from flexjax.agents import networks as nets
 
-        nets.expected_clipped_action(snapshot, np.zeros(snapshot.obs_size, np.float32))
+    snapshot = nets.with_action_rule(snapshot, config.action_rule)  # refuses a policy it does not apply to
     eps_st = float(env.config.reward.eps_st) if reach else 0.0
     dt = float(env.dt) if reach else float(env.config.dt)
     key = jax.random.PRNGKey(config.seed)
     k_nom, k_held = jax.random.split(key)
     nominal_keys = jax.random.split(k_nom, config.episodes)
-    traj = rollout(env, snapshot, nominal_keys, action_repeat=config.action_repeat, action_rule=config.action_rule)
+    traj = rollout(env, snapshot, nominal_keys, action_repeat=config.action_repeat)
     results = {"nominal": summarize(traj, config, eps_st), "held_out": None, "baseline": None, "dt": dt,
                "eps_st": eps_st, "trajectories": {"nominal": traj, "held_out": None},
                "config": dataclasses.asdict(config)}
@@ -399,7 +393,7 @@ def evaluate_policy(snapshot, env, config: EvalConfig | None = None) -> dict:
         arms = rnd.held_out_set(env.params, rcfg, config.held_out, seed=config.seed)
         noise = rnd.held_out_noise(rcfg) if config.held_out_noise else None
         traj_h = rollout(env, snapshot, jax.random.split(k_held, config.held_out), params=arms, noise=noise,
-                         action_repeat=config.action_repeat, action_rule=config.action_rule)
+                         action_repeat=config.action_repeat)
         results["held_out"] = summarize(traj_h, config, eps_st)
         results["trajectories"]["held_out"] = traj_h
         results["held_out_arms"] = {f: np.asarray(getattr(arms, rnd.FACTORS[f][0])) for f in rnd.FACTORS}

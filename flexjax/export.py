@@ -14,6 +14,8 @@ File layout (``np.load(path)`` keys, no pickles)::
     activation            str: relu | tanh | swish | silu | elu
     action_transform      str: clip (TRPO: clip the mean to the action box)
                                | tanh (Brax PPO tanh-normal: tanh of the loc half)
+                               | expected_clip (TRPO: E[clip(mean + std noise, -1, 1)],
+                                 needs log_std; format_version 2)
     action_low, action_high   [A] action box (default -1, 1)
     meta_json             str: user metadata as JSON
     format_version        [] int
@@ -35,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: action_transform expected_clip (files without it are still written as 1)
 _ACTIVATIONS = {
     "relu": lambda x: np.maximum(x, 0.0),
     "tanh": np.tanh,
@@ -43,7 +45,17 @@ _ACTIVATIONS = {
     "silu": lambda x: x / (1.0 + np.exp(-x)),
     "elu": lambda x: np.where(x > 0, x, np.expm1(np.minimum(x, 0.0))),
 }
-_TRANSFORMS = ("clip", "tanh")
+_TRANSFORMS = ("clip", "tanh", "expected_clip")
+_erf = np.vectorize(math.erf, otypes=[np.float64])
+
+
+def expected_clip(mean: np.ndarray, std: np.ndarray) -> np.ndarray:
+    """E[clip(mean + std * noise, -1, 1)], noise ~ N(0, 1), with numpy and math alone (the twin of
+    :func:`flexjax.agents.networks.expected_clip`)."""
+    a, b = (-1.0 - mean) / std, (1.0 - mean) / std
+    lo, hi = 0.5 * (1.0 + _erf(a / math.sqrt(2.0))), 0.5 * (1.0 + _erf(b / math.sqrt(2.0)))
+    pdf = lambda z: np.exp(-0.5 * z * z) / math.sqrt(2.0 * math.pi)  # noqa: E731
+    return mean * (hi - lo) + std * (pdf(a) - pdf(b)) - lo + (1.0 - hi)
 
 
 def _layers_to_numpy(params: Any) -> tuple[list, np.ndarray | None]:
@@ -89,6 +101,8 @@ def export_policy(path: str | os.PathLike, policy_params: Any, normaliser: Any =
         raise ValueError(f"activation: must be one of {tuple(_ACTIVATIONS)}, got {activation!r}")
     if transform not in _TRANSFORMS:
         raise ValueError(f"action_transform: must be one of {_TRANSFORMS}, got {transform!r}")
+    if transform == "expected_clip" and log_std is None:
+        raise ValueError("action_transform: 'expected_clip' needs the policy's log_std")
     if not 1 <= action_size <= out_size:
         raise ValueError(f"action_size: must be in [1, {out_size}] (the output width), got {action_size}")
     if not obs_clip > 0:
@@ -118,7 +132,7 @@ def export_policy(path: str | os.PathLike, policy_params: Any, normaliser: Any =
         obs_size=np.asarray(obs_size), action_size=np.asarray(action_size), num_layers=np.asarray(len(layers)),
         activation=np.asarray(activation), action_transform=np.asarray(transform),
         action_low=low, action_high=high, meta_json=np.asarray(json.dumps(meta, default=_jsonable)),
-        format_version=np.asarray(FORMAT_VERSION),
+        format_version=np.asarray(2 if transform == "expected_clip" else 1),  # older readers refuse only what they would misread
     )
     path = os.fspath(path)
     directory = os.path.dirname(os.path.abspath(path))
@@ -167,6 +181,8 @@ class NumpyPolicy:
             self.action_size = int(data["action_size"])
             self.activation = str(data["activation"])
             self.action_transform = str(data["action_transform"])
+            if self.action_transform not in _TRANSFORMS:
+                raise ValueError(f"{path}: action_transform {self.action_transform!r} is not one of {_TRANSFORMS}")
             self.action_low = data["action_low"].astype(np.float64)
             self.action_high = data["action_high"].astype(np.float64)
             self.meta = json.loads(str(data["meta_json"]))
@@ -186,4 +202,6 @@ class NumpyPolicy:
         x = x[..., : self.action_size]
         if self.action_transform == "tanh":
             x = np.tanh(x)
+        elif self.action_transform == "expected_clip":
+            x = expected_clip(x, np.exp(self.log_std))
         return np.clip(x, self.action_low, self.action_high)

@@ -30,7 +30,7 @@ def final_tip_errors(env, snap, rule: str, keys) -> dict:
             if rule == "clip_mean":
                 a = nets.deterministic_action(snap, s.obs)
             elif rule == "expected_clip":
-                a = nets.expected_clipped_action(snap, s.obs)
+                a = nets.deterministic_action(nets.with_action_rule(snap, "expected"), s.obs)
             else:  # the training-time rule (flexjax.agents.trpo's rollout)
                 m = nets.mlp_apply(snap.params["layers"], nets.normalise(snap.normaliser, s.obs, snap.obs_clip),
                                    snap.activation)[..., : snap.action_size]

@@ -29,6 +29,7 @@ def _snapshot(activation="relu", transform="clip", obs_clip=3.0, out_mult=1):
 
 @pytest.mark.parametrize("activation,transform,obs_clip,out_mult", [
     ("relu", "clip", 3.0, 1), ("swish", "tanh", math.inf, 2), ("tanh", "clip", math.inf, 1), ("elu", "clip", 1.0, 1),
+    ("swish", "expected_clip", 3.0, 1),
 ])
 def test_numpy_policy_matches_jax(tmp_path, activation, transform, obs_clip, out_mult):
     snap = _snapshot(activation, transform, obs_clip, out_mult)
@@ -64,14 +65,33 @@ def test_expected_clipped_action_is_the_mean_of_the_clipped_sampled_action():
     assert np.abs(mean).max() > 1.0 and np.abs(mean).min() < 1.0  # both sides of the bounds are exercised
     noise = np.random.default_rng(4).standard_normal((400_000, 1, 3))
     mc = np.clip(mean + np.array([0.2, 0.7, 1.5]) * noise, -1, 1).mean(axis=0)
-    got = np.asarray(nets.expected_clipped_action(snap, obs))
+    expected = nets.with_action_rule(snap, "expected")
+    assert expected.action_transform == "expected_clip" and nets.with_action_rule(snap, "mean") is snap
+    got = np.asarray(nets.deterministic_action(expected, obs))
     np.testing.assert_allclose(got, mc, atol=6e-3)  # MC standard error <= 1 / sqrt(4e5) = 1.6e-3
+    np.testing.assert_allclose(export.expected_clip(mean, np.array([0.2, 0.7, 1.5])), got, atol=1e-5)  # numpy twin
     # a vanishing std gives the deterministic action back
     sharp = snap.replace(params=dict(snap.params, log_std=jnp.full(3, -12.0)))
-    np.testing.assert_allclose(np.asarray(nets.expected_clipped_action(sharp, obs)),
+    np.testing.assert_allclose(np.asarray(nets.deterministic_action(nets.with_action_rule(sharp, "expected"), obs)),
                                np.asarray(nets.deterministic_action(sharp, obs)), atol=1e-5)
+    with pytest.raises(ValueError, match="action_rule: 'expected' needs a clipped-Gaussian"):
+        nets.with_action_rule(_snapshot(transform="tanh", out_mult=2), "expected")
     with pytest.raises(ValueError, match="action_rule"):
-        nets.expected_clipped_action(_snapshot(transform="tanh", out_mult=2), obs)
+        nets.with_action_rule(snap, "sampled")
+
+
+def test_expected_clip_export_needs_log_std_and_marks_its_format(tmp_path):
+    snap = _snapshot()
+    with pytest.raises(ValueError, match="action_transform: 'expected_clip' needs the policy's log_std"):
+        export.export_policy(tmp_path / "p.npz", {"layers": snap.params["layers"]}, snap.normaliser,
+                             meta={"action_transform": "expected_clip"})
+    with pytest.raises(ValueError, match="needs the policy's log_std"):
+        nets.PolicySnapshot(params={"layers": snap.params["layers"]}, normaliser=snap.normaliser, action_size=3,
+                            action_transform="expected_clip")
+    # a reader that knows only clip / tanh (format 1) must refuse the file, not read it as clip
+    v2 = np.load(export.export_policy(tmp_path / "e.npz", nets.with_action_rule(snap, "expected")))
+    v1 = np.load(export.export_policy(tmp_path / "c.npz", snap))
+    assert int(v2["format_version"]) == 2 and int(v1["format_version"]) == 1
 
 
 def test_params_to_numpy_and_raw_export(tmp_path):

@@ -174,6 +174,18 @@ def test_eval_action_rule_expected_runs_the_mean_sampled_action(toy_run, tmp_pat
                                    normaliser=nets.normaliser_init(4), action_size=2, action_transform="tanh")
     with pytest.raises(ValueError, match="action_rule: 'expected' needs a clipped-Gaussian"):
         ev.evaluate_policy(ppo_like, PointMassReach(), ev.EvalConfig(action_rule="expected", held_out=0))
+    # export with the same rule: the numpy policy replays the expected-rule episode 0
+    npz = tmp_path / "expected.npz"
+    assert cli.main(["export", "--checkpoint", str(toy_run), "--action-rule", "expected", "--out", str(npz)]) == 0
+    pol = NumpyPolicy(npz)
+    assert pol.action_transform == "expected_clip"
+    env = PointMassReach()
+    key = jax.random.split(jax.random.split(jax.random.PRNGKey(0))[0], 4)[0]
+    state, step = env.reset(key), jax.jit(env.step)
+    for _ in range(env.config.episode_length):
+        state = step(state, jnp.asarray(pol(np.asarray(state.obs))))
+    err = float(np.linalg.norm(state.pipeline_state.pos - state.pipeline_state.target))
+    assert abs(res["expected"]["nominal"]["per_episode"]["final_tip_error"][0] - err) < 1e-5
 
 
 def test_eval_holds_each_action_for_the_policys_action_repeat(toy_run):

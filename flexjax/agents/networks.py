@@ -44,7 +44,10 @@ ACTIVATIONS = {
     "silu": jax.nn.silu,
     "elu": jax.nn.elu,
 }
-ACTION_TRANSFORMS = ("clip", "tanh")
+# clip: TRPO's clip(mean); tanh: Brax PPO's tanh(loc); expected_clip: E[clip(mean + std noise)] (TRPO,
+# the mean of its sampled action; :func:`expected_clip`)
+ACTION_TRANSFORMS = ("clip", "tanh", "expected_clip")
+ACTION_RULES = {"mean": None, "expected": "expected_clip"}  # flexjax eval / export --action-rule
 
 
 def activation_fn(name: str):
@@ -224,8 +227,9 @@ class PolicySnapshot:
 
     params: ``{'layers': MLP, 'log_std': [A] (optional)}``; the deterministic
     action is ``transform(MLP(normalise(obs))[..., :action_size])`` with
-    transform ``'clip'`` (clip to [-1, 1]; TRPO) or ``'tanh'`` (Brax PPO's
-    tanh-normal, whose MLP outputs [loc, scale]).
+    transform ``'clip'`` (clip to [-1, 1]; TRPO), ``'tanh'`` (Brax PPO's
+    tanh-normal, whose MLP outputs [loc, scale]) or ``'expected_clip'``
+    (TRPO: the mean of the clipped Gaussian, which needs ``log_std``).
     """
 
     params: Any
@@ -239,6 +243,8 @@ class PolicySnapshot:
         validate.choice("activation", self.activation, tuple(ACTIVATIONS))
         validate.choice("action_transform", self.action_transform, ACTION_TRANSFORMS)
         validate.integer("action_size", self.action_size, 1)
+        if self.action_transform == "expected_clip" and self.params.get("log_std") is None:
+            raise ValueError("action_transform: 'expected_clip' needs the policy's log_std")
 
     @property
     def obs_size(self) -> int:
@@ -261,32 +267,39 @@ def deterministic_action(snapshot: PolicySnapshot, obs: jax.Array) -> jax.Array:
     out = mlp_apply(snapshot.params["layers"], x, snapshot.activation)[..., : snapshot.action_size]
     if snapshot.action_transform == "tanh":
         return jnp.tanh(out)
+    if snapshot.action_transform == "expected_clip":
+        return expected_clip(out, jnp.exp(snapshot.params["log_std"]).astype(out.dtype))
     return jnp.clip(out, -1.0, 1.0)
 
 
-def expected_clipped_action(snapshot: PolicySnapshot, obs: jax.Array) -> jax.Array:
+def expected_clip(mean: jax.Array, std: jax.Array) -> jax.Array:
     """E[clip(mean + std * noise, -1, 1)], noise ~ N(0, 1): the action a TRPO policy applies on
-    average while training (its sampled actions are clipped), [..., A].
+    average while training (its sampled actions are clipped).
 
     Why: with position targets the servo low-passes the sampled target, so the arm follows this
-    mean rather than ``clip(mean)`` (:func:`deterministic_action`); the two differ where the mean
-    is within a few std of a bound. Closed form of the clipped normal's mean, with
-    ``a = (-1 - m) / s``, ``b = (1 - m) / s``:
-    ``m (Phi(b) - Phi(a)) + s (phi(a) - phi(b)) - Phi(a) + 1 - Phi(b)``.
+    mean rather than ``clip(mean)``; the two differ where the mean is within a few std of a bound.
+    Closed form of the clipped normal's mean, with ``a = (-1 - m) / s``, ``b = (1 - m) / s``:
+    ``m (Phi(b) - Phi(a)) + s (phi(a) - phi(b)) - Phi(a) + 1 - Phi(b)`` (flexjax.export has the
+    numpy twin).
     """
     from jax.scipy.stats import norm
 
+    a, b = (-1.0 - mean) / std, (1.0 - mean) / std
+    lo, hi = norm.cdf(a), norm.cdf(b)
+    return mean * (hi - lo) + std * (norm.pdf(a) - norm.pdf(b)) - lo + (1.0 - hi)
+
+
+def with_action_rule(snapshot: PolicySnapshot, rule: str) -> PolicySnapshot:
+    """The snapshot whose deterministic action follows ``rule``: ``'mean'`` (as trained: clip or
+    tanh of the mean) or ``'expected'`` (a TRPO policy's expected clipped action)."""
+    validate.choice("action_rule", rule, tuple(ACTION_RULES))
+    if ACTION_RULES[rule] is None or snapshot.action_transform == ACTION_RULES[rule]:
+        return snapshot
     if snapshot.action_transform != "clip" or snapshot.params.get("log_std") is None:
         raise ValueError("action_rule: 'expected' needs a clipped-Gaussian policy with its log_std (TRPO), got "
                          f"action_transform={snapshot.action_transform!r}"
                          + ("" if snapshot.params.get("log_std") is not None else " without log_std"))
-    clip = snapshot.obs_clip if math.isfinite(snapshot.obs_clip) else None
-    x = normalise(snapshot.normaliser, obs, clip)
-    m = mlp_apply(snapshot.params["layers"], x, snapshot.activation)[..., : snapshot.action_size]
-    s = jnp.exp(snapshot.params["log_std"]).astype(m.dtype)
-    a, b = (-1.0 - m) / s, (1.0 - m) / s
-    lo, hi = norm.cdf(a), norm.cdf(b)
-    return m * (hi - lo) + s * (norm.pdf(a) - norm.pdf(b)) - lo + (1.0 - hi)
+    return snapshot.replace(action_transform=ACTION_RULES[rule])
 
 
 def policy_params_to_numpy(params: dict) -> dict[str, np.ndarray]:

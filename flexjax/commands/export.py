@@ -20,6 +20,9 @@ import pathlib
 def add_parser(p):
     p.add_argument("--checkpoint", required=True, help="checkpoint folder, folder of checkpoints or training folder")
     p.add_argument("--out", default="policy.npz", help="output .npz (default policy.npz)")
+    p.add_argument("--action-rule", choices=["mean", "expected"], default="mean",
+                   help="mean (default): the policy's deterministic action as trained; expected (TRPO policies): "
+                        "E[clip(mean + std noise)], as flexjax eval --action-rule expected (docs/train.md)")
 
 
 def run(args) -> int:
@@ -36,6 +39,9 @@ def run(args) -> int:
         snap, meta = ev.snapshot_from_checkpoint(src)
     except ValueError as exc:
         raise ValueError(f"--checkpoint: {exc}") from exc
+    from flexjax.agents import networks as nets
+
+    snap = nets.with_action_rule(snap, args.action_rule)
     keep = {k: v for k, v in meta.items() if k not in ("config", "activation", "action_transform", "obs_clip",
                                                           "action_size")}
     path = export.export_policy(out, snap, meta=keep)
