@@ -54,6 +54,9 @@ import numpy as np
 from flexjax import validate
 
 
+ACTION_RULES = ("mean", "expected", "sampled")  # networks.ACTION_RULES, and sampling (evaluation only)
+
+
 @dataclasses.dataclass(frozen=True)
 class EvalConfig:
     """Evaluation settings.
@@ -68,8 +71,9 @@ class EvalConfig:
       action_repeat: env steps each policy action is held for, as in training
         (brax PPO's ``action_repeat``; ``flexjax eval`` takes it from the policy).
       action_rule: ``"mean"`` (the policy's deterministic action as trained, what
-        ``flexjax export`` deploys by default) or ``"expected"`` (TRPO only: the mean
-        of the clipped sampled action, :func:`~flexjax.agents.networks.with_action_rule`).
+        ``flexjax export`` deploys by default), ``"expected"`` (TRPO only: the mean
+        of the clipped sampled action, :func:`~flexjax.agents.networks.with_action_rule`)
+        or ``"sampled"`` (TRPO only: the training-time action, noise seeded by ``seed``).
     """
 
     episodes: int = 16
@@ -83,7 +87,7 @@ class EvalConfig:
 
     def __post_init__(self):
         validate.integer("episodes", self.episodes, 1)
-        validate.choice("action_rule", self.action_rule, ("mean", "expected"))  # networks.ACTION_RULES
+        validate.choice("action_rule", self.action_rule, ACTION_RULES)
         validate.integer("action_repeat", self.action_repeat, 1)
         validate.integer("held_out", self.held_out, 0)
         validate.integer("seed", self.seed, 0, 2**31 - 1)
@@ -257,8 +261,11 @@ def has_servo_baseline(env) -> bool:
     return hasattr(env, "reset_with_params") and env.config.action_mode != "torque"
 
 
+SAMPLING_STREAM = 0x5A11  # fold_in tag of an episode's action-noise key (rollout(sample=True))
+
+
 def rollout(env, snapshot, keys, params=None, noise=None, action_repeat: int = 1,
-            controller=None) -> dict[str, np.ndarray]:
+            controller=None, sample: bool = False) -> dict[str, np.ndarray]:
     """Deterministic-policy episodes, batched over ``keys`` [B] (and ``params`` [B], reach only).
 
     The policy acts at steps 0, ``action_repeat``, 2 ``action_repeat``, ...; its
@@ -294,10 +301,16 @@ def rollout(env, snapshot, keys, params=None, noise=None, action_repeat: int = 1
 
     def episode(key, prm, nz):
         state = env.reset(key) if prm is None else env.reset_with_params(key, prm, nz)
+        noise_key = jax.random.fold_in(key, SAMPLING_STREAM)  # sample=True: the action noise, apart from the reset's
+
+        def policy(s, t):
+            if sample:
+                return nets.sampled_action(snapshot, s.obs, jax.random.fold_in(noise_key, t))
+            return nets.deterministic_action(snapshot, s.obs)
 
         def body(carry, t):
             s, held = carry
-            act = (lambda: controller(env, s)) if controller else (lambda: nets.deterministic_action(snapshot, s.obs))
+            act = (lambda: controller(env, s)) if controller else (lambda: policy(s, t))
             a = jax.lax.cond(t % action_repeat == 0, act, lambda: held)
             s = env.step(s, a)
             out = record(s)
@@ -372,13 +385,17 @@ def evaluate_policy(snapshot, env, config: EvalConfig | None = None) -> dict:
                          "with the toy env (use 0)")
     from flexjax.agents import networks as nets
 
-    snapshot = nets.with_action_rule(snapshot, config.action_rule)  # refuses a policy it does not apply to
+    sample = config.action_rule == "sampled"
+    if sample:
+        nets.require_clipped_gaussian(snapshot, "sampled")
+    else:
+        snapshot = nets.with_action_rule(snapshot, config.action_rule)  # refuses a policy it does not apply to
     eps_st = float(env.config.reward.eps_st) if reach else 0.0
     dt = float(env.dt) if reach else float(env.config.dt)
     key = jax.random.PRNGKey(config.seed)
     k_nom, k_held = jax.random.split(key)
     nominal_keys = jax.random.split(k_nom, config.episodes)
-    traj = rollout(env, snapshot, nominal_keys, action_repeat=config.action_repeat)
+    traj = rollout(env, snapshot, nominal_keys, action_repeat=config.action_repeat, sample=sample)
     results = {"nominal": summarize(traj, config, eps_st), "held_out": None, "baseline": None, "dt": dt,
                "eps_st": eps_st, "trajectories": {"nominal": traj, "held_out": None},
                "config": dataclasses.asdict(config)}
@@ -393,7 +410,7 @@ def evaluate_policy(snapshot, env, config: EvalConfig | None = None) -> dict:
         arms = rnd.held_out_set(env.params, rcfg, config.held_out, seed=config.seed)
         noise = rnd.held_out_noise(rcfg) if config.held_out_noise else None
         traj_h = rollout(env, snapshot, jax.random.split(k_held, config.held_out), params=arms, noise=noise,
-                         action_repeat=config.action_repeat)
+                         action_repeat=config.action_repeat, sample=sample)
         results["held_out"] = summarize(traj_h, config, eps_st)
         results["trajectories"]["held_out"] = traj_h
         results["held_out_arms"] = {f: np.asarray(getattr(arms, rnd.FACTORS[f][0])) for f in rnd.FACTORS}

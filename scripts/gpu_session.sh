@@ -98,8 +98,9 @@ ppo|trpo|rl2)  # training jobs alone on the card (REWARD=r12, or REWARD="r12 r14
   # 2026-12-20 TRPO R14 at 512 envs on a card shared by 8 made 20 updates in 330 s and stayed flat).
   # BUDGET s of training, compile included; the evaluations get EVAL_LIMIT s so that the call ends inside the
   # device's 600 s. PPO checks the budget between evaluations: 41 over PPO_STEPS (2e8) are ~11 s apart.
-  # TRPO_AGENT: TRPO settings as JSON (e.g. '{"max_kl": 0.05}'); each TRPO policy is evaluated twice, the second
-  # time with --action-rule expected (EVAL_EXPECTED=0: once). Processes side by side split the card's memory.
+  # TRPO_AGENT: TRPO settings as JSON (e.g. '{"max_kl": 0.05}'); each TRPO policy is evaluated with each of
+  # TRPO_EVAL_RULES (default "mean expected sampled", side by side; docs/train.md). Processes side by side split
+  # the card's memory.
   case $1 in
   ppo) PPO_REWARD=${REWARD:-r14}; TRPO_REWARD="" ;;
   trpo) PPO_REWARD=""; TRPO_REWARD=${REWARD:-r14} ;;
@@ -127,16 +128,17 @@ ppo|trpo|rl2)  # training jobs alone on the card (REWARD=r12, or REWARD="r12 r14
       --action-mode "${ACTION:-target_position}" --out "/tmp/train_$job" &
   done
   wait
-  evals=${#jobs[@]}
-  [ "${EVAL_EXPECTED:-1}" = 1 ] && for job in "${jobs[@]}"; do [ "${job%%_*}" = trpo ] && evals=$((evals + 1)); done
-  share_memory $evals
+  evals=()  # "job rule": PPO policies with their deterministic action; TRPO's with each of TRPO_EVAL_RULES
   for job in "${jobs[@]}"; do
-    stage "eval_$job" "${EVAL_LIMIT:-200}" $FJ eval --policy "/tmp/train_$job" --episodes "${EPISODES:-64}" \
-      --held-out "${HELD_OUT:-8}" --out "$OUT/eval_$job" &
-    # TRPO: the policy again with the mean of its clipped sampled action (docs/train.md)
-    [ "${job%%_*}" = trpo ] && [ "${EVAL_EXPECTED:-1}" = 1 ] && stage "eval_expected_$job" "${EVAL_LIMIT:-200}" \
-      $FJ eval --policy "/tmp/train_$job" --episodes "${EPISODES:-64}" --held-out "${HELD_OUT:-8}" \
-      --action-rule expected --out "$OUT/eval_expected_$job" &
+    if [ "${job%%_*}" = trpo ]; then for rule in ${TRPO_EVAL_RULES:-mean expected sampled}; do evals+=("$job $rule"); done
+    else evals+=("$job mean"); fi
+  done
+  share_memory ${#evals[@]}
+  for e in "${evals[@]}"; do
+    job=${e% *} rule=${e#* }
+    name=eval_$job; [ "$rule" = mean ] || name=eval_${rule}_$job
+    stage "$name" "${EVAL_LIMIT:-200}" $FJ eval --policy "/tmp/train_$job" --episodes "${EPISODES:-64}" \
+      --held-out "${HELD_OUT:-8}" --action-rule "$rule" --out "$OUT/$name" &
   done
   wait
   for job in "${jobs[@]}"; do

@@ -32,9 +32,7 @@ def final_tip_errors(env, snap, rule: str, keys) -> dict:
             elif rule == "expected_clip":
                 a = nets.deterministic_action(nets.with_action_rule(snap, "expected"), s.obs)
             else:  # the training-time rule (flexjax.agents.trpo's rollout)
-                m = nets.mlp_apply(snap.params["layers"], nets.normalise(snap.normaliser, s.obs, snap.obs_clip),
-                                   snap.activation)[..., : snap.action_size]
-                a = jnp.clip(m + jnp.exp(snap.params["log_std"]) * jax.random.normal(k, m.shape), -1, 1)
+                a = nets.sampled_action(snap, s.obs, k)
             s = env.step(s, a)
             y = env.plant.observe(s.info["params"], s.pipeline_state.arm)
             return s, (y["tip"], s.reward, a)

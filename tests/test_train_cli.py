@@ -168,12 +168,13 @@ def test_eval_action_rule_expected_runs_the_mean_sampled_action(toy_run, tmp_pat
     a, b = (np.array(res[r]["nominal"]["per_episode"]["final_tip_error"]) for r in ("mean", "expected"))
     assert np.abs(a - b).max() > 1e-4
     with pytest.raises(ValueError, match="action_rule"):
-        ev.EvalConfig(action_rule="sampled")
+        ev.EvalConfig(action_rule="random")
     # a tanh-normal (PPO) policy is refused before anything compiles
     ppo_like = nets.PolicySnapshot(params={"layers": nets.mlp_init(jax.random.PRNGKey(0), [4, 8, 4])},
                                    normaliser=nets.normaliser_init(4), action_size=2, action_transform="tanh")
-    with pytest.raises(ValueError, match="action_rule: 'expected' needs a clipped-Gaussian"):
-        ev.evaluate_policy(ppo_like, PointMassReach(), ev.EvalConfig(action_rule="expected", held_out=0))
+    for rule in ("expected", "sampled"):
+        with pytest.raises(ValueError, match=f"action_rule: '{rule}' needs a clipped-Gaussian"):
+            ev.evaluate_policy(ppo_like, PointMassReach(), ev.EvalConfig(action_rule=rule, held_out=0))
     # export with the same rule: the numpy policy replays the expected-rule episode 0
     npz = tmp_path / "expected.npz"
     assert cli.main(["export", "--checkpoint", str(toy_run), "--action-rule", "expected", "--out", str(npz)]) == 0
@@ -186,6 +187,34 @@ def test_eval_action_rule_expected_runs_the_mean_sampled_action(toy_run, tmp_pat
         state = step(state, jnp.asarray(pol(np.asarray(state.obs))))
     err = float(np.linalg.norm(state.pipeline_state.pos - state.pipeline_state.target))
     assert abs(res["expected"]["nominal"]["per_episode"]["final_tip_error"][0] - err) < 1e-5
+
+
+def test_eval_action_rule_sampled_replays_the_training_time_action(toy_run, tmp_path):
+    # reference: episode 0 stepped here with a numpy forward pass of the exported layers and the noise the rule
+    # draws (fold_in of the episode key, then of the step)
+    from flexjax import evaluate as ev
+
+    snap, _ = ev.load_policy(toy_run)
+    env = PointMassReach()
+    cfg = ev.EvalConfig(episodes=3, held_out=0, action_rule="sampled")
+    first, again = (ev.evaluate_policy(snap, env, cfg)["nominal"]["per_episode"]["final_tip_error"] for _ in range(2))
+    mean_rule = ev.evaluate_policy(snap, env, ev.EvalConfig(episodes=3, held_out=0))["nominal"]
+    first, again = np.asarray(first), np.asarray(again)
+    assert np.array_equal(first, again)  # seeded
+    assert np.abs(np.array(first) - np.array(mean_rule["per_episode"]["final_tip_error"])).max() > 1e-4
+    pol = NumpyPolicy(toy_run / "policy.npz")
+    key = jax.random.split(jax.random.split(jax.random.PRNGKey(0))[0], 3)[0]
+    noise_key = jax.random.fold_in(key, ev.SAMPLING_STREAM)
+    state, step = env.reset(key), jax.jit(env.step)
+    for t in range(env.config.episode_length):
+        x = np.clip((np.asarray(state.obs, np.float64) - pol.obs_mean) / pol.obs_std, -pol.obs_clip, pol.obs_clip)
+        for i, (w, b) in enumerate(pol.layers):
+            x = x @ w + b
+            x = np.maximum(x, 0.0) if i < len(pol.layers) - 1 else x
+        eps = np.asarray(jax.random.normal(jax.random.fold_in(noise_key, t), (pol.action_size,)))
+        state = step(state, jnp.asarray(np.clip(x + np.exp(pol.log_std) * eps, -1, 1), jnp.float32))
+    err = float(np.linalg.norm(state.pipeline_state.pos - state.pipeline_state.target))
+    assert abs(first[0] - err) < 1e-4
 
 
 def test_eval_holds_each_action_for_the_policys_action_repeat(toy_run):

@@ -260,11 +260,16 @@ class PolicySnapshot:
         }
 
 
-def deterministic_action(snapshot: PolicySnapshot, obs: jax.Array) -> jax.Array:
-    """Deterministic action [..., A] in [-1, 1] for raw observations [..., O]."""
+def _head(snapshot: PolicySnapshot, obs: jax.Array) -> jax.Array:
+    """The MLP's first ``action_size`` outputs (TRPO: the Gaussian's mean) for raw observations."""
     clip = snapshot.obs_clip if math.isfinite(snapshot.obs_clip) else None
     x = normalise(snapshot.normaliser, obs, clip)
-    out = mlp_apply(snapshot.params["layers"], x, snapshot.activation)[..., : snapshot.action_size]
+    return mlp_apply(snapshot.params["layers"], x, snapshot.activation)[..., : snapshot.action_size]
+
+
+def deterministic_action(snapshot: PolicySnapshot, obs: jax.Array) -> jax.Array:
+    """Deterministic action [..., A] in [-1, 1] for raw observations [..., O]."""
+    out = _head(snapshot, obs)
     if snapshot.action_transform == "tanh":
         return jnp.tanh(out)
     if snapshot.action_transform == "expected_clip":
@@ -289,17 +294,30 @@ def expected_clip(mean: jax.Array, std: jax.Array) -> jax.Array:
     return mean * (hi - lo) + std * (norm.pdf(a) - norm.pdf(b)) - lo + (1.0 - hi)
 
 
+def require_clipped_gaussian(snapshot: PolicySnapshot, rule: str) -> None:
+    """Refuse ``rule`` (an action rule that needs the policy's noise) for anything but TRPO's clipped Gaussian."""
+    if snapshot.action_transform not in ("clip", "expected_clip") or snapshot.params.get("log_std") is None:
+        raise ValueError(f"action_rule: {rule!r} needs a clipped-Gaussian policy with its log_std (TRPO), got "
+                         f"action_transform={snapshot.action_transform!r}"
+                         + ("" if snapshot.params.get("log_std") is not None else " without log_std"))
+
+
 def with_action_rule(snapshot: PolicySnapshot, rule: str) -> PolicySnapshot:
     """The snapshot whose deterministic action follows ``rule``: ``'mean'`` (as trained: clip or
     tanh of the mean) or ``'expected'`` (a TRPO policy's expected clipped action)."""
     validate.choice("action_rule", rule, tuple(ACTION_RULES))
     if ACTION_RULES[rule] is None or snapshot.action_transform == ACTION_RULES[rule]:
         return snapshot
-    if snapshot.action_transform != "clip" or snapshot.params.get("log_std") is None:
-        raise ValueError("action_rule: 'expected' needs a clipped-Gaussian policy with its log_std (TRPO), got "
-                         f"action_transform={snapshot.action_transform!r}"
-                         + ("" if snapshot.params.get("log_std") is not None else " without log_std"))
+    require_clipped_gaussian(snapshot, rule)
     return snapshot.replace(action_transform=ACTION_RULES[rule])
+
+
+def sampled_action(snapshot: PolicySnapshot, obs: jax.Array, key: jax.Array) -> jax.Array:
+    """A TRPO policy's training-time action, ``clip(mean + std * noise, -1, 1)``, [..., A]."""
+    require_clipped_gaussian(snapshot, "sampled")
+    mean = _head(snapshot, obs)
+    noise = jax.random.normal(key, mean.shape, mean.dtype)
+    return jnp.clip(mean + jnp.exp(snapshot.params["log_std"]).astype(mean.dtype) * noise, -1.0, 1.0)
 
 
 def policy_params_to_numpy(params: dict) -> dict[str, np.ndarray]:

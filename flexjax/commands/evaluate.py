@@ -31,9 +31,10 @@ def add_parser(p):
     a("--settle-fraction", type=float, default=0.5,
       help="post-settle window starts at this fraction of the episode (default 0.5)")
     a("--no-held-out-noise", action="store_true", help="no sensor noise on the held-out arms")
-    a("--action-rule", choices=["mean", "expected"], default="mean",
-      help="mean (default): the deterministic action flexjax export deploys; expected (TRPO policies): "
-           "E[clip(mean + std noise)], the action the sampled policy applied on average in training")
+    a("--action-rule", choices=["mean", "expected", "sampled"], default="mean",
+      help="mean (default): the deterministic action flexjax export deploys; TRPO policies also: expected, "
+           "E[clip(mean + std noise)] (flexjax export --action-rule expected deploys it), or sampled, the "
+           "training-time clip(mean + std noise) with noise seeded by --seed")
     a("--float64", action="store_true", help="evaluate in float64")
     a("--out", default=None, help="output folder (default: <policy folder>/eval)")
 
