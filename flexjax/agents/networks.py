@@ -281,9 +281,10 @@ def expected_clip(mean: jax.Array, std: jax.Array) -> jax.Array:
     """E[clip(mean + std * noise, -1, 1)], noise ~ N(0, 1): the action a TRPO policy applies on
     average while training (its sampled actions are clipped).
 
-    Why: with position targets the servo low-passes the sampled target, so the arm follows this
-    mean rather than ``clip(mean)``; the two differ where the mean is within a few std of a bound.
-    Closed form of the clipped normal's mean, with ``a = (-1 - m) / s``, ``b = (1 - m) / s``:
+    Why: with position targets the servo low-passes the sampled target toward this mean, which
+    differs from ``clip(mean)`` where the mean is within a few std of a bound. On the CPU-trained
+    TRPO R14 policies of docs/train.md it beat ``clip(mean)`` on three of four, and the sampled
+    policy itself was better on two: a rule to compare, not a fix. Closed form of the clipped normal's mean, with ``a = (-1 - m) / s``, ``b = (1 - m) / s``:
     ``m (Phi(b) - Phi(a)) + s (phi(a) - phi(b)) - Phi(a) + 1 - Phi(b)`` (flexjax.export has the
     numpy twin).
     """
