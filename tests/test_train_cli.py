@@ -129,6 +129,17 @@ def test_config_file_and_flag_precedence(tmp_path):
 
 
 @pytest.mark.xdist_group("trpo_toy_learn")
+def _replay_first_episode(episodes: int, action) -> float:
+    """Final tip error of evaluate_policy's first nominal episode (seed 0, ``episodes`` of them) on the toy env,
+    stepped here with ``action(obs, t) -> numpy action``: the independent reference of the eval tests."""
+    env = PointMassReach()
+    key = jax.random.split(jax.random.split(jax.random.PRNGKey(0))[0], episodes)[0]
+    state, step = env.reset(key), jax.jit(env.step)
+    for t in range(env.config.episode_length):
+        state = step(state, jnp.asarray(action(np.asarray(state.obs), t), jnp.float32))
+    return float(np.linalg.norm(state.pipeline_state.pos - state.pipeline_state.target))
+
+
 def test_eval_toy_matches_an_independent_numpy_rollout(toy_run, tmp_path, capsys):
     out = tmp_path / "eval"
     assert cli.main(["eval", "--policy", str(toy_run), "--env", "toy", "--episodes", "4", "--held-out", "0",
@@ -138,13 +149,8 @@ def test_eval_toy_matches_an_independent_numpy_rollout(toy_run, tmp_path, capsys
     nom = res["nominal"]
     assert nom["episodes"] == 4 and res["held_out"] is None and (out / "tip_nominal.png").stat().st_size > 1000
     # episode 0 again, with the numpy policy and the env's step (same keys as evaluate_policy)
-    env = PointMassReach()
     pol = NumpyPolicy(toy_run / "policy.npz")
-    key = jax.random.split(jax.random.split(jax.random.PRNGKey(0))[0], 4)[0]
-    state, step = env.reset(key), jax.jit(env.step)
-    for _ in range(env.config.episode_length):
-        state = step(state, jnp.asarray(pol(np.asarray(state.obs))))
-    err = float(np.linalg.norm(state.pipeline_state.pos - state.pipeline_state.target))
+    err = _replay_first_episode(4, lambda obs, t: pol(obs))
     assert abs(nom["per_episode"]["final_tip_error"][0] - err) < 1e-6
     finals = np.array(nom["per_episode"]["final_tip_error"])
     assert nom["success_rate"] == pytest.approx(np.mean(finals < 0.3))
@@ -180,12 +186,7 @@ def test_eval_action_rule_expected_runs_the_mean_sampled_action(toy_run, tmp_pat
     assert cli.main(["export", "--checkpoint", str(toy_run), "--action-rule", "expected", "--out", str(npz)]) == 0
     pol = NumpyPolicy(npz)
     assert pol.action_transform == "expected_clip"
-    env = PointMassReach()
-    key = jax.random.split(jax.random.split(jax.random.PRNGKey(0))[0], 4)[0]
-    state, step = env.reset(key), jax.jit(env.step)
-    for _ in range(env.config.episode_length):
-        state = step(state, jnp.asarray(pol(np.asarray(state.obs))))
-    err = float(np.linalg.norm(state.pipeline_state.pos - state.pipeline_state.target))
+    err = _replay_first_episode(4, lambda obs, t: pol(obs))
     assert abs(res["expected"]["nominal"]["per_episode"]["final_tip_error"][0] - err) < 1e-5
 
 
@@ -205,15 +206,16 @@ def test_eval_action_rule_sampled_replays_the_training_time_action(toy_run, tmp_
     pol = NumpyPolicy(toy_run / "policy.npz")
     key = jax.random.split(jax.random.split(jax.random.PRNGKey(0))[0], 3)[0]
     noise_key = jax.random.fold_in(key, ev.SAMPLING_STREAM)
-    state, step = env.reset(key), jax.jit(env.step)
-    for t in range(env.config.episode_length):
-        x = np.clip((np.asarray(state.obs, np.float64) - pol.obs_mean) / pol.obs_std, -pol.obs_clip, pol.obs_clip)
+
+    def sampled(obs, t):
+        x = np.clip((obs.astype(np.float64) - pol.obs_mean) / pol.obs_std, -pol.obs_clip, pol.obs_clip)
         for i, (w, b) in enumerate(pol.layers):
             x = x @ w + b
             x = np.maximum(x, 0.0) if i < len(pol.layers) - 1 else x
         eps = np.asarray(jax.random.normal(jax.random.fold_in(noise_key, t), (pol.action_size,)))
-        state = step(state, jnp.asarray(np.clip(x + np.exp(pol.log_std) * eps, -1, 1), jnp.float32))
-    err = float(np.linalg.norm(state.pipeline_state.pos - state.pipeline_state.target))
+        return np.clip(x + np.exp(pol.log_std) * eps, -1, 1)
+
+    err = _replay_first_episode(3, sampled)
     assert abs(first[0] - err) < 1e-4
 
 
