@@ -5,6 +5,8 @@
 #   REWARD="r12 r14" bash scripts/gpu_session.sh ppo    # PPO jobs alone on the card + evals (BUDGET s of
 #                                                       # training; 4 fitted segments, reach_episode)
 #   REWARD=r14 bash scripts/gpu_session.sh trpo         # the same with TRPO (TRPO_ENVS envs per update)
+#   RESUME=1 REWARD=r14 bash scripts/gpu_session.sh trpo   # continue the run an earlier call left in its $OUT
+#                                                         # (unpacked train_trpo_r14.tgz in runs/; carry runs)
 #   PPO_REWARD="r12 r14" TRPO_REWARD=r12 bash scripts/gpu_session.sh rl2   # PPO and TRPO jobs side by side
 #   BUDGET=330 DYN=chain bash scripts/gpu_session.sh rl   # experiment rl_rewards: 8 training jobs side by side
 #                                                          # + evals (DYN: the arm's dynamics, default auto;
@@ -100,7 +102,10 @@ ppo|trpo|rl2)  # training jobs alone on the card (REWARD=r12, or REWARD="r12 r14
   # device's 600 s. PPO checks the budget between evaluations: 41 over PPO_STEPS (2e8) are ~11 s apart.
   # TRPO_AGENT: TRPO settings as JSON (e.g. '{"max_kl": 0.05}'); each TRPO policy is evaluated with each of
   # TRPO_EVAL_RULES (default "mean expected sampled", side by side; docs/train.md). Processes side by side split
-  # the card's memory.
+  # the card's memory. RESUME=1: continue each job's run (TRPO exactly, PPO as a warm start; flexjax train
+  # --resume), from /tmp/train_JOB where a warm machine kept it, else from RESUME_FROM/train_JOB.tgz (default
+  # runs/, git-ignored: carry it), which an earlier call left in its $OUT. EVAL_LIMIT=0 skips the evaluations
+  # (a later call, or `flexjax eval` on a CPU, evaluates the unpacked run).
   case $1 in
   ppo) PPO_REWARD=${REWARD:-r14}; TRPO_REWARD="" ;;
   trpo) PPO_REWARD=""; TRPO_REWARD=${REWARD:-r14} ;;
@@ -109,7 +114,9 @@ ppo|trpo|rl2)  # training jobs alone on the card (REWARD=r12, or REWARD="r12 r14
   ppo_args=(--num-envs "${RL_ENVS:-4096}" --timesteps "${PPO_STEPS:-200000000}" --ppo-preset "${PRESET:-reach_episode}"
     --agent "{\"num_evals\": ${NUM_EVALS:-41}}")
   trpo_args=(--num-envs "${TRPO_ENVS:-256}" --timesteps "${TRPO_STEPS:-1000000000}")
-  [ -n "${TRPO_AGENT:-}" ] && trpo_args+=(--agent "$TRPO_AGENT")  # e.g. TRPO_AGENT='{"max_kl": 0.05}'
+  # value_batch_size 4096 unless TRPO_AGENT says otherwise: 5 epochs over 512 envs x 500 steps take 310 Adam
+  # steps, about the published 390 (5000 samples in minibatches of 64); 64 here would take 20000 in sequence
+  trpo_args+=(--agent "${TRPO_AGENT:-{\"value_batch_size\": 4096\}}")  # e.g. TRPO_AGENT='{"max_kl": 0.05}'
   jobs=()
   for r in $PPO_REWARD; do jobs+=("ppo_$r"); done
   for r in $TRPO_REWARD; do jobs+=("trpo_$r"); done
@@ -122,14 +129,27 @@ ppo|trpo|rl2)  # training jobs alone on the card (REWARD=r12, or REWARD="r12 r14
   for job in "${jobs[@]}"; do
     algo=${job%%_*} r=${job#*_}
     if [ "$algo" = ppo ]; then algo_args=("${ppo_args[@]}"); else algo_args=("${trpo_args[@]}"); fi
-    rm -rf "/tmp/train_$job"  # a warm machine keeps /tmp between calls; train refuses a used folder
+    resume_args=()
+    if [ "${RESUME:-0}" = 1 ]; then
+      if [ ! -d "/tmp/train_$job/checkpoints" ]; then
+        rm -rf "/tmp/train_$job"
+        tar xzf "${RESUME_FROM:-runs}/train_$job.tgz" -C /tmp || { echo "RESUME: no run for $job in ${RESUME_FROM:-runs}/"; exit 1; }
+      fi
+      resume_args=(--resume)
+    else
+      rm -rf "/tmp/train_$job"  # a warm machine keeps /tmp between calls; train refuses a used folder
+    fi
     stage "$job" $(( ${BUDGET:-360} + 90 )) $FJ train --algo "$algo" --reward "$r" "${algo_args[@]}" \
       --time-budget "${BUDGET:-360}" --segments "${SEG:-4}" --spring-layout "${LAYOUT:-fitted}" \
-      --action-mode "${ACTION:-target_position}" --out "/tmp/train_$job" &
+      --action-mode "${ACTION:-target_position}" --out "/tmp/train_$job" "${resume_args[@]}" &
   done
   wait
+  for job in "${jobs[@]}"; do  # the whole run (checkpoints included) comes back, for RESUME=1 or a CPU eval
+    tar czf "$OUT/train_$job.tgz" -C /tmp "train_$job"
+  done
+  [ "${EVAL_LIMIT:-200}" = 0 ] && jobs_evaluated=() || jobs_evaluated=("${jobs[@]}")
   evals=()  # "job rule": PPO policies with their deterministic action; TRPO's with each of TRPO_EVAL_RULES
-  for job in "${jobs[@]}"; do
+  for job in "${jobs_evaluated[@]}"; do
     if [ "${job%%_*}" = trpo ]; then for rule in ${TRPO_EVAL_RULES:-mean expected sampled}; do evals+=("$job $rule"); done
     else evals+=("$job mean"); fi
   done
