@@ -32,6 +32,12 @@ Reported per set (means over episodes, plus per-episode arrays):
     post-settle window.
 ``episode_return``
     sum of the env's reward.
+``tip_error_episode_mean``
+    ‖e − g‖ averaged over the episode, m: how fast the tip got there.
+``r_pos_episode_mean``, ``r_strain_episode_mean``
+    the reward's two terms (SPEC §3) averaged over the episode (reach env):
+    which of them a return comes from. R14 multiplies them, so a policy can
+    out-earn the baseline by holding ε near ε_st while it approaches slowly.
 
 Beside them, ``baseline``: the same metrics of :func:`servo_baseline_action`
 (a scripted servo move to the target's joint angles, no vibration control) on
@@ -296,7 +302,8 @@ def rollout(env, snapshot, keys, params=None, noise=None, action_repeat: int = 1
             from flexjax.envs import rewards as rw
 
             y = env.plant.observe(state.info["params"], state.pipeline_state.arm)
-            return {"tip": y["tip"], "strain": rw.strain_channel(env.config.reward, y), "strain_links": y["strain"]}
+            return {"tip": y["tip"], "strain": rw.strain_channel(env.config.reward, y), "strain_links": y["strain"],
+                    "r_pos": state.metrics["r_pos"], "r_strain": state.metrics["r_strain"]}
         return {"tip": state.pipeline_state.pos}
 
     def episode(key, prm, nz):
@@ -356,7 +363,13 @@ def summarize(traj: dict, config: EvalConfig, eps_st: float = 0.0) -> dict:
         "diverged": int(np.sum(diverged)),
         "episode_return": _nanmean(np.where(diverged, np.nan, traj["reward"].sum(axis=1))),
         "per_episode": {"final_tip_error": final, "success": success.astype(int)},
+        # how the whole episode went, not just its end: a policy can finish near the target after a slow
+        # approach, and R14's product rewards time spent near eps_st as much as time near the target
+        "tip_error_episode_mean": _nanmean(np.where(diverged, np.nan, err.mean(axis=1))),
     }
+    for term in ("r_pos", "r_strain"):
+        if term in traj:
+            res[f"{term}_episode_mean"] = _nanmean(np.where(diverged, np.nan, traj[term].mean(axis=1)))
     if "strain" in traj:
         s = traj["strain"][:, start:]
         rms = np.where(diverged, np.nan, np.sqrt(np.mean((s - eps_st) ** 2, axis=1)))
@@ -511,6 +524,9 @@ def format_summary(name: str, res: dict) -> str:
             f"success {100 * res['success_rate']:.0f}% | settled {100 * res['settled_rate']:.0f}%")
     if "strain_rms" in res:
         line += f" | post-settle strain rms {res['strain_rms']:.3e} (vibration {res['strain_vib_rms']:.3e})"
+    line += f" | episode mean: tip error {res['tip_error_episode_mean']:.4f} m"
+    if "r_strain_episode_mean" in res:
+        line += f", r_pos {res['r_pos_episode_mean']:.3f}, r_strain {res['r_strain_episode_mean']:.3f}"
     if res["diverged"]:
         line += f" | diverged {res['diverged']}"
     return line

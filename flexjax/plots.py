@@ -87,3 +87,34 @@ def lines(path, x, series: dict, xlabel: str, ylabel: str, title: str = "", logy
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=8)
     return save_figure(fig, path)
+
+
+def training_progress(path, columns: dict, title: str = "", algo: str | None = None) -> pathlib.Path:
+    """Learning curves of one run from its ``progress.csv`` columns (:func:`flexjax.train.read_progress`).
+
+    Return, tip error and |strain| (whichever the rows have) against env steps, so that a run resumed over
+    several processes reads as one curve. TRPO's rows (``algo="trpo"``) give each metric's final value over
+    the iteration's finished episodes (sampled actions); PPO's its evaluation episodes' mean over the episode.
+    """
+    when = {"trpo": "final ", "ppo": "episode-mean "}.get(algo, "")
+    panels = [(k, label) for k, label in (("episode_return", "episode return"), ("tip_error", f"{when}tip error (m)"),
+                                          ("distance", f"{when}distance"), ("strain_abs", f"{when}|strain|"))
+              if k in columns]
+    if "steps" not in columns or not panels:
+        raise ValueError(f"progress: needs a 'steps' column and one of episode_return / tip_error / distance / strain_abs, "
+                         f"got {sorted(columns)}")
+    fig, axes = _figure(1, len(panels), size=(4.2 * len(panels), 3.6))
+    steps = np.asarray(columns["steps"], float)
+    for ax, (key, label) in zip(axes[0], panels):
+        y = np.asarray(columns[key], float)
+        ok = np.isfinite(y)
+        ax.plot(steps[ok], y[ok], lw=1.2)
+        ax.set_xlabel("env steps")
+        ax.set_ylabel(label)
+        if key != "episode_return" and np.all(y[ok] > 0) and ok.any():
+            ax.set_yscale("log")
+        ax.grid(alpha=0.3)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return save_figure(fig, path)
+

@@ -23,6 +23,10 @@ and writes into ``config.out``:
 ``policy/ckpt_<step>/`` the same policy as a snapshot checkpoint.
 ``summary.json``
     final metrics and timing.
+``progress.png``
+    the learning curves of ``progress.csv`` (return, tip error, |strain|
+    against env steps; :func:`flexjax.plots.training_progress`), the whole
+    run's when it was resumed.
 
 Resuming (``resume=True``)
     TRPO: continues from the newest full training state (params, Adam state,
@@ -538,14 +542,24 @@ def run_training(config: TrainJobConfig, progress_fn: Callable[[dict], None] | N
     if writer:
         save_policy(out, snapshot, policy_meta(config, env, steps, getattr(agent_cfg, "action_repeat", 1)))
         io.write_json(out / "summary.json", summary)
+        _plot_progress(out, config)
         if not config.quiet and metrics.get("stopped_early"):
             print(f"time budget {config.time_budget_s:g} s reached: stopped at {steps} of "
                   f"{config.timesteps} steps", flush=True)
         if not config.quiet:
             print(f"trained {steps} steps in {wall:.1f} s; wrote {out}/: config.json, progress.csv, "
-                  f"checkpoints/, policy.npz, policy/, summary.json", flush=True)
+                  f"checkpoints/, policy.npz, policy/, summary.json, progress.png", flush=True)
     summary["snapshot"] = snapshot
     return summary
+
+
+def _plot_progress(out: pathlib.Path, config: TrainJobConfig):
+    from flexjax import plots
+
+    columns = read_progress(out / "progress.csv") if (out / "progress.csv").exists() else {}
+    if columns.get("steps"):  # none when the budget ran out before the first row
+        title = f"{config.algo.upper()} on {config.env}" + (f", {config.reward}" if config.env == "reach" else "")
+        plots.training_progress(out / "progress.png", columns, title, algo=config.algo)
 
 
 def _start_line(config, env, agent_cfg) -> str:

@@ -53,6 +53,15 @@ def test_train_toy_trpo_improves_and_writes_outputs(toy_run):
     pol = NumpyPolicy(toy_run / "policy.npz")
     assert pol.obs_size == 6 and pol.action_size == 2 and pol.meta["env"] == "toy" and pol.meta["steps"] == 32000
     assert [p.endswith("ckpt_0000000040") for p in ckpt.list_checkpoints(toy_run / "checkpoints")][-1]
+    assert (toy_run / "progress.png").stat().st_size > 5000  # the learning curves
+
+
+def test_progress_plot_refuses_rows_without_steps_or_metrics(tmp_path):
+    from flexjax import plots
+
+    with pytest.raises(ValueError, match="progress: needs a 'steps' column.*got \\['kl', 'steps'\\]"):
+        plots.training_progress(tmp_path / "p.png", {"steps": [1.0], "kl": [0.01]})
+    assert not (tmp_path / "p.png").exists()
 
 
 @pytest.mark.xdist_group("trpo_toy_learn")
@@ -358,12 +367,43 @@ def test_eval_reach_nominal_and_held_out_tiny(tmp_path):
         assert r["episodes"] == 2 and r["diverged"] == 0
         assert 0.0 < r["final_tip_error"] < 2.0 and np.isfinite(r["strain_rms"]) and r["strain_rms"] > 0
     assert (out / "strain_held_out.png").exists() and (out / "tip_nominal.png").exists()
+    # the episode means of the reward's terms equal SPEC §3's formulas on the recorded tip, target and strain
+    traj = np.load(out / "trajectories.npz")
+    for name in ("nominal", "held_out", "baseline"):
+        r_pos = 1.0 / (1.0 + np.linalg.norm(traj[f"{name}_tip"] - traj[f"{name}_target"][:, None], axis=-1))
+        r_strain = 1.0 / (1.0 + 2.5e5 * np.abs(traj[f"{name}_strain"] - res["eps_st"]))
+        np.testing.assert_allclose(traj[f"{name}_reward"], r_pos * r_strain, rtol=1e-5)  # R14
+        np.testing.assert_allclose(res[name]["r_pos_episode_mean"], r_pos.mean(), rtol=1e-5)
+        np.testing.assert_allclose(res[name]["r_strain_episode_mean"], r_strain.mean(), rtol=1e-5)
+        np.testing.assert_allclose(res[name]["tip_error_episode_mean"], np.mean(1.0 / r_pos - 1.0), rtol=1e-5)
     # the scripted servo baseline on the same nominal targets, in the report and the tip-error figure
     assert res["baseline"]["episodes"] == 2 and res["baseline"]["diverged"] == 0
     assert (out / "tip_error.png").stat().st_size > 1000 and (out / "tip_baseline.png").exists()
     # the held-out arms lie outside the training tip-mass range [0.1, 0.2] kg
     tip = np.asarray(res["held_out_arms"]["tip_mass"])
     assert np.all((tip <= 0.1 + 1e-12) | (tip >= 0.2 - 1e-12))
+
+
+def test_eval_episode_means_weigh_the_whole_episode_and_skip_diverged_ones():
+    """Two 4-step episodes: one that closes in on its target, one that diverged (NaN tip, ended early)."""
+    from flexjax import evaluate as ev
+
+    tip = np.array([[[3.0, 0, 0], [2.0, 0, 0], [1.0, 0, 0], [0.0, 0, 0]],
+                    [[1.0, 0, 0], [np.nan, 0, 0], [np.nan, 0, 0], [np.nan, 0, 0]]])
+    r_strain = np.array([[0.2, 0.4, 0.6, 0.8], [0.5, 0.5, 0.5, 0.5]])
+    traj = {"tip": tip, "target": np.zeros((2, 3)), "reward": np.ones((2, 4)), "done": np.array([[0, 0, 0, 1],
+            [0, 1, 1, 1.0]]), "truncation": np.array([[0, 0, 0, 1], [0, 0, 0, 0.0]]),
+            "r_pos": 1.0 / (1.0 + np.linalg.norm(tip, axis=-1)), "r_strain": r_strain}
+    res = ev.summarize(traj, ev.EvalConfig(episodes=2, held_out=0))
+    assert res["diverged"] == 1 and res["final_tip_error"] == 0.0
+    assert res["tip_error_episode_mean"] == pytest.approx(1.5)  # (3 + 2 + 1 + 0) / 4; the diverged one left out
+    assert res["r_strain_episode_mean"] == pytest.approx(0.5)
+    assert res["r_pos_episode_mean"] == pytest.approx((1 / 4 + 1 / 3 + 1 / 2 + 1) / 4)
+    line = ev.format_summary("nominal", res)
+    assert "episode mean: tip error 1.5000 m, r_pos 0.521, r_strain 0.500" in line and "diverged 1" in line
+    # the toy env records no reward terms: only the tip error's episode mean is reported
+    del traj["r_pos"], traj["r_strain"]
+    assert "r_strain_episode_mean" not in ev.summarize(traj, ev.EvalConfig(episodes=2, held_out=0))
 
 
 def test_progress_line_says_not_yet_known_instead_of_nan():

@@ -16,7 +16,7 @@ Settings resolve as: built-in defaults < (with ``--resume``) the run's saved
 ``config.json`` < ``--config FILE.json`` (keys = flag names, ``-`` or ``_``;
 ``"agent": {...}`` overrides TRPOConfig / PPOConfig fields) < flags given on
 the command line. Outputs (``--out``): config.json, progress.csv (appended
-live), checkpoints/, policy.npz, policy/, summary.json; see
+live), checkpoints/, policy.npz, policy/, summary.json, progress.png; see
 :mod:`flexjax.train`.
 
 Resume: TRPO resumes exactly (same parameters as an uninterrupted run). PPO
