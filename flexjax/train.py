@@ -512,6 +512,9 @@ def run_training(config: TrainJobConfig, progress_fn: Callable[[dict], None] | N
     log = ProgressLog(out / "progress.csv", out / "tb" if config.tensorboard else None) if writer else None
     if not config.quiet and writer:
         print(_start_line(config, env, agent_cfg), flush=True)
+        note = _value_fit_note(agent_cfg) if config.algo == "trpo" else None
+        if note:
+            print(note, flush=True)
     t_start = time.time()
 
     def report(row):
@@ -562,6 +565,26 @@ def _plot_progress(out: pathlib.Path, config: TrainJobConfig):
         plots.training_progress(out / "progress.png", columns, title, algo=config.algo)
 
 
+def _value_minibatches(agent_cfg) -> int:
+    return max(1, agent_cfg.batch_size // agent_cfg.value_batch_size)
+
+
+# Adam steps per update above which train says so: the value fit runs them one after another, however
+# many envs run side by side (the published 5000 samples in minibatches of 64 take 390)
+VALUE_STEPS_NOTE = 2000
+
+
+def _value_fit_note(agent_cfg) -> str | None:
+    steps = agent_cfg.value_epochs * _value_minibatches(agent_cfg)
+    if steps <= VALUE_STEPS_NOTE:
+        return None
+    suggested = 2 ** max(6, round(math.log2(agent_cfg.batch_size * agent_cfg.value_epochs / 390)))
+    return (f"note: the value function takes {steps} Adam steps in sequence per update ({agent_cfg.value_epochs} "
+            f"epochs of {_value_minibatches(agent_cfg)} minibatches of value_batch_size="
+            f"{agent_cfg.value_batch_size}); the published trainer took 390. For large batches, --agent "
+            f"'{{\"value_batch_size\": {suggested}}}' takes about as many as it did")
+
+
 def _start_line(config, env, agent_cfg) -> str:
     # Compiling the first iteration (PPO: the first evaluation) of a many-substep arm takes
     # minutes; say so before going quiet.
@@ -571,7 +594,6 @@ def _start_line(config, env, agent_cfg) -> str:
     arm = f", {substeps} physics substeps per step" if substeps else ""
     first = "iteration" if config.algo == "trpo" else f"evaluation (of {agent_cfg.num_evals})"
     reward = f" (reward {config.reward}, beta {config.beta:.3g})" if config.env == "reach" else ""
-    sgd = ""
     if config.algo == "ppo":
         from flexjax.agents import ppo
 
@@ -579,6 +601,9 @@ def _start_line(config, env, agent_cfg) -> str:
         sgd = (f" (per training step {ppo.env_steps_per_training_step(agent_cfg):,} env steps, "
                f"{agent_cfg.num_updates_per_batch} epochs of {agent_cfg.num_minibatches} minibatches "
                f"of {agent_cfg.batch_size} unrolls)")
+    else:
+        sgd = (f" (per update {agent_cfg.batch_size:,} env steps; value function: {agent_cfg.value_epochs} epochs "
+               f"of {_value_minibatches(agent_cfg)} minibatches of {agent_cfg.value_batch_size})")
     return (f"{config.algo.upper()} on {config.env}{reward}: {agent_cfg.num_envs} envs{sgd}, "
             f"{config.timesteps:.3g} steps, obs {env.observation_size}, actions {env.action_size}{arm}; "
             f"on {jax.devices()[0].device_kind} x{jax.local_device_count()}; "

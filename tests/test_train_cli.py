@@ -406,6 +406,20 @@ def test_eval_episode_means_weigh_the_whole_episode_and_skip_diverged_ones():
     assert "r_strain_episode_mean" not in ev.summarize(traj, ev.EvalConfig(episodes=2, held_out=0))
 
 
+def test_trpo_notes_a_value_fit_of_thousands_of_sequential_steps_and_its_fix():
+    import re
+
+    from flexjax import train
+
+    assert train._value_fit_note(trpo.TRPOConfig(num_envs=10)) is None  # the published 5000 samples: 390 steps
+    note = train._value_fit_note(trpo.TRPOConfig(num_envs=512))
+    assert "20000 Adam steps in sequence per update (5 epochs of 4000 minibatches of value_batch_size=64)" in note
+    fix = json.loads(re.search(r"--agent '(.*)'", note).group(1))
+    fixed = trpo.TRPOConfig(num_envs=512, **fix)
+    assert train._value_fit_note(fixed) is None
+    assert 0.5 * 390 < fixed.value_epochs * (fixed.batch_size // fixed.value_batch_size) < 2 * 390
+
+
 def test_progress_line_says_not_yet_known_instead_of_nan():
     from flexjax.train import format_progress
 
