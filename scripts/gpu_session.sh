@@ -5,7 +5,7 @@
 #   REWARD="r12 r14" bash scripts/gpu_session.sh ppo    # PPO jobs alone on the card + evals (BUDGET s of
 #                                                       # training; 4 fitted segments, reach_episode)
 #   REWARD=r14 bash scripts/gpu_session.sh trpo         # the same with TRPO (TRPO_ENVS envs per update)
-#   RESUME=1 REWARD=r14 bash scripts/gpu_session.sh trpo   # continue the run an earlier call left in its $OUT
+#   RESUME=1 REWARD=r14 bash scripts/gpu_session.sh trpo   # continue the run an earlier call left in its $OUT (SEED=N: another seed)
 #                                                         # (unpacked train_trpo_r14.tgz in runs/; carry runs)
 #   PPO_REWARD="r12 r14" TRPO_REWARD=r12 bash scripts/gpu_session.sh rl2   # PPO and TRPO jobs side by side
 #   BUDGET=330 DYN=chain bash scripts/gpu_session.sh rl   # experiment rl_rewards: 8 training jobs side by side
@@ -105,7 +105,7 @@ ppo|trpo|rl2)  # training jobs alone on the card (REWARD=r12, or REWARD="r12 r14
   # the card's memory. RESUME=1: continue each job's run (TRPO exactly, PPO as a warm start; flexjax train
   # --resume), from /tmp/train_JOB where a warm machine kept it, else from RESUME_FROM/train_JOB.tgz (default
   # runs/, git-ignored: carry it), which an earlier call left in its $OUT. EVAL_LIMIT=0 skips the evaluations
-  # (a later call, or `flexjax eval` on a CPU, evaluates the unpacked run).
+  # (a later call, or `flexjax eval` on a CPU, evaluates the unpacked run). SEED: the training seed (default 0).
   case $1 in
   ppo) PPO_REWARD=${REWARD:-r14}; TRPO_REWARD="" ;;
   trpo) PPO_REWARD=""; TRPO_REWARD=${REWARD:-r14} ;;
@@ -129,19 +129,20 @@ ppo|trpo|rl2)  # training jobs alone on the card (REWARD=r12, or REWARD="r12 r14
   for job in "${jobs[@]}"; do
     algo=${job%%_*} r=${job#*_}
     if [ "$algo" = ppo ]; then algo_args=("${ppo_args[@]}"); else algo_args=("${trpo_args[@]}"); fi
-    resume_args=()
+    extra_args=()
     if [ "${RESUME:-0}" = 1 ]; then
       if [ ! -d "/tmp/train_$job/checkpoints" ]; then
         rm -rf "/tmp/train_$job"
         tar xzf "${RESUME_FROM:-runs}/train_$job.tgz" -C /tmp || { echo "RESUME: no run for $job in ${RESUME_FROM:-runs}/"; exit 1; }
       fi
-      resume_args=(--resume)
+      extra_args=(--resume)
     else
       rm -rf "/tmp/train_$job"  # a warm machine keeps /tmp between calls; train refuses a used folder
     fi
+    [ -n "${SEED:-}" ] && extra_args+=(--seed "$SEED")  # training seed (default 0)
     stage "$job" $(( ${BUDGET:-360} + 90 )) $FJ train --algo "$algo" --reward "$r" "${algo_args[@]}" \
       --time-budget "${BUDGET:-360}" --segments "${SEG:-4}" --spring-layout "${LAYOUT:-fitted}" \
-      --action-mode "${ACTION:-target_position}" --out "/tmp/train_$job" "${resume_args[@]}" &
+      --action-mode "${ACTION:-target_position}" --out "/tmp/train_$job" "${extra_args[@]}" &
   done
   wait
   for job in "${jobs[@]}"; do  # the whole run (checkpoints included) comes back, for RESUME=1 or a CPU eval
