@@ -5,8 +5,9 @@
 #   REWARD="r12 r14" bash scripts/gpu_session.sh ppo    # PPO jobs alone on the card + evals (BUDGET s of
 #                                                       # training; 4 fitted segments, reach_episode)
 #   REWARD=r14 bash scripts/gpu_session.sh trpo         # the same with TRPO (TRPO_ENVS envs per update)
-#   RESUME=1 REWARD=r14 bash scripts/gpu_session.sh trpo   # continue the run an earlier call left in its $OUT (SEED=N: another seed)
-#                                                         # (unpacked train_trpo_r14.tgz in runs/; carry runs)
+#   RESUME=1 REWARD=r14 bash scripts/gpu_session.sh trpo   # continue the run an earlier call left in its $OUT
+#                                                         # (its train_trpo_r14.tgz copied into runs/: carry runs);
+#                                                         # SEED=N: the training jobs' seed
 #   PPO_REWARD="r12 r14" TRPO_REWARD=r12 bash scripts/gpu_session.sh rl2   # PPO and TRPO jobs side by side
 #   BUDGET=330 DYN=chain bash scripts/gpu_session.sh rl   # experiment rl_rewards: 8 training jobs side by side
 #                                                          # + evals (DYN: the arm's dynamics, default auto;
