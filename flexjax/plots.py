@@ -101,8 +101,8 @@ def training_progress(path, columns: dict, title: str = "", algo: str | None = N
                                           ("distance", f"{when}distance"), ("strain_abs", f"{when}|strain|"))
               if k in columns]
     if "steps" not in columns or not panels:
-        raise ValueError(f"progress: needs a 'steps' column and one of episode_return / tip_error / distance / strain_abs, "
-                         f"got {sorted(columns)}")
+        raise ValueError("progress: needs a 'steps' column and one of episode_return / tip_error / distance / "
+                         f"strain_abs, got {sorted(columns)}")
     fig, axes = _figure(1, len(panels), size=(4.2 * len(panels), 3.6))
     steps = np.asarray(columns["steps"], float)
     for ax, (key, label) in zip(axes[0], panels):
@@ -117,4 +117,3 @@ def training_progress(path, columns: dict, title: str = "", algo: str | None = N
     if title:
         fig.suptitle(title, fontsize=10)
     return save_figure(fig, path)
-
