@@ -137,7 +137,6 @@ def test_config_file_and_flag_precedence(tmp_path):
         train_cmd.resolve(cli.build_parser(load="train").parse_args(["train", "--config", str(path)]))
 
 
-@pytest.mark.xdist_group("trpo_toy_learn")
 def _replay_first_episode(episodes: int, action) -> float:
     """Final tip error of evaluate_policy's first nominal episode (seed 0, ``episodes`` of them) on the toy env,
     stepped here with ``action(obs, t) -> numpy action``: the independent reference of the eval tests."""
@@ -149,6 +148,7 @@ def _replay_first_episode(episodes: int, action) -> float:
     return float(np.linalg.norm(state.pipeline_state.pos - state.pipeline_state.target))
 
 
+@pytest.mark.xdist_group("trpo_toy_learn")
 def test_eval_toy_matches_an_independent_numpy_rollout(toy_run, tmp_path, capsys):
     out = tmp_path / "eval"
     assert cli.main(["eval", "--policy", str(toy_run), "--env", "toy", "--episodes", "4", "--held-out", "0",
