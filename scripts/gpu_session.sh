@@ -6,7 +6,7 @@
 #                                                       # training; 4 fitted segments, reach_episode)
 #   REWARD=r14 bash scripts/gpu_session.sh trpo         # the same with TRPO (TRPO_ENVS envs per update)
 #   RESUME=1 REWARD=r14 bash scripts/gpu_session.sh trpo   # continue the run an earlier call left in its $OUT
-#                                                         # (its train_trpo_r14.tgz copied into runs/: carry runs);
+#                                                         # (its train_trpo_r14.tgz copied into runs/: carry that file);
 #                                                         # SEED=N: the training jobs' seed
 #   PPO_REWARD="r12 r14" TRPO_REWARD=r12 bash scripts/gpu_session.sh rl2   # PPO and TRPO jobs side by side
 #   BUDGET=330 DYN=chain bash scripts/gpu_session.sh rl   # experiment rl_rewards: 8 training jobs side by side
@@ -105,8 +105,9 @@ ppo|trpo|rl2)  # training jobs alone on the card (REWARD=r12, or REWARD="r12 r14
   # TRPO_EVAL_RULES (default "mean expected sampled", side by side; docs/train.md). Processes side by side split
   # the card's memory. RESUME=1: continue each job's run (TRPO exactly, PPO as a warm start; flexjax train
   # --resume), from /tmp/train_JOB where a warm machine kept it, else from RESUME_FROM/train_JOB.tgz (default
-  # runs/, git-ignored: carry it), which an earlier call left in its $OUT. EVAL_LIMIT=0 skips the evaluations
-  # (a later call, or `flexjax eval` on a CPU, evaluates the unpacked run). SEED: the training seed (default 0).
+  # runs/, git-ignored: carry that file, not all of runs/), which an earlier call left in its $OUT.
+  # EVAL_LIMIT=0 skips the evaluations (a later call, or `flexjax eval` on a CPU, evaluates the unpacked run).
+  # SEED: the training seed (default 0).
   case $1 in
   ppo) PPO_REWARD=${REWARD:-r14}; TRPO_REWARD="" ;;
   trpo) PPO_REWARD=""; TRPO_REWARD=${REWARD:-r14} ;;
