@@ -38,7 +38,8 @@ import numpy as np
 import optax
 
 from experiments import dsfb_two_link as base
-from flexjax import io, params as P, plots
+from flexjax._util import io
+from flexjax import params as P, plots
 from flexjax import tune as T
 from flexjax.experiments_registry import format_table
 from flexjax.plants.mjx_arm import ArmPlant

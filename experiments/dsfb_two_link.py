@@ -73,7 +73,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from flexjax import analysis, io, params as P, plots
+from flexjax import analysis, params as P, plots
+from flexjax._util import io
 from flexjax.control.base import compose
 from flexjax.control.dsfb import DSFBConfig, DSFBParams, dsfb
 from flexjax.control.servo import ServoConfig, pid_servo, servo_params

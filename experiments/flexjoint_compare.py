@@ -40,14 +40,15 @@ import jax.numpy as jnp
 import numpy as np
 import scipy.linalg
 
-from flexjax import io, plots
+from flexjax._util import io
+from flexjax import plots
 from flexjax.control.base import closed_loop_step
 from flexjax.control.lqr import StateFeedbackParams, lqr, state_feedback
 from flexjax.control.place import place
 from flexjax.control.servo import ServoConfig, pid_servo, servo_params
 from flexjax.experiments_registry import format_table
 from flexjax.plants import flexjoint as fj
-from flexjax.xla_flags import compiler_options
+from flexjax._util.xla_flags import compiler_options
 
 STEP = float(np.deg2rad(30.0))  # hub reference step [rad]
 V_STEP = 10.0  # voltage at the start of the step, shared by all designs [V]

@@ -31,14 +31,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from flexjax import io, plots
+from flexjax._util import io
+from flexjax import plots
 from flexjax.control.base import closed_loop_step
 from flexjax.control.lqr import StateFeedbackParams, lqr, output_weights, state_feedback
 from flexjax.control.observer import design_reduced_order, observer_based, reduced_order_observer, zoh
 from flexjax.control.tracking import lq_tracking, reference_r1, tracking_controller
 from flexjax.experiments_registry import format_table
 from flexjax.plants import modal
-from flexjax.xla_flags import compiler_options
+from flexjax._util.xla_flags import compiler_options
 
 A_WEIGHT = 0.01  # a: weight on tip velocity squared [s^2]
 P_CASES = (0.1, 0.001)  # p: weight on torque squared [m^2/(N m)^2]

@@ -183,7 +183,7 @@ def collect(job: Job, out: pathlib.Path) -> dict:
 
 
 def plot(out_dir: pathlib.Path, rows: dict[str, dict]) -> list[pathlib.Path]:
-    from flexjax.io import save_figure
+    from flexjax._util.io import save_figure
     from flexjax.plots import _figure
 
     files = []
@@ -266,7 +266,7 @@ def format_table(rows: dict[str, dict]) -> str:
 
 
 def run(out_dir: pathlib.Path, quick: bool = False, **options) -> dict:
-    from flexjax import io
+    from flexjax._util import io
 
     s = defaults(quick)
     unknown = set(options) - set(s)

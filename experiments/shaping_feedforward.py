@@ -63,7 +63,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from flexjax import feedforward as ff, io, params as P, plots, shaping
+from flexjax import feedforward as ff, params as P, plots, shaping
+from flexjax._util import io
 from flexjax.control.base import compose
 from flexjax.control.dsfb import DSFBConfig, DSFBParams, dsfb
 from flexjax.control.servo import ServoConfig, pid_servo, servo_params
@@ -71,7 +72,7 @@ from flexjax.experiments_registry import format_table
 from flexjax.params import section_moduli
 from flexjax.plants import modal
 from flexjax.references import min_jerk_derivs, step as step_ref, trapezoid
-from flexjax.xla_flags import compiler_options
+from flexjax._util.xla_flags import compiler_options
 
 COMMANDS = ("step", "trapezoid", "zv", "zvd", "feedforward")
 LOADS = {"tip x0.5": 0.5, "nominal": 1.0, "tip x1.5": 1.5}

@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
-from flexjax import validate
+from flexjax._util import validate
 
 AD_MODES = ("reverse", "forward")
 AUTO = "auto"

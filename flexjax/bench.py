@@ -45,9 +45,9 @@ from typing import Any, Callable
 
 import numpy as np
 
-from flexjax import validate
+from flexjax._util import validate
 from flexjax.autodiff import AD_MODES as GRAD_MODES
-from flexjax.mjx_import import import_mjx
+from flexjax._util.mjx_import import import_mjx
 from flexjax.plants import DYNAMICS
 from flexjax.plants.chain_dynamics import SMALL_SUMS as CHAIN_SUMS
 
@@ -387,7 +387,7 @@ def _physics_case(plant, params, batch: int, steps: int, repeats: int, observe: 
     import jax.numpy as jnp
 
     from flexjax.rollout import rollout
-    from flexjax.xla_flags import compiler_options
+    from flexjax._util.xla_flags import compiler_options
 
     dtype = jnp.result_type(float)
     params_j = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), params)
@@ -892,7 +892,7 @@ def _compile_probe(segments: int, joint_type: str, dynamics: str = "auto") -> di
     import jax.numpy as jnp
 
     from flexjax.plants.mjx_arm import ArmPlant
-    from flexjax.xla_flags import compiler_options
+    from flexjax._util.xla_flags import compiler_options
 
     t0 = time.perf_counter()
     spec, prm = _arm(segments, joint_type)
@@ -988,7 +988,7 @@ def run_bench(cfg: BenchConfig, out=None, log: Callable[[str], None] = print) ->
     """
     import jax
 
-    from flexjax import io
+    from flexjax._util import io
 
     if cfg.float64:
         jax.config.update("jax_enable_x64", True)

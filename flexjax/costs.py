@@ -25,7 +25,7 @@ from typing import Any, Callable
 import jax
 import jax.numpy as jnp
 
-from flexjax import validate
+from flexjax._util import validate
 
 __all__ = [
     "strain_energy",

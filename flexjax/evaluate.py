@@ -57,7 +57,7 @@ from typing import Any
 
 import numpy as np
 
-from flexjax import validate
+from flexjax._util import validate
 
 
 ACTION_RULES = ("mean", "expected", "sampled")  # networks.ACTION_RULES, and sampling (evaluation only)
@@ -329,9 +329,9 @@ def rollout(env, snapshot, keys, params=None, noise=None, action_repeat: int = 1
         traj["target"] = state.pipeline_state.target
         return traj
 
-    from flexjax.xla_flags import compiler_options
+    from flexjax._util.xla_flags import compiler_options
 
-    # XLA:CPU fusion for the chain step and the toy env (flexjax.xla_flags; None keeps it off for mjx.step)
+    # XLA:CPU fusion for the chain step and the toy env (flexjax._util.xla_flags; None keeps it off for mjx.step)
     opts = compiler_options(getattr(env, "plant", None))
     if params is None:
         fn = jax.jit(jax.vmap(lambda k: episode(k, None, None)), compiler_options=opts)
@@ -436,7 +436,7 @@ def evaluate_policy(snapshot, env, config: EvalConfig | None = None) -> dict:
 def plot_episode(out: pathlib.Path, name: str, traj: dict, index: int, dt: float, eps_st: float) -> list:
     """Tip trajectory (each component vs time, target dashed) and root strain vs time of one episode."""
     from flexjax.plots import _figure
-    from flexjax.io import save_figure
+    from flexjax._util.io import save_figure
 
     T = traj["tip"].shape[1]
     t = dt * np.arange(1, T + 1)
@@ -470,7 +470,7 @@ def plot_episode(out: pathlib.Path, name: str, traj: dict, index: int, dt: float
 def plot_tip_error(out: pathlib.Path, results: dict) -> pathlib.Path:
     """Tip error vs time of every evaluated set: mean over episodes, shaded 10-90 % band."""
     from flexjax.plots import _figure
-    from flexjax.io import save_figure
+    from flexjax._util.io import save_figure
 
     fig, axes = _figure(1, 1, size=(7, 3.0))
     ax = axes[0, 0]
@@ -495,7 +495,7 @@ def plot_tip_error(out: pathlib.Path, results: dict) -> pathlib.Path:
 
 def write_report(results: dict, out, meta: dict | None = None) -> list:
     """``eval.json``, ``trajectories.npz`` and the figures of :func:`plot_episode` into ``out``."""
-    from flexjax import io
+    from flexjax._util import io
 
     out = pathlib.Path(out)
     files = []

@@ -54,12 +54,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from flexjax import validate
+from flexjax._util import validate
 from flexjax.control.base import Controller
-from flexjax.mjx_import import import_mjx
+from flexjax._util.mjx_import import import_mjx
 from flexjax.plants import flexjoint as fj
 from flexjax.plants import rayleigh as ray
-from flexjax.xla_flags import FUSION_ON
+from flexjax._util.xla_flags import FUSION_ON
 
 __all__ = [
     "interval_mean",

@@ -40,9 +40,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from flexjax import validate
+from flexjax._util import validate
 from flexjax.tune import TuneResult, to_plain, tune
-from flexjax.xla_flags import FUSION_ON
+from flexjax._util.xla_flags import FUSION_ON
 
 LN20 = math.log(20.0)
 

@@ -156,7 +156,7 @@ def write_preset_assets(folder) -> list:
     """Write ``<preset>.xml`` for every preset into ``folder`` (used to refresh assets/)."""
     import pathlib
 
-    from flexjax.io import write_text
+    from flexjax._util.io import write_text
     from flexjax.params import PRESETS
 
     paths = []

@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from flexjax import validate
+from flexjax._util import validate
 from flexjax.spec import ArmSpec
 
 STEEL_DENSITY = 8000.0  # kg/m^3, stainless 304

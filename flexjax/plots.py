@@ -10,7 +10,7 @@ import pathlib
 import numpy as np
 
 from flexjax import analysis
-from flexjax.io import save_figure
+from flexjax._util.io import save_figure
 
 
 def _figure(rows=1, cols=1, size=(8, 4)):

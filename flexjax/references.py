@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from flexjax import validate
+from flexjax._util import validate
 
 __all__ = [
     "step",

@@ -482,7 +482,7 @@ def _tile(tiles: list[np.ndarray]) -> np.ndarray:
 
 def write_video(path, frames, fps: float = 30.0) -> pathlib.Path:
     """Write frames [F, H, W, 3] uint8 to ``.gif`` (Pillow) or ``.mp4`` (the ffmpeg binary)."""
-    from flexjax.io import _atomic
+    from flexjax._util.io import _atomic
 
     path = pathlib.Path(path)
     frames = np.asarray(frames, dtype=np.uint8)

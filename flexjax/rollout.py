@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from flexjax import validate
+from flexjax._util import validate
 
 REMAT_MODES = ("none", "step")
 
@@ -159,7 +159,7 @@ def rollout_in_chunks(
     actions and its extra observations dropped (so no final state is returned).
     ``on_compiled()`` runs once the program is compiled, ``on_chunk(steps_done, T)``
     after every chunk. ``compiler_options``: of the chunk's jit
-    (:func:`flexjax.xla_flags.compiler_options` of the plant: XLA's CPU fusion back on where it is safe).
+    (:func:`flexjax._util.xla_flags.compiler_options` of the plant: XLA's CPU fusion back on where it is safe).
 
     Returns:
       ``ys``: the observation dict, numpy arrays [T, ...].

@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from flexjax import validate
+from flexjax._util import validate
 from flexjax.references import _check, _concrete
 
 __all__ = [

@@ -13,12 +13,13 @@ import time
 import jax.numpy as jnp
 import numpy as np
 
-from flexjax import analysis, validate
+from flexjax import analysis
+from flexjax._util import validate
 from flexjax.params import ArmParams
 from flexjax.plants.mjx_arm import ArmPlant
 from flexjax.rollout import rollout_in_chunks
 from flexjax.spec import ArmSpec
-from flexjax.xla_flags import compiler_options
+from flexjax._util.xla_flags import compiler_options
 
 
 @dataclasses.dataclass(frozen=True)

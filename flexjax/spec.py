@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from flexjax import validate
+from flexjax._util import validate
 from flexjax.spring_layout import spring_layout
 
 JOINT_TYPES = ("hinge2", "hinge3", "ball")

@@ -79,7 +79,7 @@ def step_margin_errors(
     run over ``n_targets`` servo steps to targets uniform in +-``target_range`` rad:
     ``tip_max_m`` (largest tip distance at any control step), ``moment_rel_rms`` (RMS of the
     root-moment difference over the reference's RMS, all links and axes)."""
-    from flexjax import validate
+    from flexjax._util import validate
     from flexjax.timestep import MAX_FORCED_FRACTION
 
     for mg in (*margins, reference_margin):

@@ -61,7 +61,7 @@ import time
 import warnings
 from typing import Any, Callable, Mapping
 
-from flexjax import validate
+from flexjax._util import validate
 
 ALGOS = ("trpo", "ppo")
 ENVS = ("reach", "toy")
@@ -361,7 +361,7 @@ class ProgressLog:
             self._tb.flush()
 
     def _widen(self, extra: list[str]):
-        from flexjax import io
+        from flexjax._util import io
 
         self._file.close()
         with open(self.path, newline="") as f:
@@ -492,7 +492,7 @@ def run_training(config: TrainJobConfig, progress_fn: Callable[[dict], None] | N
 
     if config.float64:
         jax.config.update("jax_enable_x64", True)
-    from flexjax import io
+    from flexjax._util import io
     from flexjax.agents import checkpoint as ckpt
 
     out = pathlib.Path(config.out)
@@ -627,9 +627,9 @@ def _ppo_template(env, agent_cfg):
     """A (normaliser, policy, value) pytree of brax PPO's structure, for loading checkpoints."""
     import jax
     import jax.numpy as jnp
-    from flexjax.mjx_import import import_mjx
+    from flexjax._util.mjx_import import import_mjx
 
-    import_mjx()  # before brax (see flexjax.mjx_import)
+    import_mjx()  # before brax (see flexjax._util.mjx_import)
     from brax.training.acme import running_statistics, specs
 
     from flexjax.agents import ppo

@@ -49,12 +49,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from flexjax import autodiff, costs, validate
+from flexjax import autodiff, costs
+from flexjax._util import validate
 from flexjax.control.base import closed_loop_step, compose
 from flexjax.control.dsfb import DSFBConfig, DSFBParams, dsfb
 from flexjax.control.servo import ServoConfig, ServoParams, pid_servo
 from flexjax.rollout import checkpoint_body
-from flexjax.xla_flags import FUSION_ON
+from flexjax._util.xla_flags import FUSION_ON
 
 GRADIENTS = ("full", "remat", "truncated", "forward")
 
@@ -158,7 +159,7 @@ def tune(
       progress: callable receiving one line per printed iteration (None: quiet).
       every: print every ``every`` iterations.
       tol_grad: stop early when ||grad_z|| < tol_grad.
-      compiler_options: of the jitted step (``flexjax.xla_flags.compiler_options(plant)``:
+      compiler_options: of the jitted step (``flexjax._util.xla_flags.compiler_options(plant)``:
         CPU fusion back on for an analytic plant).
       ad_mode: ``"reverse"``, ``"forward"`` (:func:`flexjax.autodiff.value_and_grad`:
         forward for a few params over a long horizon, no residuals stored) or
@@ -237,7 +238,8 @@ def save_result(result: TuneResult, out_dir, name: str = "tune", extra: dict | N
     ``<name>_cost.png`` (cost vs iteration, log scale) atomically. Returns paths."""
     import pathlib
 
-    from flexjax import io, plots
+    from flexjax._util import io
+    from flexjax import plots
 
     out = pathlib.Path(out_dir)
     payload = dict(

@@ -98,7 +98,7 @@ def main():
             print(f"{n:>26} {row['trace_lower_s']:>14.1f} {row['compile_s']:>10.1f} {row['run_s']:>8.3f} "
                   f"{row['control_steps_per_s']:>13.3g} {row['finite']}")
         rows.append(row)
-    from flexjax import io
+    from flexjax._util import io
 
     io.write_json(a.out, {"segments": a.segments, "spring_layout": a.spring_layout, "batch": a.batch,
                           "steps": a.steps, "rows": rows})

@@ -22,7 +22,7 @@ from mujoco.mjx._src import smooth as S
 from flexjax import params as P
 from flexjax.plants.mjx_arm import ArmPlant
 
-# the plant's products run at full float32 precision (flexjax/precision.py); time the same here
+# the plant's products run at full float32 precision (flexjax/_util/precision.py); time the same here
 jax.config.update("jax_default_matmul_precision", "highest")
 
 seg = int(os.environ.get("SEG", "5"))

@@ -13,12 +13,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from flexjax import autodiff, io
+from flexjax import autodiff
+from flexjax._util import io
 from flexjax.bench import servo_step_inputs, strain_cost
 from flexjax.params import sasaki_two_link
 from flexjax.plants.mjx_arm import ArmPlant
 from flexjax.rollout import rollout
-from flexjax.xla_flags import compiler_options
+from flexjax._util.xla_flags import compiler_options
 
 
 def programs(margin: float, batch: int, grad_batch: int, steps: int):

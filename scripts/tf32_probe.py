@@ -6,7 +6,7 @@ Four float32 runs of the same servo step to random targets (batch x steps contro
 ``exact`` (what flexjax does: products at "highest" precision), ``unguarded`` (the plant's
 full-precision guard switched off: on a GPU, the hardware's default TF32 products; on a CPU the
 same as exact), ``tf32`` (guard off, products rounded as TF32 by
-:func:`flexjax.precision.emulated_tf32`: the GPU's behaviour reproduced on any backend) and
+:func:`flexjax._util.precision.emulated_tf32`: the GPU's behaviour reproduced on any backend) and
 ``tf32_guarded`` (the same rounding, guard on). Prints a table, writes JSON.
 """
 import argparse
@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from flexjax import io, precision
+from flexjax._util import io, precision
 from flexjax.bench import servo_step_inputs
 from flexjax.params import sasaki_two_link
 from flexjax.plants.mjx_arm import ArmPlant

@@ -16,7 +16,7 @@ import pathlib
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
-import flexjax  # noqa: E402,F401  (sets the CPU XLA flags before JAX starts: flexjax/xla_flags.py)
+import flexjax  # noqa: E402,F401  (sets the CPU XLA flags before JAX starts: flexjax/_util/xla_flags.py)
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
@@ -34,7 +34,7 @@ os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(_CACHE))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 # Start the backend now, with the fusion-off flags flexjax set: otherwise the first test that
-# trains in-process (flexjax.xla_flags.fuse_this_process) would turn fusion on for the whole session.
+# trains in-process (flexjax._util.xla_flags.fuse_this_process) would turn fusion on for the whole session.
 jax.devices()
 
 

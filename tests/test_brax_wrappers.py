@@ -19,7 +19,7 @@ pytest.importorskip("brax")
 
 from brax.envs.wrappers import training as brax_training  # noqa: E402
 
-from flexjax import xla_flags  # noqa: E402
+from flexjax._util import xla_flags  # noqa: E402
 from flexjax.agents import brax_wrappers  # noqa: E402
 from flexjax.envs.reach import ReachConfig, ReachEnv  # noqa: E402
 from flexjax.envs.toy import PointMassReach  # noqa: E402

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from flexjax import params as P
-from flexjax.mjx_import import import_mjx
+from flexjax._util.mjx_import import import_mjx
 from flexjax.plants import chain_dynamics
 from flexjax.mjcf import build_model
 from flexjax.plants.mjx_arm import ArmPlant, resolve_dynamics

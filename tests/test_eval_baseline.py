@@ -9,7 +9,7 @@ import pytest
 
 from flexjax import evaluate as ev
 from flexjax.envs.reach import ReachConfig, ReachEnv
-from flexjax.xla_flags import FUSION_ON  # the chain step compiles and runs faster fused
+from flexjax._util.xla_flags import FUSION_ON  # the chain step compiles and runs faster fused
 
 
 def _env(mode, steps=100):

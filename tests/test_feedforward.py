@@ -15,7 +15,7 @@ from flexjax.plants import flexjoint as fj
 from flexjax.plants import rayleigh as ray
 from flexjax.references import min_jerk_derivs
 from flexjax.rollout import rollout
-from flexjax.xla_flags import FUSION_ON
+from flexjax._util.xla_flags import FUSION_ON
 
 DT = 0.002
 

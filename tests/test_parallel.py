@@ -28,7 +28,7 @@ def test_sharded_mjx_batch_equals_c_mujoco():
         jax.config.update("jax_enable_x64", True)
         from flexjax import params as P
         from flexjax.mjcf import build_model
-        from flexjax.parallel import shard_batch
+        from flexjax._util.parallel import shard_batch
         from flexjax.plants.mjx_arm import ArmPlant
         from flexjax.rollout import rollout_batch, stack_params
         assert jax.local_device_count() == 2
@@ -57,7 +57,7 @@ def test_sharded_mjx_batch_equals_c_mujoco():
 def test_shard_batch_rejects_indivisible_batch():
     out = _run("""
         import jax.numpy as jnp
-        from flexjax.parallel import shard_batch
+        from flexjax._util.parallel import shard_batch
         try:
             shard_batch(jnp.zeros((3, 2)))
         except ValueError as e:

@@ -7,7 +7,7 @@ import pytest
 import scipy.integrate
 
 from flexjax.plants.flexjoint import FlexJointParams, FlexJointPlant, link_frequencies, linear_system
-from flexjax.xla_flags import FUSION_ON
+from flexjax._util.xla_flags import FUSION_ON
 
 P = FlexJointParams()
 

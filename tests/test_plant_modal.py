@@ -17,7 +17,7 @@ from flexjax.plants.modal import (
     modal_analysis,
     mode_shape,
 )
-from flexjax.xla_flags import FUSION_ON
+from flexjax._util.xla_flags import FUSION_ON
 
 P = ModalBeamParams()
 

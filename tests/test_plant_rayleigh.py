@@ -22,7 +22,7 @@ from flexjax.plants.rayleigh import (
     natural_frequencies,
     potential_energy,
 )
-from flexjax.xla_flags import FUSION_ON
+from flexjax._util.xla_flags import FUSION_ON
 
 P1 = default_params(1)
 P2 = default_params(2)

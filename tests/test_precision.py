@@ -1,4 +1,4 @@
-"""Physics matmuls at full float32 precision (flexjax/precision.py).
+"""Physics matmuls at full float32 precision (flexjax/_util/precision.py).
 
 A GPU's default TF32 products make the segment arm blow up; these tests check
 that every plant pins its products to "highest", and that the CPU emulation of
@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from flexjax import precision
+from flexjax._util import precision
 from flexjax.params import abduljabbar_one_link
 from flexjax.plants.flexjoint import FlexJointPlant
 from flexjax.plants.mjx_arm import ArmPlant

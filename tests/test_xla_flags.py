@@ -1,4 +1,4 @@
-"""flexjax.xla_flags: the CPU fusion and scheduler flags are set on import, only when safe and wanted."""
+"""flexjax._util.xla_flags: the CPU fusion and scheduler flags are set on import, only when safe and wanted."""
 
 import os
 import subprocess
@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from flexjax import xla_flags
+from flexjax._util import xla_flags
 
 
 def _fresh(code: str, *args: str, **env) -> str:

@@ -35,7 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from flexjax import validate
+from flexjax._util import validate
 
 ACTIVATIONS = {
     "relu": jax.nn.relu,

@@ -23,7 +23,7 @@ from typing import Any, Callable
 
 import jax.numpy as jnp
 
-from flexjax import validate
+from flexjax._util import validate
 from flexjax.agents import networks as nets
 
 
@@ -233,9 +233,9 @@ def train_ppo(
     evaluation (e.g. a wall-clock budget); the result is then the params of
     that epoch and ``metrics['stopped_early']`` is True.
     """
-    from flexjax.mjx_import import import_mjx
+    from flexjax._util.mjx_import import import_mjx
 
-    import_mjx()  # before brax (see flexjax.mjx_import)
+    import_mjx()  # before brax (see flexjax._util.mjx_import)
     from brax.training.agents.ppo import train as ppo_train
 
     from flexjax.agents import brax_compat

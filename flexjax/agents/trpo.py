@@ -47,7 +47,7 @@ import optax
 from flax import struct
 from jax.flatten_util import ravel_pytree
 
-from flexjax import validate, xla_flags
+from flexjax._util import validate, xla_flags
 from flexjax.agents import checkpoint as ckpt
 from flexjax.agents import networks as nets
 
@@ -554,7 +554,7 @@ def train(
     key = jax.random.PRNGKey(seed)
     if n_dev == 1:
         ts = init_train_state(env, config, key)
-        # the env's plant picks XLA:CPU's fusion setting (flexjax.xla_flags; no effect on a GPU)
+        # the env's plant picks XLA:CPU's fusion setting (flexjax._util.xla_flags; no effect on a GPU)
         step_fn = jax.jit(make_iteration(env, config, None), donate_argnums=0,
                           compiler_options=xla_flags.compiler_options(getattr(env, "plant", None)))
     else:

@@ -27,7 +27,7 @@ def run(args) -> int:
     import numpy as np
 
     from flexjax import identify as idf
-    from flexjax import io
+    from flexjax._util import io
     from flexjax.tune import save_result
 
     out = pathlib.Path(args.out)

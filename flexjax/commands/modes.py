@@ -28,7 +28,8 @@ def add_parser(p):
 def run(args) -> int:
     import numpy as np
 
-    from flexjax import convergence, io, params, timestep
+    from flexjax import convergence, params, timestep
+    from flexjax._util import io
     from flexjax.commands.simulate import calibration_kwargs
 
     kwargs = calibration_kwargs(args.preset, args.calibrated)

@@ -125,7 +125,7 @@ def _simulate(args, spec, prm_list, experiment):
     from flexjax.rollout import rollout_batch, stack_params
     from flexjax.simulate import WithQpos
     from flexjax.timestep import choose_timestep
-    from flexjax.xla_flags import compiler_options
+    from flexjax._util.xla_flags import compiler_options
 
     # The physics step is fixed by the nominal params: take the stiffest env's.
     nominal = min(prm_list, key=lambda p: choose_timestep(spec, p).physics_dt)
@@ -137,7 +137,7 @@ def _simulate(args, spec, prm_list, experiment):
     actions = jnp.broadcast_to(targets, (n,) + targets.shape)
     print(f"simulating {n} arms in one vmapped rollout ({plant.dynamics} step, {len(targets)} control steps; "
           "compiling ...)", flush=True)
-    # XLA's CPU fusion back on where the step allows it, as flexjax simulate (flexjax.xla_flags)
+    # XLA's CPU fusion back on where the step allows it, as flexjax simulate (flexjax._util.xla_flags)
     rollout_fn = jax.jit(lambda p, s, a: rollout_batch(WithQpos(plant), p, s, a), compiler_options=compiler_options(plant))
     _, ys = rollout_fn(stack_params(prm_list), states, actions)
     ys = jax.tree_util.tree_map(np.asarray, ys)
@@ -163,7 +163,7 @@ def run(args) -> int:
 
     if args.float64:
         jax.config.update("jax_enable_x64", True)
-    from flexjax import io
+    from flexjax._util import io
     from flexjax.mjcf import build_model
     from flexjax.simulate import StepExperiment
 

@@ -51,7 +51,8 @@ def run(args) -> int:
 
     if args.float64:
         jax.config.update("jax_enable_x64", True)
-    from flexjax import io, params, plots
+    from flexjax._util import io
+    from flexjax import params, plots
     from flexjax.simulate import StepExperiment, run_step_experiment, summarize
 
     kwargs = calibration_kwargs(args.preset, args.calibrated)

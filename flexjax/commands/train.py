@@ -155,7 +155,7 @@ def _name_flag(msg: str) -> str:
 
 
 def run(args) -> int:
-    from flexjax import xla_flags
+    from flexjax._util import xla_flags
     from flexjax.train import run_training
 
     config = resolve(args)

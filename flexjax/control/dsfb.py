@@ -79,7 +79,7 @@ class DSFBConfig:
     highpass_hz: float | None = None
 
     def __post_init__(self):
-        from flexjax.validate import choice, integer, positive
+        from flexjax._util.validate import choice, integer, positive
 
         positive("dt", self.dt)
         choice("law", self.law, LAWS)
@@ -131,7 +131,7 @@ class DSFBState(NamedTuple):
 
 def dsfb_params(k_fixed=0.45, alpha=0.0, beta=0.0, k0=0.45) -> DSFBParams:
     """Build :class:`DSFBParams`, checking concrete values (k0 > 0, others >= 0)."""
-    from flexjax.validate import nonnegative, positive
+    from flexjax._util.validate import nonnegative, positive
 
     vals = [jnp.asarray(v) for v in (k_fixed, alpha, beta, k0)]
     dtype = jnp.result_type(*vals, float)

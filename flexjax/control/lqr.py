@@ -96,7 +96,7 @@ def output_weights(C, G, a) -> jax.Array:
     if C.shape[1] != G.shape[1]:
         raise ValueError(f"G: expected {C.shape[1]} columns to match C, got shape {G.shape}")
     if not isinstance(a, jax.core.Tracer):
-        from flexjax.validate import nonnegative
+        from flexjax._util.validate import nonnegative
 
         nonnegative("a", a)
     return C.T @ C + a * (G.T @ G)

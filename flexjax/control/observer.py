@@ -68,7 +68,7 @@ def default_observer_poles(A, count: int, factor: float = 5.0) -> np.ndarray:
     ``factor`` times the largest modal frequency, the poles are distinct (so
     any output count can place them) and the pattern is well damped.
     """
-    from flexjax.validate import integer, positive
+    from flexjax._util.validate import integer, positive
 
     integer("count", count, 1)
     positive("factor", factor)
@@ -118,7 +118,7 @@ class ReducedOrderParams:
 
 
 def _check_design(A, B, C, dt):
-    from flexjax.validate import positive
+    from flexjax._util.validate import positive
 
     A = np.asarray(A, dtype=float)
     B = np.asarray(B, dtype=float)

@@ -176,7 +176,7 @@ def place(A, B, poles, *, method: str | None = None) -> jax.Array:
       ValueError: wrong shapes, poles not in conjugate pairs, repeated too
         often, or (A, B) not controllable (checked when inputs are concrete).
     """
-    from flexjax.validate import choice
+    from flexjax._util.validate import choice
 
     B = jnp.asarray(B)
     if B.ndim == 1:

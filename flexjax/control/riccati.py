@@ -312,7 +312,7 @@ def care(A, B, Q, R, *, max_iter: int = 100, refine: int = 2) -> jax.Array:
 
     jit-, vmap- and grad-safe (implicit reverse-mode derivative).
     """
-    from flexjax.validate import integer
+    from flexjax._util.validate import integer
 
     integer("max_iter", max_iter, 1)
     integer("refine", refine, 0)
@@ -422,7 +422,7 @@ def dare(A, B, Q, R, *, max_iter: int = 100, refine: int = 2) -> jax.Array:
 
     jit-, vmap- and grad-safe (implicit reverse-mode derivative).
     """
-    from flexjax.validate import integer
+    from flexjax._util.validate import integer
 
     integer("max_iter", max_iter, 1)
     integer("refine", refine, 0)

@@ -53,7 +53,7 @@ class ServoConfig:
     joint_index: tuple[int, ...] | None = None
 
     def __post_init__(self):
-        from flexjax.validate import choice, integer, positive
+        from flexjax._util.validate import choice, integer, positive
 
         positive("dt", self.dt)
         integer("n_joints", self.n_joints, 1)
@@ -91,7 +91,7 @@ def servo_params(kp, ki=0.0, kd=0.0, u_max=None, kaw=None) -> ServoParams:
     (tracking time constant equal to the integral time, the usual PI choice;
     0 where kp = 0).
     """
-    from flexjax.validate import nonnegative, positive
+    from flexjax._util.validate import nonnegative, positive
 
     kp, ki, kd = (jnp.asarray(v) for v in (kp, ki, kd))
     dtype = jnp.result_type(kp, ki, kd, float)

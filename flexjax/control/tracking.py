@@ -87,7 +87,7 @@ def lq_tracking(
     Returns:
       :class:`TrackingSolution` on the grid ``ts``.
     """
-    from flexjax.validate import integer, positive
+    from flexjax._util.validate import integer, positive
 
     integer("substeps", substeps, 1)
     A = jnp.asarray(A)

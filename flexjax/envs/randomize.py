@@ -46,7 +46,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from flexjax import validate
+from flexjax._util import validate
 from flexjax.params import ArmParams
 
 # config field -> (ArmParams field, 'absolute' | 'scale')

@@ -67,11 +67,11 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from flexjax import validate
+from flexjax._util import validate
 from flexjax.envs.randomize import RandomizationConfig, noise_std
 from flexjax.envs.randomize import randomize as randomize_params
 from flexjax.envs import rewards as rw
-from flexjax.mjx_import import import_mjx
+from flexjax._util.mjx_import import import_mjx
 from flexjax.params import ArmParams, sasaki_two_link
 from flexjax.spring_layout import spring_layout
 from flexjax.plants.mjx_arm import DYNAMICS, ArmPlant, ArmState

@@ -28,7 +28,7 @@ from typing import Mapping
 import jax
 import jax.numpy as jnp
 
-from flexjax import validate
+from flexjax._util import validate
 
 KINDS = ("r12", "r13", "r14")
 STRAIN_SOURCES = ("paper", "torque")

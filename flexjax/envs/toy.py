@@ -28,7 +28,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from flexjax import validate
+from flexjax._util import validate
 
 
 @struct.dataclass

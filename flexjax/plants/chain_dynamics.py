@@ -49,7 +49,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from flexjax import validate
+from flexjax._util import validate
 
 SMALL_SUMS = ("reduce", "unrolled")
 _small_sums = "reduce"  # read at trace time; set by small_sums()

@@ -46,9 +46,9 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from flexjax import validate
+from flexjax._util import validate
 from flexjax.plants.linear import LinearState, fold_if_concrete, is_concrete, zoh
-from flexjax.precision import exact_matmuls
+from flexjax._util.precision import exact_matmuls
 
 
 @struct.dataclass
@@ -164,7 +164,7 @@ class FlexJointPlant:
     Action: motor voltage [1] [V]. State: ``LinearState(x [4], t)``.
     """
 
-    cpu_fusion: ClassVar[bool] = True  # jit its code with XLA's CPU fusion on (flexjax.xla_flags)
+    cpu_fusion: ClassVar[bool] = True  # jit its code with XLA's CPU fusion on (flexjax._util.xla_flags)
 
     control_dt: float = 0.002
 

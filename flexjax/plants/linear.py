@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from flexjax.xla_flags import FUSION_ON
+from flexjax._util.xla_flags import FUSION_ON
 
 
 @struct.dataclass
@@ -70,7 +70,7 @@ def run_compiled(fn: Callable, params: Any, *static_args: Any) -> Any:
     would instead fold the traced function op by op: measured on the 2-core
     CPU, 11 s for the modal step matrices and 31 s for the two-link Rayleigh
     linearisation, against 0.002 s once compiled. XLA's CPU fusion is on, as for
-    every analytic plant (:mod:`flexjax.xla_flags`).
+    every analytic plant (:mod:`flexjax._util.xla_flags`).
     """
     return fn.lower(params, *static_args).compile(compiler_options=FUSION_ON)(params)
 

@@ -45,13 +45,13 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from flexjax import validate
+from flexjax._util import validate
 from flexjax.layout import Layout, model_arrays
 from flexjax.mjcf import SENSORS_PER_LINK, build_model
-from flexjax.mjx_import import import_mjx
+from flexjax._util.mjx_import import import_mjx
 from flexjax.params import ArmParams, section_moduli, validate_params
 from flexjax.plants import DYNAMICS, chain_dynamics
-from flexjax.precision import exact_matmuls
+from flexjax._util.precision import exact_matmuls
 from flexjax.spec import ArmSpec
 from flexjax.timestep import TimestepChoice, choose_timestep
 
@@ -166,7 +166,7 @@ class ArmPlant:
 
     @property
     def cpu_fusion(self) -> bool:
-        """Whether a jit of this plant's code may turn XLA's CPU fusion on (:func:`flexjax.xla_flags.compiler_options`):
+        """Whether a jit of this plant's code may turn XLA's CPU fusion on (:func:`flexjax._util.xla_flags.compiler_options`):
         the chain dynamics has no MJX tree scans, whose fusion is exponential in the chain depth."""
         return self.dynamics == "chain"
 

@@ -65,9 +65,9 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from flexjax import validate
+from flexjax._util import validate
 from flexjax.plants.linear import LinearState, fold_if_concrete, is_concrete, zoh
-from flexjax.precision import exact_matmuls
+from flexjax._util.precision import exact_matmuls
 
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(48)
 # Gauss-Legendre nodes/weights mapped to [0, 1]; 48 nodes integrate the
@@ -384,7 +384,7 @@ class ModalBeamPlant:
     Action: hub torque [1] [N m]. State: ``LinearState(x [2 + 2n], t)``.
     """
 
-    cpu_fusion: ClassVar[bool] = True  # jit its code with XLA's CPU fusion on (flexjax.xla_flags)
+    cpu_fusion: ClassVar[bool] = True  # jit its code with XLA's CPU fusion on (flexjax._util.xla_flags)
 
     n_modes: int = 3
     control_dt: float = 0.002

@@ -72,9 +72,9 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from flexjax import validate
+from flexjax._util import validate
 from flexjax.plants.linear import fold_if_concrete, is_concrete, run_compiled
-from flexjax.precision import exact_matmuls
+from flexjax._util.precision import exact_matmuls
 
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(6)
 _GL_X = 0.5 * (_GL_X + 1.0)
@@ -413,7 +413,7 @@ class RayleighChordPlant:
     Action: joint torques [n_links] [N m]. State: :class:`RayleighState`.
     """
 
-    cpu_fusion: ClassVar[bool] = True  # jit its code with XLA's CPU fusion on (flexjax.xla_flags)
+    cpu_fusion: ClassVar[bool] = True  # jit its code with XLA's CPU fusion on (flexjax._util.xla_flags)
 
     n_links: int = 1
     control_dt: float = 0.002
