@@ -73,13 +73,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from flexjax import analysis, params as P, plots
+from flexjax.model import analysis, params as P
+from flexjax import plots
 from flexjax._util import io
 from flexjax.control.base import compose
 from flexjax.control.dsfb import DSFBConfig, DSFBParams, dsfb
 from flexjax.control.servo import ServoConfig, pid_servo, servo_params
 from flexjax.experiments_registry import format_table
-from flexjax.params import section_moduli
+from flexjax.model.params import section_moduli
 from flexjax.plants.mjx_arm import ArmPlant
 
 MOVES = (0.0, float(np.deg2rad(10.0)), float(np.deg2rad(30.0)))

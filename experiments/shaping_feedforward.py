@@ -63,13 +63,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from flexjax import feedforward as ff, params as P, plots, shaping
+from flexjax import feedforward as ff, plots, shaping
+from flexjax.model import params as P
 from flexjax._util import io
 from flexjax.control.base import compose
 from flexjax.control.dsfb import DSFBConfig, DSFBParams, dsfb
 from flexjax.control.servo import ServoConfig, pid_servo, servo_params
 from flexjax.experiments_registry import format_table
-from flexjax.params import section_moduli
+from flexjax.model.params import section_moduli
 from flexjax.plants import modal
 from flexjax.references import min_jerk_derivs, step as step_ref, trapezoid
 from flexjax._util.xla_flags import compiler_options
@@ -323,7 +324,7 @@ def _mjx_servo(prm):
 
 def mjx_design_mode(plant, prm):
     """(omega [rad/s], zeta) of the lowest servo-loaded mode living on the pitch joints."""
-    from flexjax import timestep
+    from flexjax.model import timestep
 
     sp = _mjx_servo(prm)
     loaded = prm.replace(servo_kp=np.asarray(sp.kp))

@@ -64,18 +64,18 @@ class BenchConfig:
       sections: which sections to run (subset of :data:`SECTIONS`).
       segments: segments per link of the ``sasaki_two_link`` preset.
       joint_type: elastic joint type (``hinge2``, ``hinge3``, ``ball``).
-      spring_layout: ``uniform`` or ``fitted`` (:mod:`flexjax.spring_layout`).
+      spring_layout: ``uniform`` or ``fitted`` (:mod:`flexjax.model.spring_layout`).
       dynamics: how the MJX-model sections step the arm: ``auto`` (the plant's default: ``chain``
         where it models the arm), ``mjx`` (``mjx.step``) or ``chain``
         (:mod:`flexjax.plants.chain_dynamics`); physics, grad, trpo, ppo, compile. The JSON holds
         the resolved choice.
       chain_sums: the chain step's small sums, ``reduce`` or ``unrolled`` (physics and grad
         sections; :func:`flexjax.plants.chain_dynamics.small_sums`).
-      margin: stability margin of the physics step (:func:`flexjax.timestep.choose_timestep`,
+      margin: stability margin of the physics step (:func:`flexjax.model.timestep.choose_timestep`,
         omega_max dt <= 2 margin; default 0.5) for the mujoco, physics and grad sections, so that
         a ratio compares the same step; a larger one means fewer substeps (PERF_NOTES entry 20).
       step_margins: the steps section's margins: each one's substeps and its closed-loop
-        deviation from a fine step in C MuJoCo (:mod:`flexjax.step_accuracy`).
+        deviation from a fine step in C MuJoCo (:mod:`flexjax.model.step_accuracy`).
       batch_sizes: MJX physics sweep, ascending; stops at the first OOM.
       steps: control steps (2 ms each) per timed rollout.
       repeats: timed runs after the warm-up (the median is reported).
@@ -114,7 +114,7 @@ class BenchConfig:
     spring_layout: str = "uniform"
     dynamics: str = "auto"
     chain_sums: str = "reduce"
-    margin: float = 0.5  # == flexjax.timestep.DEFAULT_MARGIN (tested)
+    margin: float = 0.5  # == flexjax.model.timestep.DEFAULT_MARGIN (tested)
     step_margins: tuple[float, ...] = (0.5, 0.7, 0.85)
     batch_sizes: tuple[int, ...] = (1, 64, 1024, 4096, 16384, 65536)
     steps: int = 100
@@ -149,12 +149,12 @@ class BenchConfig:
             validate.choice("sections", s, SECTIONS)
         validate.integer("segments", self.segments, 1, 64)
         validate.choice("joint_type", self.joint_type, ("hinge2", "hinge3", "ball"))
-        from flexjax.spring_layout import SPRING_LAYOUTS, spring_layout
+        from flexjax.model.spring_layout import SPRING_LAYOUTS, spring_layout
 
         spring_layout(self.spring_layout, self.segments)  # ValueError naming the field and range
         validate.choice("dynamics", self.dynamics, DYNAMICS)
         validate.choice("chain_sums", self.chain_sums, CHAIN_SUMS)
-        from flexjax.timestep import MAX_FORCED_FRACTION  # lazy: the module costs ~0.3 s (scipy) at CLI start
+        from flexjax.model.timestep import MAX_FORCED_FRACTION  # lazy: the module costs ~0.3 s (scipy) at CLI start
 
         validate.in_range("margin", self.margin, 0.0, MAX_FORCED_FRACTION, lo_open=True)
         for mg in self.step_margins:
@@ -353,7 +353,7 @@ def environment() -> dict:
 
 
 def _arm(segments: int, joint_type: str, spring_layout: str = "uniform"):
-    from flexjax.params import sasaki_two_link
+    from flexjax.model.params import sasaki_two_link
 
     return sasaki_two_link(segments=segments, joint_type=joint_type, spring_layout=spring_layout)
 
@@ -515,8 +515,8 @@ def c_model(segments: int, joint_type: str, control: str = "torque", spring_layo
     """
     import mujoco
 
-    from flexjax.mjcf import build_model, use_position_servos
-    from flexjax.timestep import choose_timestep
+    from flexjax.model.mjcf import build_model, use_position_servos
+    from flexjax.model.timestep import choose_timestep
 
     spec, prm = _arm(segments, joint_type, spring_layout)
     choice = choose_timestep(spec, prm, margin, include_servo=True)
@@ -825,10 +825,10 @@ def bench_ppo(cfg: BenchConfig, log: Callable[[str], None], deadline: float | No
 def bench_modal(cfg: BenchConfig, log: Callable[[str], None], deadline: float | None) -> dict:
     import mujoco
 
-    from flexjax.convergence import clamped_link
-    from flexjax.params import second_moments
-    from flexjax.spring_layout import FITTED
-    from flexjax.timestep import bending_frequencies, cantilever_frequencies
+    from flexjax.model.convergence import clamped_link
+    from flexjax.model.params import second_moments
+    from flexjax.model.spring_layout import FITTED
+    from flexjax.model.timestep import bending_frequencies, cantilever_frequencies
 
     res: dict[str, Any] = {"link": 1, "reference_segments": cfg.modal_reference_segments, "rows": []}
     for jt in cfg.modal_joint_types or (cfg.joint_type,):
@@ -870,8 +870,8 @@ def bench_modal(cfg: BenchConfig, log: Callable[[str], None], deadline: float | 
 
 
 def bench_steps(cfg: BenchConfig, log: Callable[[str], None], deadline: float | None) -> dict:
-    """Accuracy of larger physics steps (:func:`flexjax.step_accuracy.step_margin_errors`)."""
-    from flexjax.step_accuracy import step_margin_errors
+    """Accuracy of larger physics steps (:func:`flexjax.model.step_accuracy.step_margin_errors`)."""
+    from flexjax.model.step_accuracy import step_margin_errors
 
     spec, prm = _arm(cfg.segments, cfg.joint_type, cfg.spring_layout)
     res = step_margin_errors(spec, prm, margins=tuple(sorted(cfg.step_margins)))

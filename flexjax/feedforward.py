@@ -359,7 +359,7 @@ def arm_inverse_torques(plant, params, q, qd, qdd):
 
     Args:
       plant: :class:`flexjax.plants.mjx_arm.ArmPlant`.
-      params: its :class:`flexjax.params.ArmParams` (may be traced).
+      params: its :class:`flexjax.model.params.ArmParams` (may be traced).
       q, qd, qdd: planned motor angles [N, nj] (rad), rates (rad/s),
         accelerations (rad/s^2). Drive twists and link deflections are held at
         rest (zero), the rigid-body assumption.
@@ -391,7 +391,7 @@ def arm_inverse_torques_c(plant, params, q, qd, qdd) -> np.ndarray:
     """
     import mujoco
 
-    from flexjax.mjcf import build_model
+    from flexjax.model.mjcf import build_model
 
     model = build_model(plant.spec, jax.tree_util.tree_map(np.asarray, params), timestep=plant.physics_dt)
     data = mujoco.MjData(model)

@@ -221,9 +221,9 @@ def linearise(spec, params, lock_motors: bool = True, gravity: bool = True, post
     """
     import mujoco
 
-    from flexjax.layout import Layout
-    from flexjax.mjcf import build_model
-    from flexjax.timestep import mass_matrix
+    from flexjax.model.layout import Layout
+    from flexjax.model.mjcf import build_model
+    from flexjax.model.timestep import mass_matrix
 
     model = build_model(spec, jax.tree_util.tree_map(np.asarray, params), timestep=spec.control_dt)
     layout = Layout.of(spec)
@@ -304,7 +304,7 @@ def arm_modes(spec, params, lin: ArmLinearisation):
     mode's kinetic energy in dofs of that axis (to tell pitch 'x', out-of-plane
     'y' and yaw/torsion 'z' modes apart).
     """
-    from flexjax.layout import model_arrays
+    from flexjax.model.layout import model_arrays
 
     arr = model_arrays(spec, params)
     idx = np.array(lin.dofs)
@@ -323,7 +323,7 @@ def arm_modes(spec, params, lin: ArmLinearisation):
 
 
 def _dof_stiffness(spec, jnt_stiffness):
-    from flexjax.layout import Layout
+    from flexjax.model.layout import Layout
 
     layout = Layout.of(spec)
     out = []
@@ -365,7 +365,7 @@ def calibrate_sasaki(spec=None, params=None, targets: dict | None = None, steps:
     ``achieved`` (freqs Hz, decay s), ``initial`` (same, before), ``result``
     (:class:`TuneResult`).
     """
-    from flexjax.params import sasaki_two_link
+    from flexjax.model.params import sasaki_two_link
 
     if spec is None or params is None:
         spec, params = sasaki_two_link(segments=3)

@@ -9,7 +9,7 @@ import pathlib
 
 import numpy as np
 
-from flexjax import analysis
+from flexjax.model import analysis
 from flexjax._util.io import save_figure
 
 

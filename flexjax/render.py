@@ -381,7 +381,7 @@ def render_frames(
     """Render trajectories to frames.
 
     Args:
-      model: ``mujoco.MjModel`` (e.g. ``ArmPlant.mj_model`` or :func:`flexjax.mjcf.build_model`),
+      model: ``mujoco.MjModel`` (e.g. ``ArmPlant.mj_model`` or :func:`flexjax.model.mjcf.build_model`),
         or a list with one model per trajectory.
       qpos: [T, nq] joint positions every control step, or a list of them (tiled side by side).
       dt: time between qpos rows in s (used when ``times`` is None).
@@ -527,7 +527,7 @@ def render_rollout(path, model, qpos, fps: float = 30.0, **kwargs) -> pathlib.Pa
 def preview_step_experiment(spec, params, experiment, margin: float = 0.5) -> dict:
     """Run :class:`flexjax.simulate.StepExperiment` in C MuJoCo, no MJX compile.
 
-    Same model (:func:`flexjax.mjcf.build_model` at the plant's physics step)
+    Same model (:func:`flexjax.model.mjcf.build_model` at the plant's physics step)
     and the same PI servo with velocity feedback and anti-windup as
     ``ArmPlant(action_mode="target")``, evaluated every physics substep; for
     previews and rendering. The MJX run (:func:`flexjax.simulate.run_step_experiment`)
@@ -539,10 +539,10 @@ def preview_step_experiment(spec, params, experiment, margin: float = 0.5) -> di
       M / (Z E), each observed before the control step (as the MJX rollout).
     """
     mujoco = _mujoco()
-    from flexjax.layout import Layout
-    from flexjax.mjcf import SENSORS_PER_LINK, build_model
-    from flexjax.params import section_moduli
-    from flexjax.timestep import choose_timestep
+    from flexjax.model.layout import Layout
+    from flexjax.model.mjcf import SENSORS_PER_LINK, build_model
+    from flexjax.model.params import section_moduli
+    from flexjax.model.timestep import choose_timestep
 
     if len(experiment.moves) != spec.n_joints:
         raise ValueError(f"moves: need one angle per actuated joint ({spec.n_joints}), got {len(experiment.moves)}")

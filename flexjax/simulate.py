@@ -13,12 +13,12 @@ import time
 import jax.numpy as jnp
 import numpy as np
 
-from flexjax import analysis
+from flexjax.model import analysis
 from flexjax._util import validate
-from flexjax.params import ArmParams
+from flexjax.model.params import ArmParams
 from flexjax.plants.mjx_arm import ArmPlant
 from flexjax.rollout import rollout_in_chunks
-from flexjax.spec import ArmSpec
+from flexjax.model.spec import ArmSpec
 from flexjax._util.xla_flags import compiler_options
 
 

@@ -71,7 +71,7 @@ BETA_RANGE = (1e4, 3.5e5)
 STRAIN_SOURCES = ("paper", "torque")
 ACTION_MODES = ("target_increment", "target_position", "torque")  # == flexjax.envs.reach.ACTION_MODES
 PPO_PRESETS = ("reach", "reach_rep10", "reach_episode", "cpu_small")  # == tuple(flexjax.agents.ppo.PRESETS)
-MAX_MARGIN = 0.9  # == flexjax.timestep.MAX_FORCED_FRACTION (TrainJobConfig.margin's 0.5: DEFAULT_MARGIN)
+MAX_MARGIN = 0.9  # == flexjax.model.timestep.MAX_FORCED_FRACTION (TrainJobConfig.margin's 0.5: DEFAULT_MARGIN)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -164,7 +164,7 @@ class TrainJobConfig:
         validate.integer("timesteps", self.timesteps, 1)
         validate.integer("segments", self.segments, 1, 64)
         if self.env == "reach":
-            from flexjax.spring_layout import spring_layout
+            from flexjax.model.spring_layout import spring_layout
 
             spring_layout(self.spring_layout, self.segments)
         from flexjax.plants import DYNAMICS
@@ -227,7 +227,7 @@ class TrainJobConfig:
         """Whether the job's env steps through MJX (then XLA:CPU's fusion must stay off)."""
         if self.env != "reach":
             return False
-        from flexjax.params import sasaki_two_link
+        from flexjax.model.params import sasaki_two_link
         from flexjax.plants.mjx_arm import resolve_dynamics
 
         spec, _ = sasaki_two_link(segments=self.segments, spring_layout=self.spring_layout, calibrated=self.calibrated)

@@ -477,7 +477,7 @@ def make_dsfb_problem(cfg: DSFBTuneConfig, law: str = "leaky"):
             mats = plant.prepare(base.replace(m_tip=m))
             return _scenario_cost(cfg, plant, mats, plant.init(mats), ctrl, dp, base_servo, move)
     else:
-        from flexjax.params import abduljabbar_one_link
+        from flexjax.model.params import abduljabbar_one_link
         from flexjax.plants.mjx_arm import ArmPlant
 
         spec, prm = abduljabbar_one_link(segments=cfg.segments)

@@ -1,4 +1,4 @@
-"""Fit the ``spring_layout="fitted"`` tables of flexjax/spring_layout.py.
+"""Fit the ``spring_layout="fitted"`` tables of flexjax/model/spring_layout.py.
 
 A uniform rod cut into ``n`` rigid bars joined by ``n`` rotational springs.
 For the midpoint layout the springs sit at (k + 1/2) L/n with stiffness E I n/L;

@@ -32,7 +32,7 @@ def probe(segments: int, spring_layout: str, batch: int, steps: int) -> dict:
     import numpy as np
 
     from flexjax.bench import servo_step_inputs
-    from flexjax.params import sasaki_two_link
+    from flexjax.model.params import sasaki_two_link
     from flexjax.plants.mjx_arm import ArmPlant
     from flexjax.rollout import rollout
 

@@ -16,7 +16,7 @@ import time
 import jax
 import jax.numpy as jnp
 
-from flexjax import params as P
+from flexjax.model import params as P
 from flexjax.bench import _timed_runs
 from flexjax.plants.mjx_arm import ArmPlant
 

@@ -1,7 +1,7 @@
 """Quick device probe: MJX arm throughput, shared vs per-env params (prints a table)."""
 import json, os, time
 import jax, jax.numpy as jnp, numpy as np
-from flexjax import params as P
+from flexjax.model import params as P
 from flexjax.plants.mjx_arm import ArmPlant
 from flexjax.rollout import rollout
 

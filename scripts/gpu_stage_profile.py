@@ -19,7 +19,7 @@ from mujoco.mjx._src import forward as F
 from mujoco.mjx._src import passive as PS
 from mujoco.mjx._src import smooth as S
 
-from flexjax import params as P
+from flexjax.model import params as P
 from flexjax.plants.mjx_arm import ArmPlant
 
 # the plant's products run at full float32 precision (flexjax/_util/precision.py); time the same here

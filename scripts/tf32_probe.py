@@ -18,7 +18,7 @@ import numpy as np
 
 from flexjax._util import io, precision
 from flexjax.bench import servo_step_inputs
-from flexjax.params import sasaki_two_link
+from flexjax.model.params import sasaki_two_link
 from flexjax.plants.mjx_arm import ArmPlant
 from flexjax.rollout import rollout
 

@@ -9,7 +9,7 @@ sets it to false on import) the first run hung after "compiled" in 6 of 6 tries 
 import sys
 import time
 import jax, jax.numpy as jnp
-from flexjax.params import sasaki_two_link
+from flexjax.model.params import sasaki_two_link
 from flexjax.plants.mjx_arm import ArmPlant
 from flexjax.rollout import rollout
 batch, donate, seg = int(sys.argv[1]), sys.argv[2] == "1", int(sys.argv[3])

@@ -3,7 +3,7 @@
 import mujoco
 import numpy as np
 
-from flexjax.mjcf import build_model
+from flexjax.model.mjcf import build_model
 
 
 def c_mujoco_servo_run(plant, prm, targets):

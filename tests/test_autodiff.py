@@ -88,7 +88,7 @@ def test_tune_takes_the_same_steps_in_either_mode():
 def test_forward_mode_through_the_chain_arm_equals_reverse():
     """Forward mode through the articulated-body step (5 torque steps of the one-link arm):
     the physics the GPU gradient benchmark differentiates (flexjax bench --grad-mode forward)."""
-    from flexjax import params as P
+    from flexjax.model import params as P
     from flexjax.plants.mjx_arm import ArmPlant
 
     spec, prm = P.abduljabbar_one_link(segments=2)

@@ -8,10 +8,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from flexjax import params as P
+from flexjax.model import params as P
 from flexjax._util.mjx_import import import_mjx
 from flexjax.plants import chain_dynamics
-from flexjax.mjcf import build_model
+from flexjax.model.mjcf import build_model
 from flexjax.plants.mjx_arm import ArmPlant, resolve_dynamics
 from mujoco_reference import c_mujoco_servo_run
 

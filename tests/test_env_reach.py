@@ -17,7 +17,7 @@ import pytest
 from flexjax.envs import randomize as rnd
 from flexjax.envs import rewards as rw
 from flexjax.envs.reach import ReachConfig, ReachEnv
-from flexjax.params import sasaki_two_link
+from flexjax.model.params import sasaki_two_link
 
 B = 2  # one batch size for every MJX call: each new shape is another ~20-60 s compile on CPU
 EPISODE = 100  # 500 physics steps; vmapped MJX is slow on a CPU (see rollout_batch)
@@ -68,7 +68,7 @@ def test_reward_config_checks():
     from flexjax import train  # its jax-free copies of the ranges
 
     assert train.BETA_RANGE == rw.BETA_RANGE and train.STRAIN_SOURCES == rw.STRAIN_SOURCES
-    from flexjax.timestep import MAX_FORCED_FRACTION
+    from flexjax.model.timestep import MAX_FORCED_FRACTION
 
     assert train.MAX_MARGIN == MAX_FORCED_FRACTION
     from flexjax.envs.reach import ReachConfig

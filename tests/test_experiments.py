@@ -207,7 +207,7 @@ def test_dsfb_tune_loss_gradient_matches_finite_differences(monkeypatch):
     import jax.numpy as jnp
 
     from experiments import dsfb_tune_two_link as E
-    from flexjax import params as P
+    from flexjax.model import params as P
     from flexjax.plants.mjx_arm import ArmPlant
 
     monkeypatch.setattr(E, "TUNE_HOLD_S", 0.7)  # short (run time); the tracking window starts at 0.5 s

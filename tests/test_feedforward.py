@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from flexjax import feedforward as ff
-from flexjax import params as P
+from flexjax.model import params as P
 from flexjax.control.servo import ServoConfig, pid_servo, servo_params
 from flexjax.plants import flexjoint as fj
 from flexjax.plants import rayleigh as ray

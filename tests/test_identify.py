@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from flexjax import identify as idf
-from flexjax.params import abduljabbar_one_link, sasaki_two_link
+from flexjax.model.params import abduljabbar_one_link, sasaki_two_link
 from flexjax.plants.modal import ModalBeamParams, modal_analysis
 
 
@@ -52,7 +52,7 @@ def test_arm_mode_derivative_matches_eigenvector_formula_and_fd(sasaki):
     jac = np.asarray(jax.jacrev(lambda k: w2(k)[i])(k0))
     V = np.asarray(modes["shapes"])
     drive_rows = [next(r for r, (kd, jn) in enumerate(zip(lin.kind, lin.joint))
-                       if kd == "drive" and jn == n) for n, j in enumerate(__import__("flexjax.layout", fromlist=["Layout"]).Layout.of(spec).joints) if j.kind == "drive"]
+                       if kd == "drive" and jn == n) for n, j in enumerate(__import__("flexjax.model.layout", fromlist=["Layout"]).Layout.of(spec).joints) if j.kind == "drive"]
     analytic = V[drive_rows, i] ** 2  # d(omega^2)/dk_j = v_j^2 (v mass-normalised)
     h = 1e-6 * np.asarray(k0)
     fd = np.array([(w2(k0.at[j].add(h[j]))[i] - w2(k0.at[j].add(-h[j]))[i]) / (2 * h[j]) for j in range(3)])
@@ -65,7 +65,7 @@ def test_arm_mode_derivative_matches_eigenvector_formula_and_fd(sasaki):
 def test_arm_modes_match_scipy_generalised_eigenproblem(sasaki):
     import scipy.linalg
 
-    from flexjax.layout import model_arrays
+    from flexjax.model.layout import model_arrays
     spec, prm, lin = sasaki
     arr = model_arrays(spec, prm)
     k = np.asarray(idf._dof_stiffness(spec, arr["jnt_stiffness"]))[list(lin.dofs)]
@@ -112,8 +112,8 @@ def test_posture_linearisation_matches_c_mujoco_dynamics():
     # differences are omega^2 of the held arm (the stiff motor modes lie far above).
     import mujoco
 
-    from flexjax.layout import Layout
-    from flexjax.mjcf import build_model
+    from flexjax.model.layout import Layout
+    from flexjax.model.mjcf import build_model
 
     spec, prm = sasaki_two_link(segments=1, calibrated=True)
     posture = np.deg2rad([30.0, 20.0, 40.0])

@@ -7,9 +7,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from flexjax import params as P
-from flexjax.layout import Layout
-from flexjax.mjcf import build_model, build_xml
+from flexjax.model import params as P
+from flexjax.model.layout import Layout
+from flexjax.model.mjcf import build_model, build_xml
 
 ASSETS = pathlib.Path(__file__).resolve().parent.parent / "assets"
 
@@ -18,7 +18,7 @@ ASSETS = pathlib.Path(__file__).resolve().parent.parent / "assets"
 def test_assets_are_up_to_date_with_the_builder(name):
     spec, prm = P.preset(name)
     on_disk = (ASSETS / f"{name}.xml").read_text()
-    assert on_disk == build_xml(spec, prm), f"assets/{name}.xml is stale: run `python -m flexjax.mjcf assets`"
+    assert on_disk == build_xml(spec, prm), f"assets/{name}.xml is stale: run `python -m flexjax.model.mjcf assets`"
 
 
 def test_segment_springs_and_masses_follow_beam_properties():
@@ -71,7 +71,7 @@ def test_root_torque_sensor_balances_gravity_statics():
 def test_presets_run_without_nan_at_their_chosen_step(name):
     # Full-size presets in C MuJoCo (the MJX plant is checked against C MuJoCo
     # elsewhere): 0.5 s of a torque step at half the torque limit.
-    from flexjax.timestep import choose_timestep
+    from flexjax.model.timestep import choose_timestep
 
     spec, prm = P.preset(name)
     choice = choose_timestep(spec, prm, include_servo=False)

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from flexjax import params as P
+from flexjax.model import params as P
 from flexjax.plants.mjx_arm import ArmPlant
 from flexjax.rollout import rollout, rollout_batch, stack_params
 from mujoco_reference import c_mujoco_servo_run

@@ -26,8 +26,8 @@ def test_sharded_mjx_batch_equals_c_mujoco():
     out = _run("""
         import jax, jax.numpy as jnp, mujoco, numpy as np
         jax.config.update("jax_enable_x64", True)
-        from flexjax import params as P
-        from flexjax.mjcf import build_model
+        from flexjax.model import params as P
+        from flexjax.model.mjcf import build_model
         from flexjax._util.parallel import shard_batch
         from flexjax.plants.mjx_arm import ArmPlant
         from flexjax.rollout import rollout_batch, stack_params

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from flexjax import params as P
-from flexjax.spec import ArmSpec
+from flexjax.model import params as P
+from flexjax.model.spec import ArmSpec
 
 
 def test_presets_validate_and_have_documented_masses():
@@ -67,7 +67,7 @@ def test_invalid_spec_raises_named_errors(kwargs, match):
 def test_calibrated_preset_reproduces_published_modes_within_10_percent():
     # Independent of the fit's own linearisation: C MuJoCo mass matrix, joint
     # springs, motors held by a very stiff servo, gravity stiffness left out.
-    from flexjax import timestep
+    from flexjax.model import timestep
 
     spec, prm = P.sasaki_two_link(calibrated=True)
     locked = prm.replace(servo_kp=prm.servo_kp * 1e3)

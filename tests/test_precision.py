@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from flexjax._util import precision
-from flexjax.params import abduljabbar_one_link
+from flexjax.model.params import abduljabbar_one_link
 from flexjax.plants.flexjoint import FlexJointPlant
 from flexjax.plants.mjx_arm import ArmPlant
 from flexjax.plants.modal import ModalBeamPlant

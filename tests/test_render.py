@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from flexjax import render  # sets MUJOCO_GL before mujoco is imported (if it is not yet)
-from flexjax.params import sasaki_two_link
+from flexjax.model.params import sasaki_two_link
 from flexjax.simulate import StepExperiment
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from flexjax.commands.simulate import calibration_kwargs
-from flexjax.params import sasaki_two_link
+from flexjax.model.params import sasaki_two_link
 from flexjax.render import preview_step_experiment
 from flexjax.simulate import StepExperiment, summarize
 

@@ -8,12 +8,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from flexjax import convergence
-from flexjax import params as P
-from flexjax.layout import Layout
-from flexjax.mjcf import build_model
-from flexjax.spec import ArmSpec
-from flexjax.spring_layout import FITTED, body_lengths, spring_layout
+from flexjax.model import convergence
+from flexjax.model import params as P
+from flexjax.model.layout import Layout
+from flexjax.model.mjcf import build_model
+from flexjax.model.spec import ArmSpec
+from flexjax.model.spring_layout import FITTED, body_lengths, spring_layout
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 

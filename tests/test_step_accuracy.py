@@ -1,4 +1,4 @@
-"""A larger physics-step margin: fewer substeps, a small first-order error (flexjax.step_accuracy).
+"""A larger physics-step margin: fewer substeps, a small first-order error (flexjax.model.step_accuracy).
 
 The reference is C MuJoCo itself at a fine step; the servo is MuJoCo's own position
 actuator, so nothing of flexjax's JAX code is in these numbers.
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from flexjax import bench
-from flexjax.params import sasaki_two_link
-from flexjax.step_accuracy import servo_step_trajectory, step_margin_errors
+from flexjax.model.params import sasaki_two_link
+from flexjax.model.step_accuracy import servo_step_trajectory, step_margin_errors
 
 
 @pytest.fixture(scope="module")
@@ -46,7 +46,7 @@ def test_the_servo_step_moves_the_arm_and_a_diverging_step_is_reported(fitted4):
 def test_bench_margin_sets_the_c_model_step(fitted4):
     _, _, choice, m = bench.c_model(4, "hinge2", spring_layout="fitted", margin=0.7)
     assert choice.substeps == 12 and m.opt.timestep == pytest.approx(0.002 / 12)
-    from flexjax.timestep import DEFAULT_MARGIN
+    from flexjax.model.timestep import DEFAULT_MARGIN
 
     assert bench.BenchConfig().margin == DEFAULT_MARGIN
     with pytest.raises(ValueError, match="step_margins: must be in"):

@@ -6,10 +6,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from flexjax import params as P
-from flexjax import timestep as T
-from flexjax.mjcf import build_model
-from flexjax.spec import ArmSpec
+from flexjax.model import params as P
+from flexjax.model import timestep as T
+from flexjax.model.mjcf import build_model
+from flexjax.model.spec import ArmSpec
 
 RHO_AL = 2700.0
 D2 = 0.008

@@ -255,7 +255,7 @@ def test_calibrated_flag_reaches_the_env_and_the_eval_env():
     # --calibrated -> TrainJobConfig -> ReachEnv's arm -> policy meta -> flexjax eval's env (nothing compiles)
     from flexjax.commands import train as train_cmd
     from flexjax.evaluate import make_eval_env
-    from flexjax.params import CALIBRATED_DRIVE_STIFFNESS
+    from flexjax.model.params import CALIBRATED_DRIVE_STIFFNESS
     from flexjax.train import make_env, policy_meta
 
     def drives(env):

@@ -71,7 +71,7 @@ def test_fusion_on_for_analytic_plants_and_the_chain_step_and_it_fuses():
         assert xla_flags.compiler_options(plant) == xla_flags.FUSION_ON
     assert xla_flags.compiler_options() == xla_flags.FUSION_ON
     assert xla_flags.compiler_options(object()) is None  # a plant that declares nothing: the process default
-    from flexjax.params import sasaki_two_link
+    from flexjax.model.params import sasaki_two_link
 
     spec, prm = sasaki_two_link(segments=1)
     assert xla_flags.compiler_options(ArmPlant(spec, prm, dynamics="mjx")) is None  # mjx.step keeps fusion off (PERF_NOTES entry 5)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from flexjax.bench import CHAIN_SUMS, GRAD_MODES, GRAD_WRT, SECTIONS
 from flexjax.plants import DYNAMICS
-from flexjax.spring_layout import SPRING_LAYOUTS
+from flexjax.model.spring_layout import SPRING_LAYOUTS
 
 
 def _ints(text: str) -> tuple[int, ...]:

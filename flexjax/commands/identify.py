@@ -34,7 +34,7 @@ def run(args) -> int:
     if args.steps < 1:
         raise ValueError(f"--steps: must be >= 1, got {args.steps}")
     if args.problem == "calibrate":
-        from flexjax.params import sasaki_two_link
+        from flexjax.model.params import sasaki_two_link
 
         spec, prm = sasaki_two_link(segments=args.segments)
         res = idf.calibrate_sasaki(spec, prm, steps=args.steps)

@@ -6,7 +6,7 @@ import argparse
 import dataclasses
 import pathlib
 
-from flexjax.spring_layout import SPRING_LAYOUTS
+from flexjax.model.spring_layout import SPRING_LAYOUTS
 
 
 def add_parser(p):
@@ -16,7 +16,7 @@ def add_parser(p):
                    help="sasaki_two_link's identified drive springs (default: on; as in flexjax simulate)")
     p.add_argument("--joint-type", default=None, choices=["hinge2", "hinge3", "ball"])
     p.add_argument("--spring-layout", default=None, choices=SPRING_LAYOUTS,
-                   help="where the elastic joints sit (default: the preset's, uniform); see flexjax.spring_layout")
+                   help="where the elastic joints sit (default: the preset's, uniform); see flexjax.model.spring_layout")
     p.add_argument("--posture", type=float, nargs="+", default=None, metavar="DEG",
                    help="also the modes about the static equilibrium at these motor angles (deg, one per joint): "
                         "motors held, gravity's stiffness and the springs' sag included")
@@ -28,7 +28,7 @@ def add_parser(p):
 def run(args) -> int:
     import numpy as np
 
-    from flexjax import convergence, params, timestep
+    from flexjax.model import convergence, params, timestep
     from flexjax._util import io
     from flexjax.commands.simulate import calibration_kwargs
 

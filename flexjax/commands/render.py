@@ -85,7 +85,7 @@ def parse_compare(text: str, prm) -> tuple[str, list[float]]:
 def _spec_params(args, defaults: dict):
     import numpy as np
 
-    from flexjax import params
+    from flexjax.model import params
     from flexjax.commands.simulate import calibration_kwargs
 
     preset = args.preset or defaults.get("preset", "sasaki_two_link")
@@ -124,7 +124,7 @@ def _simulate(args, spec, prm_list, experiment):
     from flexjax.plants.mjx_arm import ArmPlant
     from flexjax.rollout import rollout_batch, stack_params
     from flexjax.simulate import WithQpos
-    from flexjax.timestep import choose_timestep
+    from flexjax.model.timestep import choose_timestep
     from flexjax._util.xla_flags import compiler_options
 
     # The physics step is fixed by the nominal params: take the stiffest env's.
@@ -164,7 +164,7 @@ def run(args) -> int:
     if args.float64:
         jax.config.update("jax_enable_x64", True)
     from flexjax._util import io
-    from flexjax.mjcf import build_model
+    from flexjax.model.mjcf import build_model
     from flexjax.simulate import StepExperiment
 
     width, height = _size(args.size)
@@ -219,7 +219,7 @@ def run(args) -> int:
             base = np.asarray(getattr(prm, field), dtype=float)
             prm_list = [prm.replace(**{field: np.full_like(base, v)}) for v in values]
             labels = [f"{field}={v:g}" for v in values]
-        from flexjax.params import validate_params
+        from flexjax.model.params import validate_params
 
         for p in prm_list:
             validate_params(spec, p)

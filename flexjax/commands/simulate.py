@@ -11,7 +11,7 @@ import math
 import pathlib
 
 from flexjax.plants import DYNAMICS
-from flexjax.spring_layout import SPRING_LAYOUTS
+from flexjax.model.spring_layout import SPRING_LAYOUTS
 
 
 def add_parser(p):
@@ -22,7 +22,7 @@ def add_parser(p):
                         "modes (default: on; --no-calibrated: the source's 23 N m/rad drives; see docs/physics.md)")
     p.add_argument("--joint-type", default=None, choices=["hinge2", "hinge3", "ball"])
     p.add_argument("--spring-layout", default=None, choices=SPRING_LAYOUTS,
-                   help="where the elastic joints sit (default: the preset's, uniform); see flexjax.spring_layout")
+                   help="where the elastic joints sit (default: the preset's, uniform); see flexjax.model.spring_layout")
     p.add_argument("--moves", type=float, nargs="+", default=None,
                    help="target angle per joint in degrees (default sasaki: 0 20 30)")
     p.add_argument("--hold", type=float, default=3.0, help="seconds to hold the move (paper: 10)")
@@ -52,7 +52,8 @@ def run(args) -> int:
     if args.float64:
         jax.config.update("jax_enable_x64", True)
     from flexjax._util import io
-    from flexjax import params, plots
+    from flexjax.model import params
+    from flexjax import plots
     from flexjax.simulate import StepExperiment, run_step_experiment, summarize
 
     kwargs = calibration_kwargs(args.preset, args.calibrated)

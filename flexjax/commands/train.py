@@ -38,7 +38,7 @@ import json
 import pathlib
 
 from flexjax.plants import DYNAMICS
-from flexjax.spring_layout import SPRING_LAYOUTS
+from flexjax.model.spring_layout import SPRING_LAYOUTS
 from flexjax.train import ACTION_MODES, PPO_PRESETS, STRAIN_SOURCES  # jax-free, like the rest of flexjax.train's top level
 
 # flag dest -> TrainJobConfig field (same names); used to name the flag in errors

@@ -47,7 +47,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from flexjax._util import validate
-from flexjax.params import ArmParams
+from flexjax.model.params import ArmParams
 
 # config field -> (ArmParams field, 'absolute' | 'scale')
 FACTORS: dict[str, tuple[str, str]] = {

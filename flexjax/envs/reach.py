@@ -72,11 +72,11 @@ from flexjax.envs.randomize import RandomizationConfig, noise_std
 from flexjax.envs.randomize import randomize as randomize_params
 from flexjax.envs import rewards as rw
 from flexjax._util.mjx_import import import_mjx
-from flexjax.params import ArmParams, sasaki_two_link
-from flexjax.spring_layout import spring_layout
+from flexjax.model.params import ArmParams, sasaki_two_link
+from flexjax.model.spring_layout import spring_layout
 from flexjax.plants.mjx_arm import DYNAMICS, ArmPlant, ArmState
-from flexjax.spec import ArmSpec
-from flexjax.timestep import DEFAULT_MARGIN, MAX_FORCED_FRACTION
+from flexjax.model.spec import ArmSpec
+from flexjax.model.timestep import DEFAULT_MARGIN, MAX_FORCED_FRACTION
 
 try:  # brax is the optional 'rl' extra; its State / Env are the interface we match
     import_mjx()  # before brax, which imports mjx and would print its Warp notice
@@ -126,7 +126,7 @@ class ReachConfig:
     Attributes:
       segments: rigid segments per link of the MJX model (5: the accuracy /
         cost choice of DESIGN.md; 1 for fast tests).
-      spring_layout: ``'uniform'`` or ``'fitted'`` (:mod:`flexjax.spring_layout`;
+      spring_layout: ``'uniform'`` or ``'fitted'`` (:mod:`flexjax.model.spring_layout`;
         fitted: three bending modes within 0.6 % from 4 segments).
       dynamics: ``'auto'`` (default: ``'chain'`` wherever it models the arm,
         :class:`~flexjax.plants.mjx_arm.ArmPlant`), ``'mjx'`` (``mjx.step``) or

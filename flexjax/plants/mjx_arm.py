@@ -5,8 +5,8 @@
     state = plant.step(params, state, action)   # one control period (substeps inside)
     y     = plant.observe(params, state)
 
-``params`` (:class:`flexjax.params.ArmParams`) are written into the
-``mjx.Model`` on every call through :func:`flexjax.layout.model_arrays`, so
+``params`` (:class:`flexjax.model.params.ArmParams`) are written into the
+``mjx.Model`` on every call through :func:`flexjax.model.layout.model_arrays`, so
 each env of a ``vmap`` may carry its own tip mass, stiffness, damping, ... and
 ``jax.grad`` flows into all of them. The static structure (segment count, joint
 type) and the physics step come from the spec and the nominal params given at
@@ -46,14 +46,14 @@ import numpy as np
 from flax import struct
 
 from flexjax._util import validate
-from flexjax.layout import Layout, model_arrays
-from flexjax.mjcf import SENSORS_PER_LINK, build_model
+from flexjax.model.layout import Layout, model_arrays
+from flexjax.model.mjcf import SENSORS_PER_LINK, build_model
 from flexjax._util.mjx_import import import_mjx
-from flexjax.params import ArmParams, section_moduli, validate_params
+from flexjax.model.params import ArmParams, section_moduli, validate_params
 from flexjax.plants import DYNAMICS, chain_dynamics
 from flexjax._util.precision import exact_matmuls
-from flexjax.spec import ArmSpec
-from flexjax.timestep import TimestepChoice, choose_timestep
+from flexjax.model.spec import ArmSpec
+from flexjax.model.timestep import TimestepChoice, choose_timestep
 
 ACTION_MODES = ("torque", "target")
 
@@ -61,7 +61,7 @@ ACTION_MODES = ("torque", "target")
 def resolve_dynamics(dynamics: str, spec: ArmSpec) -> str:
     """``"mjx"`` or ``"chain"`` for ``dynamics`` on the arm of ``spec``. ``"auto"`` takes the chain
     step, the faster one (PERF_NOTES entries 13 and 16), for hinge joints: the segment model that
-    :func:`flexjax.mjcf.build_model` writes is then a serial hinge chain with nothing else
+    :func:`flexjax.model.mjcf.build_model` writes is then a serial hinge chain with nothing else
     :func:`flexjax.plants.chain_dynamics.unsupported` names (tests/test_chain_dynamics.py checks it
     for every joint type). Decided from the spec alone, so that no JAX backend starts (``flexjax
     train`` sets XLA's flags from it first)."""

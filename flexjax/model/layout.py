@@ -14,7 +14,7 @@ Body chain of link ``i`` with ``n`` segments of pitch l = L/n: a root stub
 carrying the link's drive joints, ``n - 1`` pieces, a tip stub; segment body
 ``k >= 1`` starts at elastic joint ``k``. With the default uniform spring
 layout the stubs are l/2 long, the pieces l, and joint ``k`` sits at
-x = (k - 1/2) l; ``spec.spring_layout`` moves them (:mod:`flexjax.spring_layout`).
+x = (k - 1/2) l; ``spec.spring_layout`` moves them (:mod:`flexjax.model.spring_layout`).
 Extra masses: elbow motor at the tip of every link but the last, cube payload
 on the last tip.
 """
@@ -25,9 +25,9 @@ import dataclasses
 
 import jax.numpy as jnp
 
-from flexjax.params import ArmParams, polar_moment, second_moments
-from flexjax.spec import ArmSpec
-from flexjax.spring_layout import body_lengths, spring_layout
+from flexjax.model.params import ArmParams, polar_moment, second_moments
+from flexjax.model.spec import ArmSpec
+from flexjax.model.spring_layout import body_lengths, spring_layout
 
 _SPRING_AXES = {"hinge2": ("x", "y"), "hinge3": ("x", "y", "z"), "ball": ("ball",)}
 

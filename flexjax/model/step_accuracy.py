@@ -1,6 +1,6 @@
 """What a larger physics step costs in accuracy: closed-loop trajectories against a fine step.
 
-:func:`flexjax.timestep.choose_timestep` picks ``dt`` with ``omega_max dt <= 2 margin``;
+:func:`flexjax.model.timestep.choose_timestep` picks ``dt`` with ``omega_max dt <= 2 margin``;
 the default margin 0.5 is conservative (the semi-implicit Euler step is stable up to 2).
 A larger margin means fewer substeps, so every MJX rollout and gradient gets cheaper
 in proportion, but the integration error grows. This module measures that error in
@@ -16,9 +16,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexjax.params import ArmParams
-from flexjax.spec import ArmSpec
-from flexjax.timestep import choose_timestep
+from flexjax.model.params import ArmParams
+from flexjax.model.spec import ArmSpec
+from flexjax.model.timestep import choose_timestep
 
 
 def servo_model(spec: ArmSpec, params: ArmParams, margin: float):
@@ -27,7 +27,7 @@ def servo_model(spec: ArmSpec, params: ArmParams, margin: float):
     Each motor's actuator becomes ``tau = kp (target - q) - kd qdot`` clipped to the torque
     limit (the plant's servo without its integral term), evaluated every physics step.
     """
-    from flexjax.mjcf import build_model, use_position_servos
+    from flexjax.model.mjcf import build_model, use_position_servos
 
     choice = choose_timestep(spec, params, margin, include_servo=True)
     m = use_position_servos(build_model(spec, params, timestep=choice.physics_dt), params)
@@ -80,7 +80,7 @@ def step_margin_errors(
     ``tip_max_m`` (largest tip distance at any control step), ``moment_rel_rms`` (RMS of the
     root-moment difference over the reference's RMS, all links and axes)."""
     from flexjax._util import validate
-    from flexjax.timestep import MAX_FORCED_FRACTION
+    from flexjax.model.timestep import MAX_FORCED_FRACTION
 
     for mg in (*margins, reference_margin):
         validate.in_range("margin", mg, 0.0, MAX_FORCED_FRACTION, lo_open=True)

@@ -23,9 +23,9 @@ import math
 import numpy as np
 import scipy.linalg
 
-from flexjax.layout import Layout
-from flexjax.params import ArmParams
-from flexjax.spec import ArmSpec
+from flexjax.model.layout import Layout
+from flexjax.model.params import ArmParams
+from flexjax.model.spec import ArmSpec
 
 DEFAULT_MARGIN = 0.5
 MAX_FORCED_FRACTION = 0.9
@@ -76,7 +76,7 @@ def modal_frequencies(spec: ArmSpec, params: ArmParams, model=None, include_serv
     qpos0, gravity's geometric stiffness neglected.
     """
     if model is None:
-        from flexjax.mjcf import build_model
+        from flexjax.model.mjcf import build_model
 
         model = build_model(spec, params, timestep=spec.control_dt)
     mass = mass_matrix(model)

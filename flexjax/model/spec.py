@@ -3,7 +3,7 @@
 An :class:`ArmSpec` fixes the *structure* of the model (how many links, how
 each rod is cut into rigid segments, which joints sit at each link root,
 whether the drives are compliant). Everything numeric that a user may vary per
-env or differentiate lives in :class:`flexjax.params.ArmParams`.
+env or differentiate lives in :class:`flexjax.model.params.ArmParams`.
 
 Discretisation (see DESIGN.md, "how the rod is cut"): a link of length L with
 ``n`` segments has ``n`` elastic joints at the midpoints of ``n`` equal pieces
@@ -12,7 +12,7 @@ bodies of length l, plus a half-length rigid stub at the root (which carries the
 link's drive joints) and one at the tip. Each elastic joint gets the bending
 stiffness E·I/l. This lumped-spring layout converges to second order in 1/n.
 ``spring_layout="fitted"`` moves the springs and scales their stiffness by a
-fitted table (:mod:`flexjax.spring_layout`): same bodies and joints, so the
+fitted table (:mod:`flexjax.model.spring_layout`): same bodies and joints, so the
 same cost per step, but 4-5 segments match three bending modes within 0.6 %.
 """
 
@@ -21,7 +21,7 @@ from __future__ import annotations
 import dataclasses
 
 from flexjax._util import validate
-from flexjax.spring_layout import spring_layout
+from flexjax.model.spring_layout import spring_layout
 
 JOINT_TYPES = ("hinge2", "hinge3", "ball")
 AXES = ("x", "y", "z")
@@ -45,13 +45,13 @@ class ArmSpec:
         damping, actuator) in series with a torsion spring to the link side.
       control_dt: control / sampling period in s (the paper: 0.002).
       physics_dt: physics step in s; ``None`` chooses it from the model's
-        highest modal frequency (see :mod:`flexjax.timestep`).
+        highest modal frequency (see :mod:`flexjax.model.timestep`).
       clamped: build one link rigidly clamped at its root (no actuated
         joints); used to validate the segment model against beam theory.
       spring_layout: where the elastic joints sit and how stiff each is:
         ``'uniform'`` (midpoints of equal pieces, E I / l) or ``'fitted'``
         (positions and stiffness factors fitted to three bending modes;
-        1-8 segments per link). See :mod:`flexjax.spring_layout`.
+        1-8 segments per link). See :mod:`flexjax.model.spring_layout`.
       sections: cross-section shape per link, ``'round'`` (size = diameter)
         or ``'rect'`` (size = [width along x, width along y]).
     """

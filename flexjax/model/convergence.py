@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexjax import params as P
-from flexjax import timestep as T
-from flexjax.spec import ArmSpec
+from flexjax.model import params as P
+from flexjax.model import timestep as T
+from flexjax.model.spec import ArmSpec
 
 
 def clamped_link(spec: ArmSpec, params: P.ArmParams, link: int, segments: int, tip_mass: float, joint_type=None,

@@ -1,9 +1,9 @@
 """spec + params -> MJCF text and ``mujoco.MjModel``.
 
-The numbers come from :func:`flexjax.layout.model_arrays`, the same function
+The numbers come from :func:`flexjax.model.layout.model_arrays`, the same function
 the MJX plant uses to write params into the model, so the XML and the traced
 model cannot drift apart. The physics step is chosen by
-:mod:`flexjax.timestep` from the model's highest modal frequency.
+:mod:`flexjax.model.timestep` from the model's highest modal frequency.
 
 Sensors (in this order, per link ``i``): ``link{i}_force`` (3, at the gauge
 site ``strain_lever`` above the root, site frame), ``link{i}_torque`` (3, at the
@@ -14,10 +14,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexjax.layout import Layout, model_arrays
-from flexjax.params import ArmParams, validate_params
-from flexjax.spec import ArmSpec
-from flexjax.spring_layout import body_lengths
+from flexjax.model.layout import Layout, model_arrays
+from flexjax.model.params import ArmParams, validate_params
+from flexjax.model.spec import ArmSpec
+from flexjax.model.spring_layout import body_lengths
 
 _AXIS_VEC = {"x": "1 0 0", "y": "0 1 0", "z": "0 0 1"}
 SENSORS_PER_LINK = 6
@@ -32,11 +32,11 @@ def build_xml(spec: ArmSpec, params: ArmParams, timestep: float | None = None) -
 
     Args:
       timestep: physics step in s; ``None`` uses the stable step chosen by
-        :func:`flexjax.timestep.choose_timestep`.
+        :func:`flexjax.model.timestep.choose_timestep`.
     """
     validate_params(spec, params)
     if timestep is None:
-        from flexjax.timestep import choose_timestep
+        from flexjax.model.timestep import choose_timestep
 
         timestep = choose_timestep(spec, params).physics_dt
     layout = Layout.of(spec)
@@ -157,7 +157,7 @@ def write_preset_assets(folder) -> list:
     import pathlib
 
     from flexjax._util.io import write_text
-    from flexjax.params import PRESETS
+    from flexjax.model.params import PRESETS
 
     paths = []
     for name, make in PRESETS.items():
@@ -166,7 +166,7 @@ def write_preset_assets(folder) -> list:
     return paths
 
 
-if __name__ == "__main__":  # python -m flexjax.mjcf assets/
+if __name__ == "__main__":  # python -m flexjax.model.mjcf assets/
     import sys
 
     for p in write_preset_assets(sys.argv[1] if len(sys.argv) > 1 else "assets"):

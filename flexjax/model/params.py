@@ -28,7 +28,7 @@ import numpy as np
 from flax import struct
 
 from flexjax._util import validate
-from flexjax.spec import ArmSpec
+from flexjax.model.spec import ArmSpec
 
 STEEL_DENSITY = 8000.0  # kg/m^3, stainless 304
 ALUMINIUM_DENSITY = 2700.0
