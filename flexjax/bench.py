@@ -386,7 +386,7 @@ def _physics_case(plant, params, batch: int, steps: int, repeats: int, observe: 
     import jax
     import jax.numpy as jnp
 
-    from flexjax.rollout import rollout
+    from flexjax.plants.rollout import rollout
     from flexjax._util.xla_flags import compiler_options
 
     dtype = jnp.result_type(float)
@@ -662,7 +662,7 @@ def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
 
     from flexjax import autodiff
     from flexjax.plants.mjx_arm import ArmPlant
-    from flexjax.rollout import rollout
+    from flexjax.plants.rollout import rollout
 
     spec, prm = _arm(cfg.segments, cfg.joint_type, cfg.spring_layout)
     plant = ArmPlant(spec, prm, action_mode="target", dynamics=cfg.dynamics, chain_sums=cfg.chain_sums,

@@ -3,7 +3,7 @@
 Every term is a pure function ``term(ys, u, dt, **options) -> scalar`` of
 
 * ``ys``: the observation dict stacked over time, arrays ``[T, ...]`` (as
-  :func:`flexjax.rollout.rollout` or a closed-loop scan returns it);
+  :func:`flexjax.plants.rollout.rollout` or a closed-loop scan returns it);
 * ``u``: the actions ``[T, nu]`` (N m for torque plants);
 * ``dt``: the control period [s].
 

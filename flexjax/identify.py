@@ -108,7 +108,7 @@ def modal_timeseries_problem(fields=("E", "m_tip"), T: int = 500, dt: float = 0.
     strain [-], hub_angle [rad].
     """
     from flexjax.plants.modal import ModalBeamParams
-    from flexjax.rollout import rollout
+    from flexjax.plants.rollout import rollout
     from flexjax.tune import PreparedModalPlant
 
     base = ModalBeamParams() if base is None else base
@@ -136,7 +136,7 @@ def mjx_timeseries_problem(spec, params, fields=("tip_mass",), T: int = 5, ampli
     Observed: strain [T, 2 nl] (root torque-sensor strain), q [T, nj].
     """
     from flexjax.plants.mjx_arm import ArmPlant
-    from flexjax.rollout import rollout
+    from flexjax.plants.rollout import rollout
 
     plant = ArmPlant(spec, params, action_mode="torque") if plant is None else plant
     u = jnp.full((T, spec.n_joints), amplitude)

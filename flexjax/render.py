@@ -22,7 +22,7 @@ GPU, else ``osmesa`` when libOSMesa is installed, else ``egl`` (Mesa), else
 explains what to install instead of a crash.
 
 :func:`preview_step_experiment` is a fast C-MuJoCo stand-in for
-:func:`flexjax.simulate.run_step_experiment` (same model, same PI servo law,
+:func:`flexjax.plants.simulate.run_step_experiment` (same model, same PI servo law,
 no MJX compile: seconds instead of minutes on a CPU), for previews and tests.
 """
 
@@ -525,12 +525,12 @@ def render_rollout(path, model, qpos, fps: float = 30.0, **kwargs) -> pathlib.Pa
 # --- a fast C-MuJoCo preview of the step experiment ------------------------------------------
 
 def preview_step_experiment(spec, params, experiment, margin: float = 0.5) -> dict:
-    """Run :class:`flexjax.simulate.StepExperiment` in C MuJoCo, no MJX compile.
+    """Run :class:`flexjax.plants.simulate.StepExperiment` in C MuJoCo, no MJX compile.
 
     Same model (:func:`flexjax.model.mjcf.build_model` at the plant's physics step)
     and the same PI servo with velocity feedback and anti-windup as
     ``ArmPlant(action_mode="target")``, evaluated every physics substep; for
-    previews and rendering. The MJX run (:func:`flexjax.simulate.run_step_experiment`)
+    previews and rendering. The MJX run (:func:`flexjax.plants.simulate.run_step_experiment`)
     remains the reference.
 
     Returns:

@@ -54,7 +54,7 @@ from flexjax._util import validate
 from flexjax.control.base import closed_loop_step, compose
 from flexjax.control.dsfb import DSFBConfig, DSFBParams, dsfb
 from flexjax.control.servo import ServoConfig, ServoParams, pid_servo
-from flexjax.rollout import checkpoint_body
+from flexjax.plants.rollout import checkpoint_body
 from flexjax._util.xla_flags import FUSION_ON
 
 GRADIENTS = ("full", "remat", "truncated", "forward")

@@ -34,7 +34,7 @@ def probe(segments: int, spring_layout: str, batch: int, steps: int) -> dict:
     from flexjax.bench import servo_step_inputs
     from flexjax.model.params import sasaki_two_link
     from flexjax.plants.mjx_arm import ArmPlant
-    from flexjax.rollout import rollout
+    from flexjax.plants.rollout import rollout
 
     spec, prm = sasaki_two_link(segments=segments, spring_layout=spring_layout)
     plant = ArmPlant(spec, prm, action_mode="target")

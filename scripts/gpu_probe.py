@@ -3,7 +3,7 @@ import json, os, time
 import jax, jax.numpy as jnp, numpy as np
 from flexjax.model import params as P
 from flexjax.plants.mjx_arm import ArmPlant
-from flexjax.rollout import rollout
+from flexjax.plants.rollout import rollout
 
 out = {}
 print("devices", jax.devices(), jax.__version__, flush=True)

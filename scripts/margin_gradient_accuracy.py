@@ -24,7 +24,7 @@ from flexjax._util import io
 from flexjax.bench import servo_step_inputs, strain_cost  # noqa: E402
 from flexjax.model.params import sasaki_two_link  # noqa: E402
 from flexjax.plants.mjx_arm import ArmPlant  # noqa: E402
-from flexjax.rollout import rollout  # noqa: E402
+from flexjax.plants.rollout import rollout  # noqa: E402
 
 
 def run(margin: float, envs: int, steps: int) -> dict:

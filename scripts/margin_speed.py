@@ -18,7 +18,7 @@ from flexjax._util import io
 from flexjax.bench import servo_step_inputs, strain_cost
 from flexjax.model.params import sasaki_two_link
 from flexjax.plants.mjx_arm import ArmPlant
-from flexjax.rollout import rollout
+from flexjax.plants.rollout import rollout
 from flexjax._util.xla_flags import compiler_options
 
 

@@ -20,7 +20,7 @@ from flexjax._util import io, precision
 from flexjax.bench import servo_step_inputs
 from flexjax.model.params import sasaki_two_link
 from flexjax.plants.mjx_arm import ArmPlant
-from flexjax.rollout import rollout
+from flexjax.plants.rollout import rollout
 
 
 def run(plant, params, batch, steps, mode):

@@ -11,7 +11,7 @@ import time
 import jax, jax.numpy as jnp
 from flexjax.model.params import sasaki_two_link
 from flexjax.plants.mjx_arm import ArmPlant
-from flexjax.rollout import rollout
+from flexjax.plants.rollout import rollout
 batch, donate, seg = int(sys.argv[1]), sys.argv[2] == "1", int(sys.argv[3])
 spec, prm = sasaki_two_link(segments=seg, spring_layout="fitted" if seg in (4, 5) else "uniform")
 plant = ArmPlant(spec, prm, action_mode="target")

@@ -14,7 +14,7 @@ from flexjax.control.servo import ServoConfig, pid_servo, servo_params
 from flexjax.plants import flexjoint as fj
 from flexjax.plants import rayleigh as ray
 from flexjax.references import min_jerk_derivs
-from flexjax.rollout import rollout
+from flexjax.plants.rollout import rollout
 from flexjax._util.xla_flags import FUSION_ON
 
 DT = 0.002

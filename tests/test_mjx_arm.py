@@ -7,7 +7,7 @@ import pytest
 
 from flexjax.model import params as P
 from flexjax.plants.mjx_arm import ArmPlant
-from flexjax.rollout import rollout, rollout_batch, stack_params
+from flexjax.plants.rollout import rollout, rollout_batch, stack_params
 from mujoco_reference import c_mujoco_servo_run
 
 T_SERVO = 400  # control steps (0.8 s): the 5 deg step settles, and >= 500 physics steps
@@ -124,7 +124,7 @@ def test_gradients_match_finite_differences():
 
 
 def test_minimal_state_is_all_that_step_and_observe_read(saved_bytes_per_step):
-    # Gradient checkpoints save ArmPlant.minimal_state per control step (flexjax.rollout);
+    # Gradient checkpoints save ArmPlant.minimal_state per control step (flexjax.plants.rollout);
     # the state rebuilt from it must step and observe exactly as the full one.
     spec, prm = P.abduljabbar_one_link(segments=1)  # smallest chain: one compile of step + observe
     plant = ArmPlant(spec, prm, action_mode="target", dynamics="mjx")

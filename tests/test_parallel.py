@@ -30,7 +30,7 @@ def test_sharded_mjx_batch_equals_c_mujoco():
         from flexjax.model.mjcf import build_model
         from flexjax._util.parallel import shard_batch
         from flexjax.plants.mjx_arm import ArmPlant
-        from flexjax.rollout import rollout_batch, stack_params
+        from flexjax.plants.rollout import rollout_batch, stack_params
         assert jax.local_device_count() == 2
         spec, prm = P.abduljabbar_one_link(segments=1)
         plant = ArmPlant(spec, prm, action_mode="torque")

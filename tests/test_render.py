@@ -12,7 +12,7 @@ import pytest
 
 from flexjax import render  # sets MUJOCO_GL before mujoco is imported (if it is not yet)
 from flexjax.model.params import sasaki_two_link
-from flexjax.simulate import StepExperiment
+from flexjax.plants.simulate import StepExperiment
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 FLEXJAX = [sys.executable, "-m", "flexjax.cli"]
@@ -134,7 +134,7 @@ def test_preview_matches_the_simulated_rollout():
     # the C MuJoCo preview; 10 s on a 2-core CPU (with mjx.step this was a slow test)
     import jax
 
-    from flexjax.simulate import run_step_experiment
+    from flexjax.plants.simulate import run_step_experiment
 
     spec, params = sasaki_two_link(segments=1)
     ex = StepExperiment(hold=0.3, back=0.1)

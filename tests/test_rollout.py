@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from flexjax.rollout import checkpoint_body, rollout, rollout_in_chunks
+from flexjax.plants.rollout import checkpoint_body, rollout, rollout_in_chunks
 
 
 class _Oscillator:

@@ -6,7 +6,7 @@ import pytest
 from flexjax.commands.simulate import calibration_kwargs
 from flexjax.model.params import sasaki_two_link
 from flexjax.render import preview_step_experiment
-from flexjax.simulate import StepExperiment, summarize
+from flexjax.plants.simulate import StepExperiment, summarize
 
 
 def test_calibration_flag():

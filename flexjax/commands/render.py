@@ -113,7 +113,7 @@ def _simulate(args, spec, prm_list, experiment):
         from flexjax.render import preview_step_experiment
 
         return [preview_step_experiment(spec, p, experiment) for p in prm_list]
-    from flexjax.simulate import run_step_experiment
+    from flexjax.plants.simulate import run_step_experiment
 
     if len(prm_list) == 1:
         r = run_step_experiment(spec, prm_list[0], experiment, return_qpos=True)
@@ -122,8 +122,8 @@ def _simulate(args, spec, prm_list, experiment):
     import jax.numpy as jnp
 
     from flexjax.plants.mjx_arm import ArmPlant
-    from flexjax.rollout import rollout_batch, stack_params
-    from flexjax.simulate import WithQpos
+    from flexjax.plants.rollout import rollout_batch, stack_params
+    from flexjax.plants.simulate import WithQpos
     from flexjax.model.timestep import choose_timestep
     from flexjax._util.xla_flags import compiler_options
 
@@ -165,7 +165,7 @@ def run(args) -> int:
         jax.config.update("jax_enable_x64", True)
     from flexjax._util import io
     from flexjax.model.mjcf import build_model
-    from flexjax.simulate import StepExperiment
+    from flexjax.plants.simulate import StepExperiment
 
     width, height = _size(args.size)
     out = pathlib.Path(args.out)

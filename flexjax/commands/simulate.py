@@ -54,7 +54,7 @@ def run(args) -> int:
     from flexjax._util import io
     from flexjax.model import params
     from flexjax import plots
-    from flexjax.simulate import StepExperiment, run_step_experiment, summarize
+    from flexjax.plants.simulate import StepExperiment, run_step_experiment, summarize
 
     kwargs = calibration_kwargs(args.preset, args.calibrated)
     if args.segments is not None:

@@ -210,7 +210,7 @@ class ArmPlant:
         nj = self.spec.n_joints
         return ArmState(data=data, servo_integral=jnp.zeros(nj, data.qpos.dtype), time=jnp.zeros((), data.qpos.dtype))
 
-    # --- the state a gradient checkpoint saves (flexjax.rollout) -----------------------
+    # --- the state a gradient checkpoint saves (flexjax.plants.rollout) -----------------------
     def minimal_state(self, state: ArmState) -> ArmMinimalState:
         """What ``step`` and ``observe`` read from a state: positions, velocities, the last
         torques (``observe``'s forward pass applies them), times and the servo integrator.

@@ -17,7 +17,7 @@ from flexjax.model import analysis
 from flexjax._util import validate
 from flexjax.model.params import ArmParams
 from flexjax.plants.mjx_arm import ArmPlant
-from flexjax.rollout import rollout_in_chunks
+from flexjax.plants.rollout import rollout_in_chunks
 from flexjax.model.spec import ArmSpec
 from flexjax._util.xla_flags import compiler_options
 
