@@ -17,10 +17,10 @@ reflected motor inertia; modal arm: fixed gains, see MODAL_KP), optionally plus 
 
 * ``step``: the goal as a step at ``T_START``;
 * ``trapezoid``: a linear ramp over ``T_MOVE``;
-* ``zv`` / ``zvd``: the step through a ZV / ZVD shaper (``flexjax.shaping``);
+* ``zv`` / ``zvd``: the step through a ZV / ZVD shaper (``flexjax.control.shaping``);
 * ``feedforward``: a min-jerk plan over ``T_MOVE`` as the servo reference plus the
-  model's feed-forward torque (``flexjax.feedforward``; two-degree-of-freedom
-  control with :func:`flexjax.feedforward.with_feedforward`): the rigid-mode
+  model's feed-forward torque (``flexjax.control.feedforward``; two-degree-of-freedom
+  control with :func:`flexjax.control.feedforward.with_feedforward`): the rigid-mode
   inertia ``J_total theta''`` for the modal arm (rigid/flexible partition) and
   rigid-body inverse dynamics (``mj_inverse``) for the MJX arm.
 
@@ -63,7 +63,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from flexjax import feedforward as ff, plots, shaping
+from flexjax.control import feedforward as ff, shaping
+from flexjax import plots
 from flexjax.model import params as P
 from flexjax._util import io
 from flexjax.control.base import compose
@@ -72,7 +73,7 @@ from flexjax.control.servo import ServoConfig, pid_servo, servo_params
 from flexjax.experiments_registry import format_table
 from flexjax.model.params import section_moduli
 from flexjax.plants import modal
-from flexjax.references import min_jerk_derivs, step as step_ref, trapezoid
+from flexjax.control.references import min_jerk_derivs, step as step_ref, trapezoid
 from flexjax._util.xla_flags import compiler_options
 
 COMMANDS = ("step", "trapezoid", "zv", "zvd", "feedforward")

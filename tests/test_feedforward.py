@@ -8,12 +8,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from flexjax import feedforward as ff
+from flexjax.control import feedforward as ff
 from flexjax.model import params as P
 from flexjax.control.servo import ServoConfig, pid_servo, servo_params
 from flexjax.plants import flexjoint as fj
 from flexjax.plants import rayleigh as ray
-from flexjax.references import min_jerk_derivs
+from flexjax.control.references import min_jerk_derivs
 from flexjax.plants.rollout import rollout
 from flexjax._util.xla_flags import FUSION_ON
 

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from flexjax import references as R
+from flexjax.control import references as R
 
 
 def _fd(f, x, h):

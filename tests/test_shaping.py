@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from flexjax import references as R
-from flexjax import shaping as S
+from flexjax.control import references as R
+from flexjax.control import shaping as S
 
 W3 = 2.0 * math.pi * 3.0  # the arm's first bending mode, rad/s (SPEC §1)
 DT = 0.002  # the paper's control period, s

@@ -9,9 +9,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from flexjax import shaping
+from flexjax.control import shaping
 from flexjax.experiments_registry import REPO_ROOT
-from flexjax.references import step, trapezoid
+from flexjax.control.references import step, trapezoid
 
 if str(REPO_ROOT) not in sys.path:  # experiments/ sits next to the package, not inside it
     sys.path.insert(0, str(REPO_ROOT))

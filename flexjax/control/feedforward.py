@@ -1,7 +1,7 @@
 r"""Model-based feed-forward: torques (or voltages) that make a plant follow a plan.
 
 Two-degree-of-freedom control: a planned hub/joint path ``q_d(t)`` (e.g.
-:func:`flexjax.references.min_jerk_derivs`) is turned into an open-loop input by
+:func:`flexjax.control.references.min_jerk_derivs`) is turned into an open-loop input by
 inverting a model, and a feedback controller only corrects what the model
 missed (:func:`with_feedforward`).
 

@@ -277,7 +277,7 @@ class Reference:
     dict of its keyword arguments (arrays: vmap over them for a batch of
     references, differentiate through them for tuning).  ``shaper`` is an
     optional ``(amplitudes [k], times [k])`` pair (e.g. from
-    ``flexjax.shaping``); when set, the reference is ``sum_i A_i f(t - t_i)``.
+    ``flexjax.control.shaping``); when set, the reference is ``sum_i A_i f(t - t_i)``.
 
     Example::
 

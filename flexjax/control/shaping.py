@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from flexjax._util import validate
-from flexjax.references import _check, _concrete
+from flexjax.control.references import _check, _concrete
 
 __all__ = [
     "Shaper",
