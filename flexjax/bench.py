@@ -46,7 +46,7 @@ from typing import Any, Callable
 import numpy as np
 
 from flexjax._util import validate
-from flexjax.autodiff import AD_MODES as GRAD_MODES
+from flexjax.fit.autodiff import AD_MODES as GRAD_MODES
 from flexjax._util.mjx_import import import_mjx
 from flexjax.plants import DYNAMICS
 from flexjax.plants.chain_dynamics import SMALL_SUMS as CHAIN_SUMS
@@ -91,7 +91,7 @@ class BenchConfig:
       grad_steps: control steps of the differentiated rollout (1000 = 2 s).
       grad_wrt: ``servo_gains`` (kp, kd) or ``tip_mass``.
       grad_mode: ``reverse`` (``jax.value_and_grad``, ``jax.checkpoint`` per control step) or
-        ``forward`` (one tangent per parameter through the plain rollout, :mod:`flexjax.autodiff`).
+        ``forward`` (one tangent per parameter through the plain rollout, :mod:`flexjax.fit.autodiff`).
       rl_num_envs: parallel envs of the PPO / TRPO sections.
       rl_iterations: timed training iterations after the compiling one.
       rl_unroll_length: env steps per env per iteration (PPO unroll, TRPO rollout).
@@ -660,7 +660,7 @@ def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
     import jax
     import jax.numpy as jnp
 
-    from flexjax import autodiff
+    from flexjax.fit import autodiff
     from flexjax.plants.mjx_arm import ArmPlant
     from flexjax.plants.rollout import rollout
 

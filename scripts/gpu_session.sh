@@ -262,7 +262,7 @@ fastest)  # the accurate cheap arm (4 fitted, 0.6 %) against C MuJoCo, up to the
     --compare-batch 0 --time-budget 220 --out "$OUT/fitted4.json"
   SEG=4 LAYOUT=fitted BATCH=16384 stage stages4f 120 python3 scripts/gpu_stage_profile.py
   ;;
-forward)  # the 2 s gradient x 1024 in forward mode (flexjax.autodiff; PERF_NOTES entry 17): the six servo gains
+forward)  # the 2 s gradient x 1024 in forward mode (flexjax.fit.autodiff; PERF_NOTES entry 17): the six servo gains
   # (batch 1024 and 4096) and the tip mass (one tangent); compiles side by side, timed parts under the lock
   export FLEXJAX_BENCH_LOCK=/tmp/flexjax_bench.lock XLA_PYTHON_CLIENT_PREALLOCATE=false
   lim=${LIMIT:-300}

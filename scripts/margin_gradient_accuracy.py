@@ -19,7 +19,7 @@ import numpy as np
 
 jax.config.update("jax_enable_x64", True)
 
-from flexjax import autodiff  # noqa: E402
+from flexjax.fit import autodiff  # noqa: E402
 from flexjax._util import io
 from flexjax.bench import servo_step_inputs, strain_cost  # noqa: E402
 from flexjax.model.params import sasaki_two_link  # noqa: E402

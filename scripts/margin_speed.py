@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from flexjax import autodiff
+from flexjax.fit import autodiff
 from flexjax._util import io
 from flexjax.bench import servo_step_inputs, strain_cost
 from flexjax.model.params import sasaki_two_link

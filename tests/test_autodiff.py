@@ -1,12 +1,12 @@
-"""Forward-mode value_and_grad (flexjax.autodiff) against reverse mode and central differences."""
+"""Forward-mode value_and_grad (flexjax.fit.autodiff) against reverse mode and central differences."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from flexjax import autodiff
-from flexjax import tune as tn
+from flexjax.fit import autodiff
+from flexjax.fit import tune as tn
 
 
 def _f(x, a):

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from flexjax import identify as idf
+from flexjax.fit import identify as idf
 from flexjax.model.params import abduljabbar_one_link, sasaki_two_link
 from flexjax.plants.modal import ModalBeamParams, modal_analysis
 

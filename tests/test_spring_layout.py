@@ -117,7 +117,7 @@ def test_calibrated_preset_keeps_the_published_modes_with_the_fitted_layout():
     # The calibration (3 / 10 / 20 Hz, 10 s decay) was identified with the
     # uniform layout; those modes are set by the drives, so they survive the
     # change of spring layout.
-    from flexjax import identify as I
+    from flexjax.fit import identify as I
 
     spec, prm = P.sasaki_two_link(segments=4, calibrated=True, spring_layout="fitted")
     modes = I.arm_modes(spec, prm, I.linearise(spec, prm))

@@ -5,8 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from flexjax import costs
-from flexjax import tune as tn
+from flexjax.fit import costs
+from flexjax.fit import tune as tn
 
 
 def test_cost_terms_match_numpy():

@@ -1,10 +1,10 @@
-"""``flexjax identify synthetic|calibrate``: system identification (see :mod:`flexjax.identify`)."""
+"""``flexjax identify synthetic|calibrate``: system identification (see :mod:`flexjax.fit.identify`)."""
 
 from __future__ import annotations
 
 import pathlib
 
-from flexjax.autodiff import AD_CHOICES, resolve_mode
+from flexjax.fit.autodiff import AD_CHOICES, resolve_mode
 
 
 def add_parser(p):
@@ -15,7 +15,7 @@ def add_parser(p):
     p.add_argument("--steps", type=int, default=60, help="optimiser iterations")
     p.add_argument("--ad-mode", choices=AD_CHOICES, default="auto",
                    help="synthetic: differentiate the rollout in reverse or forward mode (forward: one tangent per "
-                        "identified parameter, nothing stored; flexjax.autodiff); auto (default): forward on a "
+                        "identified parameter, nothing stored; flexjax.fit.autodiff); auto (default): forward on a "
                         "GPU, reverse on a CPU")
     p.add_argument("--out", default="out/identify", help="output folder")
 
@@ -26,9 +26,9 @@ def run(args) -> int:
     jax.config.update("jax_enable_x64", True)
     import numpy as np
 
-    from flexjax import identify as idf
+    from flexjax.fit import identify as idf
     from flexjax._util import io
-    from flexjax.tune import save_result
+    from flexjax.fit.tune import save_result
 
     out = pathlib.Path(args.out)
     if args.steps < 1:

@@ -81,7 +81,7 @@ def posture_modes(spec, prm, posture) -> dict:
     import jax
     import numpy as np
 
-    from flexjax import identify
+    from flexjax.fit import identify
 
     with jax.enable_x64(True):  # the stiffnesses span five decades: float32 eigenvalues are off by ~5 %
         modes = identify.arm_modes(spec, prm, identify.linearise(spec, prm, posture=posture))

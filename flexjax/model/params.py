@@ -191,7 +191,7 @@ def validate_params(spec: ArmSpec, params: ArmParams) -> None:
 
 # --- presets -------------------------------------------------------------------
 
-# `flexjax identify calibrate --segments 5` (flexjax.identify.calibrate_sasaki):
+# `flexjax identify calibrate --segments 5` (flexjax.fit.identify.calibrate_sasaki):
 # drive springs and a common drive damper fitted to the SPEC §1 modes (pitch
 # 3 and 10 Hz, yaw/torsion 20 Hz) and a 10 s decay of the first, with the motors
 # locked and gravity included. Achieved 3.000 / 10.000 / 20.000 Hz, 10.0 s

@@ -32,7 +32,7 @@ Gradient strategies of the closed loop (:func:`closed_loop`, ``gradient=``):
   start (e.g. the adapted gain k and the vibration left over from earlier
   windows), so it under-counts long-range effects; the bias vanishes as
   ``window -> T`` (``window = T`` equals ``"full"`` exactly);
-* ``"forward"``: forward-mode AD (:mod:`flexjax.autodiff`): one tangent per
+* ``"forward"``: forward-mode AD (:mod:`flexjax.fit.autodiff`): one tangent per
   tuned parameter rides along the plain rollout, so nothing is stored or
   recomputed and there is no reverse pass. Exact like ``"full"``; the cheaper
   choice for a few parameters over long horizons (on a GPU, PERF_NOTES entry 17).
@@ -49,7 +49,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from flexjax import autodiff, costs
+from flexjax.fit import autodiff, costs
 from flexjax._util import validate
 from flexjax.control.base import closed_loop_step, compose
 from flexjax.control.dsfb import DSFBConfig, DSFBParams, dsfb
@@ -161,10 +161,10 @@ def tune(
       tol_grad: stop early when ||grad_z|| < tol_grad.
       compiler_options: of the jitted step (``flexjax._util.xla_flags.compiler_options(plant)``:
         CPU fusion back on for an analytic plant).
-      ad_mode: ``"reverse"``, ``"forward"`` (:func:`flexjax.autodiff.value_and_grad`:
+      ad_mode: ``"reverse"``, ``"forward"`` (:func:`flexjax.fit.autodiff.value_and_grad`:
         forward for a few params over a long horizon, no residuals stored) or
         ``"auto"`` (forward on a GPU for up to 32 params, else reverse:
-        :func:`flexjax.autodiff.resolve_mode`). A loss through a ``custom_vjp``
+        :func:`flexjax.fit.autodiff.resolve_mode`). A loss through a ``custom_vjp``
         needs ``"reverse"``.
 
     Returns:
@@ -396,7 +396,7 @@ class DSFBTuneConfig:
         (the modal strain is tensile-positive on the trailing face, so a
         positive hub torque first produces negative strain: sign = -1 damps;
         checked in the tests).
-      cost: :class:`flexjax.costs.Cost` (strain energy + settling, strain
+      cost: :class:`flexjax.fit.costs.Cost` (strain energy + settling, strain
         normalised by 1e-3 so the terms are O(1), + control effort).
       aggregate: ``"mean"`` or ``"worst"`` (soft, ``temperature``).
       gradient, window: closed-loop gradient strategy (:func:`closed_loop`).
@@ -524,7 +524,7 @@ def tune_dsfb(cfg: DSFBTuneConfig, init=None, steps: int = 40, learning_rate: fl
 
 
 def ad_mode_of(gradient: str) -> str:
-    """The AD mode (:data:`flexjax.autodiff.AD_MODES`) of a closed-loop gradient strategy."""
+    """The AD mode (:data:`flexjax.fit.autodiff.AD_MODES`) of a closed-loop gradient strategy."""
     return "forward" if gradient == "forward" else "reverse"
 
 
@@ -544,7 +544,7 @@ class LQRTuneConfig:
         J = sum_k dt (y_k^2 + c ydot_k^2 + w u_k^2) + lam * softpeak(|u|)^2
 
     (tip position y [m], velocity ydot [m/s], torque u [N m]; softpeak =
-    :func:`flexjax.costs.peak_torque`). With lam = 0 and T -> inf the optimum
+    :func:`flexjax.fit.costs.peak_torque`). With lam = 0 and T -> inf the optimum
     is the LQR itself, a = c, p = w (a built-in check); the peak-torque
     (actuator-effort) penalty lam > 0 moves the optimum to a larger p and a,
     still interior. Defaults c = 0.01, w = 1e-3, lam = 3e-3.

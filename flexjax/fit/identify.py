@@ -2,7 +2,7 @@
 
 * Time-series fit (:func:`identify_timeseries`): minimise the normalised MSE
   between simulated and measured channels (strain, angles, tip) through the
-  rollout, in log space, by L-BFGS (default) or Adam (:func:`flexjax.tune.tune`).
+  rollout, in log space, by L-BFGS (default) or Adam (:func:`flexjax.fit.tune.tune`).
   :func:`modal_timeseries_problem` and :func:`mjx_timeseries_problem` build
   synthetic problems (data from known params, fit from other params).
 * Modal targets (:func:`identify_modal`): natural frequencies and damping
@@ -41,7 +41,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from flexjax._util import validate
-from flexjax.tune import TuneResult, to_plain, tune
+from flexjax.fit.tune import TuneResult, to_plain, tune
 from flexjax._util.xla_flags import FUSION_ON
 
 LN20 = math.log(20.0)
@@ -82,8 +82,8 @@ def identify_timeseries(simulate, target, init_fields: dict, keys, steps: int = 
     ``simulate(fields) -> ys``; see :func:`timeseries_loss`. Log space, L-BFGS
     by default (smooth small problems converge to ~1e-8 relative). ``ad_mode``
     ``"forward"`` differentiates the rollout in forward mode (a few fields over
-    a long series: nothing stored; :mod:`flexjax.autodiff`); ``"auto"`` does so
-    on a GPU, reverse mode on a CPU (:func:`flexjax.autodiff.resolve_mode`).
+    a long series: nothing stored; :mod:`flexjax.fit.autodiff`); ``"auto"`` does so
+    on a GPU, reverse mode on a CPU (:func:`flexjax.fit.autodiff.resolve_mode`).
     """
     loss = timeseries_loss(simulate, target, tuple(keys))
     init = {k: jnp.asarray(v, float) for k, v in init_fields.items()}
@@ -109,7 +109,7 @@ def modal_timeseries_problem(fields=("E", "m_tip"), T: int = 500, dt: float = 0.
     """
     from flexjax.plants.modal import ModalBeamParams
     from flexjax.plants.rollout import rollout
-    from flexjax.tune import PreparedModalPlant
+    from flexjax.fit.tune import PreparedModalPlant
 
     base = ModalBeamParams() if base is None else base
     for f in fields:
