@@ -27,7 +27,7 @@ Options (``flexjax experiment rl_rewards --set KEY=VALUE``): ``budget_s``
 ``segments`` / ``spring_layout`` (default 4 / fitted: 3 modes within 0.6 %),
 ``dynamics`` (``mjx``, or ``chain``: the articulated-body step, same physics),
 ``action_mode`` (the reach env's, default ``target_position``), ``ppo_preset``
-(:data:`flexjax.agents.ppo.PRESETS`, default ``reach_episode``; both the best on a
+(:data:`flexjax.rl.agents.ppo.PRESETS`, default ``reach_episode``; both the best on a
 CPU, docs/train.md),
 ``ppo_envs`` (1024), ``trpo_envs`` (512), ``episodes`` / ``held_out`` (eval,
 64 / 8), ``jobs`` (the names of the jobs to train and evaluate in this run,
@@ -109,7 +109,7 @@ def train_command(job: Job, out: pathlib.Path, s: dict, quick: bool) -> list[str
     if job.algo == "ppo":
         n = int(s["ppo_envs"])
         # many short epochs (one progress row each) so that a budget-limited run has a learning curve;
-        # the batch is the preset's, fitted to num_envs by flexjax.train
+        # the batch is the preset's, fitted to num_envs by flexjax.rl.train
         agent = ({"num_envs": n, "num_evals": 101}
                  if not quick else {"num_envs": n, "batch_size": n // 2, "num_minibatches": 4, "num_evals": 3,
                                     "num_eval_envs": 4, "unroll_length": 5, "policy_hidden": [16, 16],
@@ -159,7 +159,7 @@ def run_parallel(commands: dict[str, list[str]], logs: dict[str, pathlib.Path], 
 
 
 def _read_csv(path: pathlib.Path) -> dict[str, list[float]]:
-    from flexjax.train import read_progress
+    from flexjax.rl.train import read_progress
 
     return read_progress(path) if path.is_file() else {}
 

@@ -15,7 +15,7 @@ first and a time budget cuts the expensive ones):
 * ``mjwarp``    whether MuJoCo Warp (``mujoco_warp`` / ``mjx`` ``impl='warp'``) is usable.
 * ``physics``   MJX throughput of ``jit(vmap(rollout))`` per batch size.
 * ``grad``      one ``jax.grad`` of a closed-loop strain cost through a 2 s rollout.
-* ``trpo``, ``ppo``  training throughput on :class:`~flexjax.envs.reach.ReachEnv`.
+* ``trpo``, ``ppo``  training throughput on :class:`~flexjax.rl.envs.reach.ReachEnv`.
 * ``compile``   cold vs persistent-cache compile time of one plant step, each in
                 a fresh subprocess (the cache only helps a *new* process).
 
@@ -746,13 +746,13 @@ def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
 # ------------------------------------------------------------------ RL
 
 def _reach_env(segments: int, spring_layout: str, dynamics: str):
-    from flexjax.envs.reach import ReachConfig, ReachEnv
+    from flexjax.rl.envs.reach import ReachConfig, ReachEnv
 
     return ReachEnv(ReachConfig(segments=segments, spring_layout=spring_layout, dynamics=dynamics))
 
 
 def bench_trpo(cfg: BenchConfig, log: Callable[[str], None], deadline: float | None) -> dict:
-    from flexjax.agents import trpo
+    from flexjax.rl.agents import trpo
 
     segments = cfg.rl_segments or cfg.segments
     env = _reach_env(segments, cfg.spring_layout, cfg.dynamics)
@@ -783,7 +783,7 @@ def bench_trpo(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
 
 
 def bench_ppo(cfg: BenchConfig, log: Callable[[str], None], deadline: float | None) -> dict:
-    from flexjax.agents import ppo
+    from flexjax.rl.agents import ppo
 
     segments = cfg.rl_segments or cfg.segments
     env = _reach_env(segments, cfg.spring_layout, cfg.dynamics)

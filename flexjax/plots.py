@@ -90,7 +90,7 @@ def lines(path, x, series: dict, xlabel: str, ylabel: str, title: str = "", logy
 
 
 def training_progress(path, columns: dict, title: str = "", algo: str | None = None) -> pathlib.Path:
-    """Learning curves of one run from its ``progress.csv`` columns (:func:`flexjax.train.read_progress`).
+    """Learning curves of one run from its ``progress.csv`` columns (:func:`flexjax.rl.train.read_progress`).
 
     Return, tip error and |strain| (whichever the rows have) against env steps, so that a run resumed over
     several processes reads as one curve. TRPO's rows (``algo="trpo"``) give each metric's final value over

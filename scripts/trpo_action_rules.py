@@ -16,8 +16,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from flexjax import evaluate as ev
-from flexjax.agents import networks as nets
+from flexjax.rl import evaluate as ev
+from flexjax.rl.agents import networks as nets
 
 
 def final_tip_errors(env, snap, rule: str, keys) -> dict:
@@ -31,7 +31,7 @@ def final_tip_errors(env, snap, rule: str, keys) -> dict:
                 a = nets.deterministic_action(snap, s.obs)
             elif rule == "expected_clip":
                 a = nets.deterministic_action(nets.with_action_rule(snap, "expected"), s.obs)
-            else:  # the training-time rule (flexjax.agents.trpo's rollout)
+            else:  # the training-time rule (flexjax.rl.agents.trpo's rollout)
                 a = nets.sampled_action(snap, s.obs, k)
             s = env.step(s, a)
             y = env.plant.observe(s.info["params"], s.pipeline_state.arm)

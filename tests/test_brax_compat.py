@@ -7,8 +7,8 @@ import pytest
 
 pytest.importorskip("brax")
 
-from flexjax.agents import brax_compat  # noqa: E402
-from flexjax.envs.toy import PointMassReach  # noqa: E402
+from flexjax.rl.agents import brax_compat  # noqa: E402
+from flexjax.rl.envs.toy import PointMassReach  # noqa: E402
 
 
 def test_device_put_replicated_layout():

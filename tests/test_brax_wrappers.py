@@ -20,9 +20,9 @@ pytest.importorskip("brax")
 from brax.envs.wrappers import training as brax_training  # noqa: E402
 
 from flexjax._util import xla_flags  # noqa: E402
-from flexjax.agents import brax_wrappers  # noqa: E402
-from flexjax.envs.reach import ReachConfig, ReachEnv  # noqa: E402
-from flexjax.envs.toy import PointMassReach  # noqa: E402
+from flexjax.rl.agents import brax_wrappers  # noqa: E402
+from flexjax.rl.envs.reach import ReachConfig, ReachEnv  # noqa: E402
+from flexjax.rl.envs.toy import PointMassReach  # noqa: E402
 
 EPISODE = 3
 B = 4
@@ -101,7 +101,7 @@ def test_a_time_limit_is_a_truncation_whichever_wrapper_sets_it(env_limit):
     """brax's EpisodeWrapper writes ``truncation = 1 - done`` at its limit, so an env that ends its own
     episode on time (the reach arm and the toy, ``done = truncation = 1``) got truncation 0 there, and PPO
     took every time limit for a termination (no bootstrap). flexjax's wrap keeps the env's truncation."""
-    from flexjax.envs.toy import PointMassConfig
+    from flexjax.rl.envs.toy import PointMassConfig
 
     env = PointMassReach(PointMassConfig(episode_length=env_limit))
     for fresh in (True, False):

@@ -8,9 +8,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from flexjax.agents import checkpoint as ckpt
-from flexjax.agents import trpo
-from flexjax.envs.toy import PointMassReach
+from flexjax.rl.agents import checkpoint as ckpt
+from flexjax.rl.agents import trpo
+from flexjax.rl.envs.toy import PointMassReach
 
 
 def _tree(x=1.0):

@@ -14,9 +14,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from flexjax.envs import randomize as rnd
-from flexjax.envs import rewards as rw
-from flexjax.envs.reach import ReachConfig, ReachEnv
+from flexjax.rl.envs import randomize as rnd
+from flexjax.rl.envs import rewards as rw
+from flexjax.rl.envs.reach import ReachConfig, ReachEnv
 from flexjax.model.params import sasaki_two_link
 
 B = 2  # one batch size for every MJX call: each new shape is another ~20-60 s compile on CPU
@@ -65,13 +65,13 @@ def test_reward_config_checks():
         rw.RewardConfig(strain_axis=2)
     with pytest.raises(ValueError, match="strain_source"):
         rw.RewardConfig(strain_source="gauge")
-    from flexjax import train  # its jax-free copies of the ranges
+    from flexjax.rl import train  # its jax-free copies of the ranges
 
     assert train.BETA_RANGE == rw.BETA_RANGE and train.STRAIN_SOURCES == rw.STRAIN_SOURCES
     from flexjax.model.timestep import MAX_FORCED_FRACTION
 
     assert train.MAX_MARGIN == MAX_FORCED_FRACTION
-    from flexjax.envs.reach import ReachConfig
+    from flexjax.rl.envs.reach import ReachConfig
 
     assert train.TrainJobConfig().margin == ReachConfig().margin
     assert train.TrainJobConfig().strain_source == rw.default_config().strain_source

@@ -7,8 +7,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from flexjax import evaluate as ev
-from flexjax.envs.reach import ReachConfig, ReachEnv
+from flexjax.rl import evaluate as ev
+from flexjax.rl.envs.reach import ReachConfig, ReachEnv
 from flexjax._util.xla_flags import FUSION_ON  # the chain step compiles and runs faster fused
 
 
@@ -69,8 +69,8 @@ def test_no_baseline_for_torque_actions():
 
 
 def test_job_config_action_modes_equal_the_envs():
-    from flexjax import train
-    from flexjax.envs import reach
+    from flexjax.rl import train
+    from flexjax.rl.envs import reach
 
     assert train.ACTION_MODES == reach.ACTION_MODES
     train.TrainJobConfig(action_mode="target_position")
@@ -79,8 +79,8 @@ def test_job_config_action_modes_equal_the_envs():
 
 
 def test_job_config_ppo_presets_equal_the_agents():
-    from flexjax import train
-    from flexjax.agents import ppo
+    from flexjax.rl import train
+    from flexjax.rl.agents import ppo
 
     assert train.PPO_PRESETS == tuple(ppo.PRESETS)
     with pytest.raises(ValueError, match="ppo_preset.*reach_episode"):

@@ -10,8 +10,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from flexjax import export
-from flexjax.agents import networks as nets
+from flexjax.rl import export
+from flexjax.rl.agents import networks as nets
 
 
 def _snapshot(activation="relu", transform="clip", obs_clip=3.0, out_mult=1):
@@ -128,7 +128,7 @@ def test_numpy_policy_does_not_import_jax(tmp_path):
     np.save(tmp_path / "want.npy", want)
     code = (
         "import sys, numpy as np\n"
-        "import flexjax.export as ex\n"
+        "import flexjax.rl.export as ex\n"
         f"p = ex.NumpyPolicy({str(path)!r})\n"
         "a = p(np.ones((2, 5)))\n"
         f"assert np.allclose(a, np.load({str(tmp_path / 'want.npy')!r}), atol=1e-5, rtol=0), a\n"

@@ -6,7 +6,7 @@ import sys
 
 def test_no_warp_notice_on_stdout():
     # reach imports brax (which imports mjx); ppo and mjx_arm go through import_mjx
-    code = ("import flexjax.envs.reach, flexjax.agents.ppo\n"
+    code = ("import flexjax.rl.envs.reach, flexjax.rl.agents.ppo\n"
             "from flexjax._util.mjx_import import import_mjx\n"
             "assert import_mjx() is import_mjx() and hasattr(import_mjx(), 'put_model')\n")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)

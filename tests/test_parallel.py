@@ -70,8 +70,8 @@ def test_shard_batch_rejects_indivisible_batch():
 def test_ppo_runs_data_parallel_on_two_devices():
     out = _run("""
         import jax
-        from flexjax.agents import ppo
-        from flexjax.envs.toy import PointMassReach
+        from flexjax.rl.agents import ppo
+        from flexjax.rl.envs.toy import PointMassReach
         assert jax.local_device_count() == 2
         cfg = ppo.preset("cpu_small")
         snap, metrics = ppo.train_ppo(PointMassReach(), cfg, num_timesteps=4000, seed=0)

@@ -12,10 +12,10 @@ import pytest
 
 pytest.importorskip("brax")
 
-from flexjax import export  # noqa: E402
-from flexjax.agents import networks as nets  # noqa: E402
-from flexjax.agents import ppo  # noqa: E402
-from flexjax.envs.toy import PointMassReach  # noqa: E402
+from flexjax.rl import export  # noqa: E402
+from flexjax.rl.agents import networks as nets  # noqa: E402
+from flexjax.rl.agents import ppo  # noqa: E402
+from flexjax.rl.envs.toy import PointMassReach  # noqa: E402
 
 
 # One config for the toy PPO runs, so that they share brax's compiled programs
@@ -89,8 +89,8 @@ def test_ppo_config_checks_and_presets():
     assert (rep.action_repeat, rep.episode_length % rep.action_repeat) == (10, 0)
     assert ppo.env_steps_per_training_step(rep) == 256 * 10 * 32 * 10
     # whole episodes, one unroll of every env per SGD pass, also at other env counts
-    from flexjax import train
-    from flexjax.envs.toy import PointMassConfig
+    from flexjax.rl import train
+    from flexjax.rl.envs.toy import PointMassConfig
 
     env = PointMassReach(PointMassConfig(episode_length=500))
     for n in (64, 1024, 4096):
@@ -111,8 +111,8 @@ def test_ppo_config_checks_and_presets():
 
 
 def test_start_line_states_the_sgd_shape():
-    from flexjax import train
-    from flexjax.envs.toy import PointMassConfig
+    from flexjax.rl import train
+    from flexjax.rl.envs.toy import PointMassConfig
 
     env = PointMassReach(PointMassConfig(episode_length=500))
     job = train.TrainJobConfig(algo="ppo", env="toy", num_envs=1024, ppo_preset="reach_episode")
@@ -147,8 +147,8 @@ def test_progress_row_metric_is_the_mean_over_policy_steps(action_repeat):
     the metric over the policy steps computed here from the same states."""
     from brax.envs.wrappers import training as brax_training
 
-    from flexjax.envs.toy import PointMassConfig, PointMassReach
-    from flexjax.train import _standard_row
+    from flexjax.rl.envs.toy import PointMassConfig, PointMassReach
+    from flexjax.rl.train import _standard_row
 
     length, n = 12, 2
     env = brax_training.EvalWrapper(brax_training.wrap(PointMassReach(PointMassConfig(episode_length=100)),
@@ -178,8 +178,9 @@ def test_normal_distribution_and_obs_clip_export_brax_action_and_resume(tmp_path
     from brax.training.acme import running_statistics
     from brax.training.agents.ppo import networks as ppo_networks
 
-    from flexjax import cli, train
-    from flexjax.agents import checkpoint as ckpt
+    from flexjax import cli
+    from flexjax.rl import train
+    from flexjax.rl.agents import checkpoint as ckpt
 
     out = tmp_path / "normal"
     agent = {f: getattr(_TOY_CONFIG, f) for f in ("unroll_length", "batch_size", "num_minibatches",

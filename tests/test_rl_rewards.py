@@ -34,8 +34,8 @@ def test_train_commands_parse_into_the_intended_jobs(tmp_path):
         assert cfg.action_mode == "target_position"
         if job.algo == "ppo":
             assert cfg.ppo_preset == "reach_episode"
-            from flexjax import train
-            from flexjax.envs.toy import PointMassConfig, PointMassReach
+            from flexjax.rl import train
+            from flexjax.rl.envs.toy import PointMassConfig, PointMassReach
 
             env = PointMassReach(PointMassConfig(episode_length=500))  # the arm's episode, no MJX compile
             agent = train.make_agent_config(cfg, env)  # valid brax settings

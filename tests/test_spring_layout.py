@@ -101,8 +101,8 @@ def test_mjx_plant_writes_the_same_fitted_model_as_the_xml():
 
 
 def test_reach_env_and_its_eval_twin_carry_the_layout():
-    from flexjax.evaluate import make_eval_env
-    from flexjax.train import TrainJobConfig, make_env, policy_meta
+    from flexjax.rl.evaluate import make_eval_env
+    from flexjax.rl.train import TrainJobConfig, make_env, policy_meta
 
     job = TrainJobConfig(segments=2, spring_layout="fitted")
     env = make_env(job)

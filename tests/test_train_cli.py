@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from flexjax import cli
-from flexjax.agents import checkpoint as ckpt
-from flexjax.agents import networks as nets
-from flexjax.agents import trpo
-from flexjax.envs.toy import PointMassReach
-from flexjax.export import NumpyPolicy, export_policy
+from flexjax.rl.agents import checkpoint as ckpt
+from flexjax.rl.agents import networks as nets
+from flexjax.rl.agents import trpo
+from flexjax.rl.envs.toy import PointMassReach
+from flexjax.rl.export import NumpyPolicy, export_policy
 
 # small nets so that 40 iterations visibly learn on CPU (tests/test_trpo.py's TOY: two more runs of the same
 # compiled iteration); a larger trust region (max_kl 0.05) made it seed-sensitive at this batch (8 of seeds 0-11
@@ -170,7 +170,7 @@ def test_eval_toy_matches_an_independent_numpy_rollout(toy_run, tmp_path, capsys
 
 
 def test_eval_action_rule_expected_runs_the_mean_sampled_action(toy_run, tmp_path, capsys):
-    from flexjax import evaluate as ev
+    from flexjax.rl import evaluate as ev
 
     outs = {}
     for rule in ("mean", "expected"):
@@ -202,7 +202,7 @@ def test_eval_action_rule_expected_runs_the_mean_sampled_action(toy_run, tmp_pat
 def test_eval_action_rule_sampled_replays_the_training_time_action(toy_run, tmp_path):
     # reference: episode 0 stepped here with a numpy forward pass of the exported layers and the noise the rule
     # draws (fold_in of the episode key, then of the step)
-    from flexjax import evaluate as ev
+    from flexjax.rl import evaluate as ev
 
     snap, _ = ev.load_policy(toy_run)
     env = PointMassReach()
@@ -231,7 +231,7 @@ def test_eval_action_rule_sampled_replays_the_training_time_action(toy_run, tmp_
 def test_eval_holds_each_action_for_the_policys_action_repeat(toy_run):
     # a policy trained with action_repeat 3 acts every 3rd step in eval, as in training;
     # reference: the same episode stepped here with the numpy policy, action held by hand
-    from flexjax import evaluate as ev
+    from flexjax.rl import evaluate as ev
 
     snap, meta = ev.load_policy(toy_run)
     assert meta["action_repeat"] == 1  # TRPO: every step
@@ -254,9 +254,9 @@ def test_eval_holds_each_action_for_the_policys_action_repeat(toy_run):
 def test_calibrated_flag_reaches_the_env_and_the_eval_env():
     # --calibrated -> TrainJobConfig -> ReachEnv's arm -> policy meta -> flexjax eval's env (nothing compiles)
     from flexjax.commands import train as train_cmd
-    from flexjax.evaluate import make_eval_env
+    from flexjax.rl.evaluate import make_eval_env
     from flexjax.model.params import CALIBRATED_DRIVE_STIFFNESS
-    from flexjax.train import make_env, policy_meta
+    from flexjax.rl.train import make_env, policy_meta
 
     def drives(env):
         return np.asarray(env.params.drive_stiffness)
@@ -274,8 +274,8 @@ def test_calibrated_flag_reaches_the_env_and_the_eval_env():
     np.testing.assert_allclose(drives(plain), [23.0, 23.0, 23.0])
     np.testing.assert_allclose(drives(make_eval_env({k: v for k, v in meta.items() if k != "calibrated"})), 23.0)
     # a config file's "false" string or a 0 / 1 is an error naming the field, not a truthy value
-    from flexjax.envs.reach import ReachConfig
-    from flexjax.train import TrainJobConfig
+    from flexjax.rl.envs.reach import ReachConfig
+    from flexjax.rl.train import TrainJobConfig
 
     for bad in ("false", 1):
         with pytest.raises(ValueError, match="calibrated: must be True or False"):
@@ -288,9 +288,9 @@ def test_calibrated_flag_reaches_the_env_and_the_eval_env():
 def test_dynamics_flag_reaches_the_plant_and_the_eval_env():
     # --dynamics chain -> TrainJobConfig -> ReachEnv's plant -> policy meta -> flexjax eval's env (nothing compiles)
     from flexjax.commands import train as train_cmd
-    from flexjax.envs.reach import ReachConfig
-    from flexjax.evaluate import make_eval_env
-    from flexjax.train import TrainJobConfig, make_env, policy_meta
+    from flexjax.rl.envs.reach import ReachConfig
+    from flexjax.rl.evaluate import make_eval_env
+    from flexjax.rl.train import TrainJobConfig, make_env, policy_meta
 
     parse = cli.build_parser(load="train").parse_args
     job = train_cmd.resolve(parse(["train", "--dynamics", "chain", "--segments", "1", "--num-envs", "2"]))
@@ -309,9 +309,9 @@ def test_margin_flag_sets_the_physics_step_of_the_plant_and_the_eval_env():
     # --margin 0.85 -> TrainJobConfig -> ReachEnv's plant (10 instead of 17 substeps, 4 fitted segments) ->
     # policy meta -> flexjax eval's env (nothing compiles)
     from flexjax.commands import train as train_cmd
-    from flexjax.envs.reach import ReachConfig
-    from flexjax.evaluate import make_eval_env
-    from flexjax.train import TrainJobConfig, make_env, policy_meta
+    from flexjax.rl.envs.reach import ReachConfig
+    from flexjax.rl.evaluate import make_eval_env
+    from flexjax.rl.train import TrainJobConfig, make_env, policy_meta
 
     parse = cli.build_parser(load="train").parse_args
     args = ["train", "--segments", "4", "--spring-layout", "fitted", "--num-envs", "2"]
@@ -331,8 +331,8 @@ def test_margin_flag_sets_the_physics_step_of_the_plant_and_the_eval_env():
 def test_strain_source_flag_reaches_the_reward_and_the_eval_env():
     # --strain-source -> TrainJobConfig -> the env's reward -> policy meta -> flexjax eval's env (nothing compiles)
     from flexjax.commands import train as train_cmd
-    from flexjax.evaluate import make_eval_env
-    from flexjax.train import TrainJobConfig, make_env, policy_meta
+    from flexjax.rl.evaluate import make_eval_env
+    from flexjax.rl.train import TrainJobConfig, make_env, policy_meta
 
     parse = cli.build_parser(load="train").parse_args
     default = train_cmd.resolve(parse(["train", "--segments", "1"]))
@@ -353,7 +353,7 @@ def test_strain_source_flag_reaches_the_reward_and_the_eval_env():
 @pytest.mark.slow
 def test_eval_reach_nominal_and_held_out_tiny(tmp_path):
     """An (untrained) policy on a 1-segment arm, 20-step episodes: exercises held-out arms + strain metrics."""
-    from flexjax.envs.reach import ReachConfig, ReachEnv
+    from flexjax.rl.envs.reach import ReachConfig, ReachEnv
 
     env = ReachEnv(ReachConfig(segments=1, episode_length=20))
     layers = nets.mlp_init(jax.random.PRNGKey(1), [env.observation_size, 8, env.action_size], final_scale=0.1)
@@ -386,7 +386,7 @@ def test_eval_reach_nominal_and_held_out_tiny(tmp_path):
 
 def test_eval_episode_means_weigh_the_whole_episode_and_skip_diverged_ones():
     """Two 4-step episodes: one that closes in on its target, one that diverged (NaN tip, ended early)."""
-    from flexjax import evaluate as ev
+    from flexjax.rl import evaluate as ev
 
     tip = np.array([[[3.0, 0, 0], [2.0, 0, 0], [1.0, 0, 0], [0.0, 0, 0]],
                     [[1.0, 0, 0], [np.nan, 0, 0], [np.nan, 0, 0], [np.nan, 0, 0]]])
@@ -409,7 +409,7 @@ def test_eval_episode_means_weigh_the_whole_episode_and_skip_diverged_ones():
 def test_trpo_notes_a_value_fit_of_thousands_of_sequential_steps_and_its_fix():
     import re
 
-    from flexjax import train
+    from flexjax.rl import train
 
     assert train._value_fit_note(trpo.TRPOConfig(num_envs=10)) is None  # the published 5000 samples: 390 steps
     note = train._value_fit_note(trpo.TRPOConfig(num_envs=512))
@@ -421,7 +421,7 @@ def test_trpo_notes_a_value_fit_of_thousands_of_sequential_steps_and_its_fix():
 
 
 def test_progress_line_says_not_yet_known_instead_of_nan():
-    from flexjax.train import format_progress
+    from flexjax.rl.train import format_progress
 
     line = format_progress({"iteration": 1, "steps": 500, "steps_per_sec": 1234.0, "episode_return": float("nan"),
                             "kl": 0.004}, "trpo")

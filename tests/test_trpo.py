@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from jax.flatten_util import ravel_pytree
 
-from flexjax.agents import networks as nets
-from flexjax.agents import trpo
-from flexjax.envs.toy import PointMassReach
+from flexjax.rl.agents import networks as nets
+from flexjax.rl.agents import trpo
+from flexjax.rl.envs.toy import PointMassReach
 
 
 def _numpy_gae(rewards, values, dones, bootstrap, gamma, lam):
@@ -238,8 +238,8 @@ import json, os, sys, tempfile
 import jax
 jax.config.update("jax_enable_x64", True)
 import numpy as np
-from flexjax.agents import checkpoint as ck, trpo
-from flexjax.envs.toy import PointMassReach
+from flexjax.rl.agents import checkpoint as ck, trpo
+from flexjax.rl.envs.toy import PointMassReach
 assert jax.local_device_count() == 2
 cfg = trpo.TRPOConfig(num_envs=8, unroll_length=50, policy_hidden=(16,), value_hidden=(16,), num_devices=2)
 d = tempfile.mkdtemp()
@@ -280,7 +280,7 @@ def test_reach_iteration_compiles_once(caplog):
     or call 2 recompiles the whole iteration (measured: 133 s -> 81 s for 3 tiny iterations)."""
     import logging
 
-    from flexjax.envs.reach import ReachConfig, ReachEnv
+    from flexjax.rl.envs.reach import ReachConfig, ReachEnv
 
     env = ReachEnv(ReachConfig(segments=1))
     cfg = trpo.TRPOConfig(num_envs=2, unroll_length=3, value_batch_size=6, cg_iters=2, value_epochs=1)

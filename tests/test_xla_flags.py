@@ -101,7 +101,7 @@ def test_fuse_this_process_takes_back_only_its_own_flag_and_only_before_jax_star
 
 
 # flexjax train: XLA_FLAGS as run_training sees them (stubbed: nothing trains or compiles)
-_TRAIN_FLAGS = ("import os, sys, flexjax, flexjax.train as t; "
+_TRAIN_FLAGS = ("import os, sys, flexjax, flexjax.rl.train as t; "
                 "t.run_training = lambda c: print(os.environ.get('XLA_FLAGS', '')); "
                 "from flexjax import cli; sys.exit(cli.main(sys.argv[1:]))")
 

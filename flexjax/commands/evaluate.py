@@ -10,7 +10,7 @@ folder. The env is rebuilt from the policy's metadata (reward, beta, segments,
 episode length); ``--env`` / ``--segments`` override it. The deterministic
 policy runs ``--episodes`` episodes on the nominal arm and one episode on each
 of ``--held-out`` arms drawn outside the training randomisation ranges, with
-2x sensor noise (:func:`flexjax.envs.randomize.held_out_set`). Reports final
+2x sensor noise (:func:`flexjax.rl.envs.randomize.held_out_set`). Reports final
 tip error, post-settle strain RMS and success rate (final tip error <
 ``--success-tol``); writes eval.json, trajectories.npz, tip_<set>.png (tip
 x/y/z vs time with the target) and strain_<set>.png (root strain vs time).
@@ -46,7 +46,7 @@ def run(args) -> int:
 
     if args.float64:
         jax.config.update("jax_enable_x64", True)
-    from flexjax import evaluate as ev
+    from flexjax.rl import evaluate as ev
 
     snap, meta = ev.load_policy(args.policy)
     env_name = args.env or meta.get("env", "reach")

@@ -7,7 +7,7 @@ Example::
 ``--checkpoint`` is a ``ckpt_*`` folder, a folder of them (the newest is
 used) or a training output folder. The file loads without JAX::
 
-    from flexjax.export import NumpyPolicy
+    from flexjax.rl.export import NumpyPolicy
     policy = NumpyPolicy("policy.npz")
     action = policy(obs)          # obs [obs_size] or [B, obs_size] -> action in [-1, 1]
 """
@@ -26,8 +26,8 @@ def add_parser(p):
 
 
 def run(args) -> int:
-    from flexjax import evaluate as ev
-    from flexjax import export
+    from flexjax.rl import evaluate as ev
+    from flexjax.rl import export
 
     out = pathlib.Path(args.out)
     if out.suffix != ".npz":
@@ -39,7 +39,7 @@ def run(args) -> int:
         snap, meta = ev.snapshot_from_checkpoint(src)
     except ValueError as exc:
         raise ValueError(f"--checkpoint: {exc}") from exc
-    from flexjax.agents import networks as nets
+    from flexjax.rl.agents import networks as nets
 
     snap = nets.with_action_rule(snap, args.action_rule)
     keep = {k: v for k, v in meta.items() if k not in ("config", "activation", "action_transform", "obs_clip",
@@ -47,7 +47,7 @@ def run(args) -> int:
     path = export.export_policy(out, snap, meta=keep)
     print(f"wrote {path} (obs {snap.obs_size} -> action {snap.action_size}, from {meta.get('checkpoint')})")
     print("load it without JAX:\n"
-          "    from flexjax.export import NumpyPolicy\n"
+          "    from flexjax.rl.export import NumpyPolicy\n"
           f"    policy = NumpyPolicy({str(path)!r})\n"
           "    action = policy(obs)   # obs [obs_size] or [B, obs_size] -> action in [-1, 1]")
     return 0

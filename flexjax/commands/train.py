@@ -17,7 +17,7 @@ Settings resolve as: built-in defaults < (with ``--resume``) the run's saved
 ``"agent": {...}`` overrides TRPOConfig / PPOConfig fields) < flags given on
 the command line. Outputs (``--out``): config.json, progress.csv (appended
 live), checkpoints/, policy.npz, policy/, summary.json, progress.png; see
-:mod:`flexjax.train`.
+:mod:`flexjax.rl.train`.
 
 Resume: TRPO resumes exactly (same parameters as an uninterrupted run). PPO
 resumes as a warm start (brax 0.14.2 restores networks and normaliser, not
@@ -39,7 +39,7 @@ import pathlib
 
 from flexjax.plants import DYNAMICS
 from flexjax.model.spring_layout import SPRING_LAYOUTS
-from flexjax.train import ACTION_MODES, PPO_PRESETS, STRAIN_SOURCES  # jax-free, like the rest of flexjax.train's top level
+from flexjax.rl.train import ACTION_MODES, PPO_PRESETS, STRAIN_SOURCES  # jax-free, like the rest of flexjax.rl.train's top level
 
 # flag dest -> TrainJobConfig field (same names); used to name the flag in errors
 _FIELDS = ("algo", "env", "reward", "beta", "strain_source", "num_envs", "timesteps", "segments", "spring_layout", "dynamics", "margin", "calibrated",
@@ -93,7 +93,7 @@ def add_parser(p: argparse.ArgumentParser):
     a("--randomize", action="store_true", default=None, help="domain randomisation of the arm and sensors")
     a("--action-mode", choices=ACTION_MODES, default=None, help="reach env action mode")
     a("--num-devices", type=int, default=None, help="local devices to use (TRPO; default all)")
-    a("--ppo-preset", choices=PPO_PRESETS, default=None, help="base PPOConfig preset (flexjax.agents.ppo.PRESETS)")
+    a("--ppo-preset", choices=PPO_PRESETS, default=None, help="base PPOConfig preset (flexjax.rl.agents.ppo.PRESETS)")
     a("--agent", default=None, metavar="JSON", help='TRPOConfig / PPOConfig overrides, e.g. \'{"max_kl": 0.02}\'')
     a("--float64", action="store_true", default=None, help="train in float64")
     a("--tensorboard", action="store_true", default=None, help="also log to OUT/tb (needs tensorboardX)")
@@ -107,8 +107,8 @@ def add_parser(p: argparse.ArgumentParser):
 
 
 def resolve(args) -> "TrainJobConfig":  # noqa: F821
-    """The :class:`flexjax.train.TrainJobConfig` of parsed args (see module docstring)."""
-    from flexjax.train import TrainJobConfig
+    """The :class:`flexjax.rl.train.TrainJobConfig` of parsed args (see module docstring)."""
+    from flexjax.rl.train import TrainJobConfig
 
     settings: dict = {}
     given = {f: getattr(args, f) for f in _FIELDS if getattr(args, f, None) is not None}
@@ -156,7 +156,7 @@ def _name_flag(msg: str) -> str:
 
 def run(args) -> int:
     from flexjax._util import xla_flags
-    from flexjax.train import run_training
+    from flexjax.rl.train import run_training
 
     config = resolve(args)
     if not config.runs_mjx:

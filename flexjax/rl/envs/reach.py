@@ -3,7 +3,7 @@
 Each episode the arm starts at rest in the vertical posture (or, with
 ``start_low`` / ``start_high``, at joint angles drawn from that box) and must bring its
 tip e to a target g drawn in the reachable space, while keeping the root strain
-near its steady value (rewards in :mod:`flexjax.envs.rewards`). One env step is
+near its steady value (rewards in :mod:`flexjax.rl.envs.rewards`). One env step is
 one control period of the plant (0.002 s); an episode is ``episode_length``
 steps (500 = 1 s, the paper's).
 
@@ -46,14 +46,14 @@ reward, observation and metrics of that step are zeroed (termination,
 ``truncation = 0``) so no NaN reaches a learner.
 
 Per-episode data in ``info``: ``params`` (the episode's ArmParams: randomised
-by :func:`flexjax.envs.randomize.randomize` when ``randomize`` is on, else the
+by :func:`flexjax.rl.envs.randomize.randomize` when ``randomize`` is on, else the
 nominal arm), ``noise`` [3] and ``rng`` (advanced every step, for the noise).
 Brax's AutoResetWrapper restores ``pipeline_state`` (start and target) of the
 first reset and keeps ``info``, so under it each env replays its own target and
 arm; flexjax's TRPO, and its PPO through
-:class:`flexjax.agents.brax_wrappers.FreshAutoResetWrapper`, reset with a fresh
+:class:`flexjax.rl.agents.brax_wrappers.FreshAutoResetWrapper`, reset with a fresh
 key, drawing new ones every episode.
-For evaluation on chosen arms (e.g. :func:`~flexjax.envs.randomize.held_out_set`)
+For evaluation on chosen arms (e.g. :func:`~flexjax.rl.envs.randomize.held_out_set`)
 use :meth:`ReachEnv.reset_with_params`.
 """
 
@@ -68,9 +68,9 @@ import jax.numpy as jnp
 from flax import struct
 
 from flexjax._util import validate
-from flexjax.envs.randomize import RandomizationConfig, noise_std
-from flexjax.envs.randomize import randomize as randomize_params
-from flexjax.envs import rewards as rw
+from flexjax.rl.envs.randomize import RandomizationConfig, noise_std
+from flexjax.rl.envs.randomize import randomize as randomize_params
+from flexjax.rl.envs import rewards as rw
 from flexjax._util.mjx_import import import_mjx
 from flexjax.model.params import ArmParams, sasaki_two_link
 from flexjax.model.spring_layout import spring_layout
@@ -145,7 +145,7 @@ class ReachConfig:
       max_increment: rad per step at |a| = 1 (target-increment mode).
       command_limit: rad, bound on the servo target of every joint (the
         target at |a| = 1 in target-position mode).
-      reward: :class:`~flexjax.envs.rewards.RewardConfig` (kind, beta, eps_st, strain channel).
+      reward: :class:`~flexjax.rl.envs.rewards.RewardConfig` (kind, beta, eps_st, strain channel).
       target_low, target_high: [nj] rad, joint-angle box the targets are drawn
         from (default yaw +-60 deg, shoulder pitch +-45 deg, elbow pitch +-60 deg).
       rate_scale: observation scale of joint rates (s/rad).
@@ -157,7 +157,7 @@ class ReachConfig:
         at first); None (default): upright, all zero, the paper's start. Away from upright
         the yaw joint moves the tip from the first step, which upright it does not.
       randomize: draw a new arm (and apply sensor noise) each reset.
-      randomization: ranges and noise (:class:`~flexjax.envs.randomize.RandomizationConfig`).
+      randomization: ranges and noise (:class:`~flexjax.rl.envs.randomize.RandomizationConfig`).
     """
 
     segments: int = 5

@@ -48,8 +48,8 @@ from flax import struct
 from jax.flatten_util import ravel_pytree
 
 from flexjax._util import validate, xla_flags
-from flexjax.agents import checkpoint as ckpt
-from flexjax.agents import networks as nets
+from flexjax.rl.agents import checkpoint as ckpt
+from flexjax.rl.agents import networks as nets
 
 _AXIS = "devices"
 
@@ -534,7 +534,7 @@ def train(
     ``resume=True`` continues from the newest checkpoint there and gives the
     same parameters as an uninterrupted run.
 
-    Returns ``(snapshot, metrics)``: a :class:`flexjax.agents.networks.PolicySnapshot`
+    Returns ``(snapshot, metrics)``: a :class:`flexjax.rl.agents.networks.PolicySnapshot`
     (policy params + normaliser; ``action_transform='clip'``) and a dict of the
     last iteration's metrics plus ``'history'`` (list of all iterations' dicts,
     this call's only).

@@ -21,7 +21,7 @@ and then, optionally, clipped to ``[-obs_clip, obs_clip]``.
 
 A :class:`PolicySnapshot` bundles what a deterministic controller needs
 (policy params, normaliser, activation, action transform) and is what the
-trainers return and :func:`flexjax.export.export_policy` writes.
+trainers return and :func:`flexjax.rl.export.export_policy` writes.
 """
 
 from __future__ import annotations
@@ -285,7 +285,7 @@ def expected_clip(mean: jax.Array, std: jax.Array) -> jax.Array:
     differs from ``clip(mean)`` where the mean is within a few std of a bound. On the CPU-trained
     TRPO R14 policies of docs/train.md it beat ``clip(mean)`` on three of four, and the sampled
     policy itself was better on two: a rule to compare, not a fix. Closed form of the clipped normal's mean, with ``a = (-1 - m) / s``, ``b = (1 - m) / s``:
-    ``m (Phi(b) - Phi(a)) + s (phi(a) - phi(b)) - Phi(a) + 1 - Phi(b)`` (flexjax.export has the
+    ``m (Phi(b) - Phi(a)) + s (phi(a) - phi(b)) - Phi(a) + 1 - Phi(b)`` (flexjax.rl.export has the
     numpy twin).
     """
     from jax.scipy.stats import norm

@@ -1,9 +1,9 @@
 """Training jobs: one frozen :class:`TrainJobConfig` -> a trained, saved policy.
 
 :func:`run_training` is what ``flexjax train`` runs. It builds the env
-(``reach``: the MJX two-link arm of :mod:`flexjax.envs.reach`; ``toy``: the
-pure-JAX :class:`~flexjax.envs.toy.PointMassReach` for tests and CI), trains
-with TRPO (:mod:`flexjax.agents.trpo`) or Brax PPO (:mod:`flexjax.agents.ppo`)
+(``reach``: the MJX two-link arm of :mod:`flexjax.rl.envs.reach`; ``toy``: the
+pure-JAX :class:`~flexjax.rl.envs.toy.PointMassReach` for tests and CI), trains
+with TRPO (:mod:`flexjax.rl.agents.trpo`) or Brax PPO (:mod:`flexjax.rl.agents.ppo`)
 and writes into ``config.out``:
 
 ``config.json``
@@ -15,11 +15,11 @@ and writes into ``config.out``:
     With ``tensorboard=True`` and tensorboardX installed the same scalars go
     to ``tb/``.
 ``checkpoints/ckpt_<step>/``
-    atomic checkpoints (:mod:`flexjax.agents.checkpoint`) every
+    atomic checkpoints (:mod:`flexjax.rl.agents.checkpoint`) every
     ``checkpoint_every`` iterations / epochs and at the end.
 ``policy.npz``
-    the final deterministic policy (:func:`flexjax.export.export_policy`;
-    load it with :class:`flexjax.export.NumpyPolicy`, numpy only), and
+    the final deterministic policy (:func:`flexjax.rl.export.export_policy`;
+    load it with :class:`flexjax.rl.export.NumpyPolicy`, numpy only), and
 ``policy/ckpt_<step>/`` the same policy as a snapshot checkpoint.
 ``summary.json``
     final metrics and timing.
@@ -66,11 +66,11 @@ from flexjax._util import validate
 ALGOS = ("trpo", "ppo")
 ENVS = ("reach", "toy")
 REWARDS = ("r12", "r13", "r14")
-# == flexjax.envs.rewards.BETA_RANGE / STRAIN_SOURCES (kept here so validation needs no jax)
+# == flexjax.rl.envs.rewards.BETA_RANGE / STRAIN_SOURCES (kept here so validation needs no jax)
 BETA_RANGE = (1e4, 3.5e5)
 STRAIN_SOURCES = ("paper", "torque")
-ACTION_MODES = ("target_increment", "target_position", "torque")  # == flexjax.envs.reach.ACTION_MODES
-PPO_PRESETS = ("reach", "reach_rep10", "reach_episode", "cpu_small")  # == tuple(flexjax.agents.ppo.PRESETS)
+ACTION_MODES = ("target_increment", "target_position", "torque")  # == flexjax.rl.envs.reach.ACTION_MODES
+PPO_PRESETS = ("reach", "reach_rep10", "reach_episode", "cpu_small")  # == tuple(flexjax.rl.agents.ppo.PRESETS)
 MAX_MARGIN = 0.9  # == flexjax.model.timestep.MAX_FORCED_FRACTION (TrainJobConfig.margin's 0.5: DEFAULT_MARGIN)
 
 
@@ -85,7 +85,7 @@ class TrainJobConfig:
       beta: strain weight of R13/R14, in [1e4, 3.5e5].
       strain_source: the strain R13/R14 (and the eval's strain figures) use:
         ``'paper'`` (SPEC §1's force-sensor formula, the channel of eps_st) or
-        ``'torque'`` (root bending moment); see :mod:`flexjax.envs.rewards`.
+        ``'torque'`` (root bending moment); see :mod:`flexjax.rl.envs.rewards`.
       num_envs: parallel envs; None: the algorithm's default (TRPO 10, the
         published update interval of 5000 steps with 500-step rollouts; PPO 1024).
       timesteps: total env steps to train for (the run ends at the first
@@ -93,12 +93,12 @@ class TrainJobConfig:
       segments: rigid segments per link of the reach arm.
       spring_layout: ``'uniform'`` or ``'fitted'`` springs of the reach arm.
       dynamics: ``'auto'``, ``'mjx'`` or ``'chain'``: how the reach arm is stepped
-        (:class:`~flexjax.envs.reach.ReachConfig`; auto: the chain step, which models
+        (:class:`~flexjax.rl.envs.reach.ReachConfig`; auto: the chain step, which models
         every hinge preset).
-      margin: the reach arm's physics-step margin (:class:`~flexjax.envs.reach.ReachConfig`;
+      margin: the reach arm's physics-step margin (:class:`~flexjax.rl.envs.reach.ReachConfig`;
         default 0.5; larger: fewer substeps, docs/physics.md).
       calibrated: the reach arm's drives identified against the published modes
-        (:class:`~flexjax.envs.reach.ReachConfig`); False: the source's.
+        (:class:`~flexjax.rl.envs.reach.ReachConfig`); False: the source's.
       episode_length: control steps per episode; None: the env's (reach 500, toy 50).
       unroll_length: TRPO rollout length per iteration (None: 500, or the toy
         episode length) / PPO unroll length (None: PPOConfig's 20).
@@ -110,9 +110,9 @@ class TrainJobConfig:
         stiffness, torque limits, sensor noise) each episode.
       action_mode: reach env's ``'target_increment'``, ``'target_position'`` or ``'torque'``.
       num_devices: local devices to use (None: all); TRPO only, brax picks its own.
-      ppo_preset: base :data:`flexjax.agents.ppo.PRESETS` entry for PPO.
-      agent: overrides of :class:`~flexjax.agents.trpo.TRPOConfig` /
-        :class:`~flexjax.agents.ppo.PPOConfig` fields (e.g. ``{'max_kl': 0.02}``).
+      ppo_preset: base :data:`flexjax.rl.agents.ppo.PRESETS` entry for PPO.
+      agent: overrides of :class:`~flexjax.rl.agents.trpo.TRPOConfig` /
+        :class:`~flexjax.rl.agents.ppo.PPOConfig` fields (e.g. ``{'max_kl': 0.02}``).
       float64: train in float64 (slower; CPU tests).
       tensorboard: also log to ``out/tb`` with tensorboardX (if installed).
       coordinator, num_processes, process_id: multi-host launch (PPO), see module docstring.
@@ -238,14 +238,14 @@ class TrainJobConfig:
 
 
 def make_env(config: TrainJobConfig):
-    """The env of a job (reach: :class:`~flexjax.envs.reach.ReachEnv`, toy: point mass)."""
+    """The env of a job (reach: :class:`~flexjax.rl.envs.reach.ReachEnv`, toy: point mass)."""
     if config.env == "toy":
-        from flexjax.envs.toy import PointMassConfig, PointMassReach
+        from flexjax.rl.envs.toy import PointMassConfig, PointMassReach
 
         kw = {} if config.episode_length is None else {"episode_length": config.episode_length}
         return PointMassReach(PointMassConfig(**kw))
-    from flexjax.envs import rewards as rw
-    from flexjax.envs.reach import ReachConfig, ReachEnv
+    from flexjax.rl.envs import rewards as rw
+    from flexjax.rl.envs.reach import ReachConfig, ReachEnv
 
     kw = {} if config.episode_length is None else {"episode_length": config.episode_length}
     rc = ReachConfig(segments=config.segments, spring_layout=config.spring_layout, dynamics=config.dynamics,
@@ -277,7 +277,7 @@ def make_agent_config(config: TrainJobConfig, env):
     """The resolved :class:`TRPOConfig` / :class:`PPOConfig` of a job."""
     ep = env_episode_length(env)
     if config.algo == "trpo":
-        from flexjax.agents import trpo
+        from flexjax.rl.agents import trpo
 
         base = trpo.default_config()
         kw = dict(checkpoint_every=config.checkpoint_every, num_devices=config.num_devices,
@@ -285,7 +285,7 @@ def make_agent_config(config: TrainJobConfig, env):
         if config.num_envs is not None:
             kw["num_envs"] = config.num_envs
         return _replace_checked(base, config.agent, "TRPOConfig", **kw)
-    from flexjax.agents import ppo
+    from flexjax.rl.agents import ppo
 
     base = ppo.preset(config.ppo_preset)
     kw = dict(episode_length=ep)
@@ -463,8 +463,8 @@ def policy_meta(config: TrainJobConfig, env, steps: int, action_repeat: int = 1)
 
 def save_policy(out: pathlib.Path, snapshot, meta: dict) -> pathlib.Path:
     """``out/policy.npz`` plus the snapshot checkpoint ``out/policy/ckpt_<steps>``."""
-    from flexjax import export
-    from flexjax.agents import checkpoint as ckpt
+    from flexjax.rl import export
+    from flexjax.rl.agents import checkpoint as ckpt
 
     path = export.export_policy(out / "policy.npz", snapshot, meta=meta)
     tree = {"policy": snapshot.params, "normaliser": {"mean": snapshot.normaliser.mean, "std": snapshot.normaliser.std}}
@@ -493,7 +493,7 @@ def run_training(config: TrainJobConfig, progress_fn: Callable[[dict], None] | N
     if config.float64:
         jax.config.update("jax_enable_x64", True)
     from flexjax._util import io
-    from flexjax.agents import checkpoint as ckpt
+    from flexjax.rl.agents import checkpoint as ckpt
 
     out = pathlib.Path(config.out)
     ckpt_dir = out / "checkpoints"
@@ -595,7 +595,7 @@ def _start_line(config, env, agent_cfg) -> str:
     first = "iteration" if config.algo == "trpo" else f"evaluation (of {agent_cfg.num_evals})"
     reward = f" (reward {config.reward}, beta {config.beta:.3g})" if config.env == "reach" else ""
     if config.algo == "ppo":
-        from flexjax.agents import ppo
+        from flexjax.rl.agents import ppo
 
         # how many policy updates the steps buy: the figure to check when PPO stalls (docs/train.md)
         sgd = (f" (per training step {ppo.env_steps_per_training_step(agent_cfg):,} env steps, "
@@ -611,7 +611,7 @@ def _start_line(config, env, agent_cfg) -> str:
 
 
 def _run_trpo(config, env, agent_cfg, ckpt_dir, report, stop_fn):
-    from flexjax.agents import trpo
+    from flexjax.rl.agents import trpo
 
     def progress(m):
         report(_standard_row(m, "trpo"))
@@ -632,7 +632,7 @@ def _ppo_template(env, agent_cfg):
     import_mjx()  # before brax (see flexjax._util.mjx_import)
     from brax.training.acme import running_statistics, specs
 
-    from flexjax.agents import ppo
+    from flexjax.rl.agents import ppo
 
     net = ppo.make_networks(agent_cfg, int(env.observation_size), int(env.action_size), running_statistics.normalize)
     key = jax.random.PRNGKey(0)
@@ -641,8 +641,8 @@ def _ppo_template(env, agent_cfg):
 
 
 def _run_ppo(config, env, agent_cfg, ckpt_dir, report, writer, stop_fn):
-    from flexjax.agents import checkpoint as ckpt
-    from flexjax.agents import ppo
+    from flexjax.rl.agents import checkpoint as ckpt
+    from flexjax.rl.agents import ppo
 
     steps_done = epoch_offset = 0
     restore = None
@@ -697,7 +697,7 @@ def _run_ppo(config, env, agent_cfg, ckpt_dir, report, writer, stop_fn):
 def _ppo_checkpoint_tree(env, agent_cfg, params):
     """A PPO checkpoint's tree: brax's raw params (for resume) and their policy snapshot (for export).
     Of :func:`_ppo_template`'s params it is the template that loads a checkpoint."""
-    from flexjax.agents import ppo
+    from flexjax.rl.agents import ppo
 
     snap = ppo.brax_params_to_snapshot(params, int(env.action_size), agent_cfg)
     tree = {"brax": params, "policy": snap.params,
@@ -707,7 +707,7 @@ def _ppo_checkpoint_tree(env, agent_cfg, params):
 
 def _save_ppo(ckpt_dir, env, agent_cfg, config, params, steps, epoch):
     """A PPO checkpoint (:func:`_ppo_checkpoint_tree`) with its metadata."""
-    from flexjax.agents import checkpoint as ckpt
+    from flexjax.rl.agents import checkpoint as ckpt
 
     tree, snap = _ppo_checkpoint_tree(env, agent_cfg, params)
     meta = {"kind": "ppo", "env_steps": int(steps), "iteration": int(epoch), **snap.meta(),

@@ -1,6 +1,6 @@
 """Brax PPO on flexjax envs, returning the same policy format as TRPO.
 
-:func:`train_ppo` installs :mod:`flexjax.agents.brax_compat` and calls
+:func:`train_ppo` installs :mod:`flexjax.rl.agents.brax_compat` and calls
 ``brax.training.agents.ppo.train.train`` with a :class:`PPOConfig`. Any env
 with the Brax interface works (``reset``, ``step``, ``observation_size``,
 ``action_size``, a State with ``pipeline_state, obs, reward, done, metrics,
@@ -8,9 +8,9 @@ info``); Brax wraps it in its Vmap / Episode / AutoReset wrappers.
 
 Brax's policy is a tanh-squashed Gaussian: the MLP outputs [loc, scale] and the
 deterministic action is ``tanh(loc)``. The returned
-:class:`~flexjax.agents.networks.PolicySnapshot` has the brax MLP as
+:class:`~flexjax.rl.agents.networks.PolicySnapshot` has the brax MLP as
 ``{'layers': [{'w', 'b'}, ...]}``, ``action_transform='tanh'`` and the Welford
-normaliser's mean / std, so :func:`flexjax.export.export_policy` works the same
+normaliser's mean / std, so :func:`flexjax.rl.export.export_policy` works the same
 way for PPO and TRPO policies.
 """
 
@@ -24,7 +24,7 @@ from typing import Any, Callable
 import jax.numpy as jnp
 
 from flexjax._util import validate
-from flexjax.agents import networks as nets
+from flexjax.rl.agents import networks as nets
 
 
 DISTRIBUTIONS = ("tanh_normal", "normal")
@@ -62,7 +62,7 @@ class PPOConfig:
     # |normalised observation| limit (TRPO's default is 5); inf: none (brax's own behaviour)
     obs_clip: float = math.inf
     # not brax's: True starts every episode from a fresh reset (new target, arm, noise;
-    # flexjax.agents.brax_wrappers); False is brax's auto-reset, which replays each env's first one
+    # flexjax.rl.agents.brax_wrappers); False is brax's auto-reset, which replays each env's first one
     fresh_resets: bool = True
 
     def __post_init__(self):
@@ -238,7 +238,7 @@ def train_ppo(
     import_mjx()  # before brax (see flexjax._util.mjx_import)
     from brax.training.agents.ppo import train as ppo_train
 
-    from flexjax.agents import brax_compat
+    from flexjax.rl.agents import brax_compat
 
     config = config or default_config()
     validate.integer("num_timesteps", num_timesteps, 1)
@@ -281,7 +281,7 @@ def train_ppo(
         deterministic_eval=config.deterministic_eval, network_factory=network_factory, seed=seed,
         progress_fn=_progress, policy_params_fn=_params_hook,
     )
-    from flexjax.agents import brax_wrappers
+    from flexjax.rl.agents import brax_wrappers
 
     # always flexjax's wrap: it keeps the env's time-limit truncation (brax's own loses it)
     kwargs["wrap_env_fn"] = functools.partial(brax_wrappers.wrap, fresh_resets=config.fresh_resets)

@@ -1,19 +1,19 @@
 """Evaluate a trained reach policy on the nominal arm and on held-out arms.
 
 :func:`load_policy` reads a policy from a ``policy.npz``
-(:func:`flexjax.export.export_policy`), a training output folder, or any
+(:func:`flexjax.rl.export.export_policy`), a training output folder, or any
 checkpoint written by ``flexjax train`` (TRPO training states, PPO
 checkpoints, policy snapshots), without needing a template pytree: leaves are
 found by their stored key paths.
 
 :func:`evaluate_policy` rolls out the *deterministic* policy
-(:func:`flexjax.agents.networks.deterministic_action`) for full episodes:
+(:func:`flexjax.rl.agents.networks.deterministic_action`) for full episodes:
 
 * ``episodes`` episodes on the nominal arm (random targets, no sensor noise);
 * ``held_out`` episodes on arms drawn by
-  :func:`flexjax.envs.randomize.held_out_set` (every factor at or beyond the
+  :func:`flexjax.rl.envs.randomize.held_out_set` (every factor at or beyond the
   edge of its training range) with the held-out sensor noise
-  (:func:`~flexjax.envs.randomize.held_out_noise`), via
+  (:func:`~flexjax.rl.envs.randomize.held_out_noise`), via
   :meth:`ReachEnv.reset_with_params`.
 
 Reported per set (means over episodes, plus per-episode arrays):
@@ -78,7 +78,7 @@ class EvalConfig:
         (brax PPO's ``action_repeat``; ``flexjax eval`` takes it from the policy).
       action_rule: ``"mean"`` (the policy's deterministic action as trained, what
         ``flexjax export`` deploys by default), ``"expected"`` (TRPO only: the mean
-        of the clipped sampled action, :func:`~flexjax.agents.networks.with_action_rule`)
+        of the clipped sampled action, :func:`~flexjax.rl.agents.networks.with_action_rule`)
         or ``"sampled"`` (TRPO only: the training-time action, noise seeded by ``seed``).
     """
 
@@ -116,7 +116,7 @@ def _read_leaves(ckpt_path: pathlib.Path) -> tuple[dict[str, np.ndarray], dict]:
 
 def _resolve_checkpoint(path: pathlib.Path) -> pathlib.Path:
     """A ``ckpt_*`` folder from a checkpoint, a folder of checkpoints or a training output folder."""
-    from flexjax.agents import checkpoint as ckpt
+    from flexjax.rl.agents import checkpoint as ckpt
 
     if (path / "meta.json").is_file() and (path / "state.npz").is_file():
         return path
@@ -142,7 +142,7 @@ def _run_meta(ckpt_path: pathlib.Path) -> dict:
 
 def snapshot_from_checkpoint(path) -> tuple[Any, dict]:
     """``(PolicySnapshot, meta)`` from a flexjax checkpoint (see module docstring)."""
-    from flexjax.agents import networks as nets
+    from flexjax.rl.agents import networks as nets
 
     # numpy leaves (not jnp): they keep their stored float64 whether or not JAX runs in x64
     ckpt_path = _resolve_checkpoint(pathlib.Path(path))
@@ -185,8 +185,8 @@ def snapshot_from_checkpoint(path) -> tuple[Any, dict]:
 
 def snapshot_from_npz(path) -> tuple[Any, dict]:
     """``(PolicySnapshot, meta)`` from an exported ``policy.npz``."""
-    from flexjax.agents import networks as nets
-    from flexjax.export import NumpyPolicy
+    from flexjax.rl.agents import networks as nets
+    from flexjax.rl.export import NumpyPolicy
 
     pol = NumpyPolicy(path)
     if np.any(pol.action_low != -1.0) or np.any(pol.action_high != 1.0):
@@ -221,11 +221,11 @@ def make_eval_env(meta: dict, env: str | None = None, segments: int | None = Non
     env = env or meta.get("env", "reach")
     validate.choice("env", env, ("reach", "toy"))
     if env == "toy":
-        from flexjax.envs.toy import PointMassConfig, PointMassReach
+        from flexjax.rl.envs.toy import PointMassConfig, PointMassReach
 
         return PointMassReach(PointMassConfig(episode_length=int(meta.get("episode_length", 50))))
-    from flexjax.envs import rewards as rw
-    from flexjax.envs.reach import ReachConfig, ReachEnv
+    from flexjax.rl.envs import rewards as rw
+    from flexjax.rl.envs.reach import ReachConfig, ReachEnv
 
     rc = ReachConfig(segments=int(segments or meta.get("segments", 5)),
                      spring_layout=meta.get("spring_layout", "uniform"),
@@ -287,7 +287,7 @@ def rollout(env, snapshot, keys, params=None, noise=None, action_repeat: int = 1
     import jax
     import jax.numpy as jnp
 
-    from flexjax.agents import networks as nets
+    from flexjax.rl.agents import networks as nets
 
     steps = int(env.config.episode_length)
     if controller is None and int(env.observation_size) != snapshot.obs_size:
@@ -299,7 +299,7 @@ def rollout(env, snapshot, keys, params=None, noise=None, action_repeat: int = 1
 
     def record(state):
         if reach:
-            from flexjax.envs import rewards as rw
+            from flexjax.rl.envs import rewards as rw
 
             y = env.plant.observe(state.info["params"], state.pipeline_state.arm)
             return {"tip": y["tip"], "strain": rw.strain_channel(env.config.reward, y), "strain_links": y["strain"],
@@ -396,7 +396,7 @@ def evaluate_policy(snapshot, env, config: EvalConfig | None = None) -> dict:
     if config.held_out and not reach:
         raise ValueError(f"held_out: perturbed arms need the reach env, got held_out={config.held_out} "
                          "with the toy env (use 0)")
-    from flexjax.agents import networks as nets
+    from flexjax.rl.agents import networks as nets
 
     sample = config.action_rule == "sampled"
     if sample:
@@ -417,7 +417,7 @@ def evaluate_policy(snapshot, env, config: EvalConfig | None = None) -> dict:
         results["baseline"] = summarize(base, config, eps_st)
         results["trajectories"]["baseline"] = base
     if config.held_out:
-        from flexjax.envs import randomize as rnd
+        from flexjax.rl.envs import randomize as rnd
 
         rcfg = env.config.randomization
         arms = rnd.held_out_set(env.params, rcfg, config.held_out, seed=config.seed)

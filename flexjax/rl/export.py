@@ -1,7 +1,7 @@
 """Export trained policies to ``.npz`` and run them with numpy alone.
 
 This module imports only numpy (and the standard library) at import time, so
-a real-time controller can ``from flexjax.export import NumpyPolicy`` without
+a real-time controller can ``from flexjax.rl.export import NumpyPolicy`` without
 JAX installed. :func:`export_policy` accepts JAX arrays but converts them with
 ``numpy.asarray``.
 
@@ -51,7 +51,7 @@ _erf = np.vectorize(math.erf, otypes=[np.float64])
 
 def expected_clip(mean: np.ndarray, std: np.ndarray) -> np.ndarray:
     """E[clip(mean + std * noise, -1, 1)], noise ~ N(0, 1), with numpy and math alone (the twin of
-    :func:`flexjax.agents.networks.expected_clip`)."""
+    :func:`flexjax.rl.agents.networks.expected_clip`)."""
     a, b = (-1.0 - mean) / std, (1.0 - mean) / std
     lo, hi = 0.5 * (1.0 + _erf(a / math.sqrt(2.0))), 0.5 * (1.0 + _erf(b / math.sqrt(2.0)))
     pdf = lambda z: np.exp(-0.5 * z * z) / math.sqrt(2.0 * math.pi)  # noqa: E731
@@ -71,7 +71,7 @@ def export_policy(path: str | os.PathLike, policy_params: Any, normaliser: Any =
                   meta: dict | None = None) -> str:
     """Write a policy to ``path`` (``.npz``); returns the path written.
 
-    policy_params: a :class:`flexjax.agents.networks.PolicySnapshot` (then
+    policy_params: a :class:`flexjax.rl.agents.networks.PolicySnapshot` (then
     ``normaliser`` and the snapshot's static fields are taken from it), or
     ``{'layers': [{'w', 'b'}, ...], 'log_std': ...}``, or a bare layer list.
     normaliser: anything with ``.mean`` and ``.std`` (or a dict with those
