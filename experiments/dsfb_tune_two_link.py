@@ -40,7 +40,7 @@ import optax
 from experiments import dsfb_two_link as base
 from flexjax._util import io
 from flexjax.model import params as P
-from flexjax import plots
+from flexjax.viz import plots
 from flexjax.fit import tune as T
 from flexjax.experiments_registry import format_table
 from flexjax.plants.mjx_arm import ArmPlant

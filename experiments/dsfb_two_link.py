@@ -74,7 +74,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from flexjax.model import analysis, params as P
-from flexjax import plots
+from flexjax.viz import plots
 from flexjax._util import io
 from flexjax.control.base import compose
 from flexjax.control.dsfb import DSFBConfig, DSFBParams, dsfb

@@ -41,7 +41,7 @@ import numpy as np
 import scipy.linalg
 
 from flexjax._util import io
-from flexjax import plots
+from flexjax.viz import plots
 from flexjax.control.base import closed_loop_step
 from flexjax.control.lqr import StateFeedbackParams, lqr, state_feedback
 from flexjax.control.place import place

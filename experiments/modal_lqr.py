@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from flexjax._util import io
-from flexjax import plots
+from flexjax.viz import plots
 from flexjax.control.base import closed_loop_step
 from flexjax.control.lqr import StateFeedbackParams, lqr, output_weights, state_feedback
 from flexjax.control.observer import design_reduced_order, observer_based, reduced_order_observer, zoh

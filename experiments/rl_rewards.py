@@ -184,7 +184,7 @@ def collect(job: Job, out: pathlib.Path) -> dict:
 
 def plot(out_dir: pathlib.Path, rows: dict[str, dict]) -> list[pathlib.Path]:
     from flexjax._util.io import save_figure
-    from flexjax.plots import _figure
+    from flexjax.viz.plots import _figure
 
     files = []
     sweep = sorted((r for r in rows.values() if r["algo"] == "ppo" and r["reward"] == "r14"), key=lambda r: r["beta"])

@@ -64,7 +64,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from flexjax.control import feedforward as ff, shaping
-from flexjax import plots
+from flexjax.viz import plots
 from flexjax.model import params as P
 from flexjax._util import io
 from flexjax.control.base import compose

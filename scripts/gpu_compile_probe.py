@@ -31,7 +31,7 @@ def probe(segments: int, spring_layout: str, batch: int, steps: int) -> dict:
     import jax.numpy as jnp
     import numpy as np
 
-    from flexjax.bench import servo_step_inputs
+    from flexjax.bench.bench import servo_step_inputs
     from flexjax.model.params import sasaki_two_link
     from flexjax.plants.mjx_arm import ArmPlant
     from flexjax.plants.rollout import rollout

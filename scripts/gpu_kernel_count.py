@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 
 from flexjax.model import params as P
-from flexjax.bench import _timed_runs
+from flexjax.bench.bench import _timed_runs
 from flexjax.plants.mjx_arm import ArmPlant
 
 seg = int(os.environ.get("SEG", "4"))

@@ -21,7 +21,7 @@ jax.config.update("jax_enable_x64", True)
 
 from flexjax.fit import autodiff  # noqa: E402
 from flexjax._util import io
-from flexjax.bench import servo_step_inputs, strain_cost  # noqa: E402
+from flexjax.bench.bench import servo_step_inputs, strain_cost  # noqa: E402
 from flexjax.model.params import sasaki_two_link  # noqa: E402
 from flexjax.plants.mjx_arm import ArmPlant  # noqa: E402
 from flexjax.plants.rollout import rollout  # noqa: E402

@@ -15,7 +15,7 @@ import numpy as np
 
 from flexjax.fit import autodiff
 from flexjax._util import io
-from flexjax.bench import servo_step_inputs, strain_cost
+from flexjax.bench.bench import servo_step_inputs, strain_cost
 from flexjax.model.params import sasaki_two_link
 from flexjax.plants.mjx_arm import ArmPlant
 from flexjax.plants.rollout import rollout

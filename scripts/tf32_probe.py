@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from flexjax._util import io, precision
-from flexjax.bench import servo_step_inputs
+from flexjax.bench.bench import servo_step_inputs
 from flexjax.model.params import sasaki_two_link
 from flexjax.plants.mjx_arm import ArmPlant
 from flexjax.plants.rollout import rollout

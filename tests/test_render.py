@@ -10,7 +10,7 @@ import sys
 import numpy as np
 import pytest
 
-from flexjax import render  # sets MUJOCO_GL before mujoco is imported (if it is not yet)
+from flexjax.viz import render  # sets MUJOCO_GL before mujoco is imported (if it is not yet)
 from flexjax.model.params import sasaki_two_link
 from flexjax.plants.simulate import StepExperiment
 

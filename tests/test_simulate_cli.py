@@ -5,7 +5,7 @@ import pytest
 
 from flexjax.commands.simulate import calibration_kwargs
 from flexjax.model.params import sasaki_two_link
-from flexjax.render import preview_step_experiment
+from flexjax.viz.render import preview_step_experiment
 from flexjax.plants.simulate import StepExperiment, summarize
 
 

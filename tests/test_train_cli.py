@@ -57,7 +57,7 @@ def test_train_toy_trpo_improves_and_writes_outputs(toy_run):
 
 
 def test_progress_plot_refuses_rows_without_steps_or_metrics(tmp_path):
-    from flexjax import plots
+    from flexjax.viz import plots
 
     with pytest.raises(ValueError, match="progress: needs a 'steps' column.*got \\['kl', 'steps'\\]"):
         plots.training_progress(tmp_path / "p.png", {"steps": [1.0], "kl": [0.01]})

@@ -10,7 +10,7 @@ Examples:
 
 from __future__ import annotations
 
-from flexjax.bench import CHAIN_SUMS, GRAD_MODES, GRAD_WRT, SECTIONS
+from flexjax.bench.bench import CHAIN_SUMS, GRAD_MODES, GRAD_WRT, SECTIONS
 from flexjax.plants import DYNAMICS
 from flexjax.model.spring_layout import SPRING_LAYOUTS
 
@@ -89,7 +89,7 @@ def add_parser(p):
 
 
 def run(args) -> int:
-    from flexjax import bench
+    from flexjax.bench.bench import bench
 
     cfg = bench.BenchConfig(
         sections=_strs(args.sections), segments=args.segments, joint_type=args.joint_type,

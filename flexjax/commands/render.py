@@ -110,7 +110,7 @@ def _simulate(args, spec, prm_list, experiment):
     import numpy as np
 
     if args.engine == "mujoco":
-        from flexjax.render import preview_step_experiment
+        from flexjax.viz.render import preview_step_experiment
 
         return [preview_step_experiment(spec, p, experiment) for p in prm_list]
     from flexjax.plants.simulate import run_step_experiment
@@ -148,10 +148,10 @@ def _simulate(args, spec, prm_list, experiment):
 
 
 def run(args) -> int:
-    from flexjax.render import configure_gl
+    from flexjax.viz.render import configure_gl
 
     configure_gl()  # before anything imports mujoco
-    from flexjax import render
+    from flexjax.viz import render
 
     try:  # fail before minutes of simulation, not after
         render.check_gl()

@@ -53,7 +53,7 @@ def run(args) -> int:
         jax.config.update("jax_enable_x64", True)
     from flexjax._util import io
     from flexjax.model import params
-    from flexjax import plots
+    from flexjax.viz import plots
     from flexjax.plants.simulate import StepExperiment, run_step_experiment, summarize
 
     kwargs = calibration_kwargs(args.preset, args.calibrated)

@@ -239,7 +239,7 @@ def save_result(result: TuneResult, out_dir, name: str = "tune", extra: dict | N
     import pathlib
 
     from flexjax._util import io
-    from flexjax import plots
+    from flexjax.viz import plots
 
     out = pathlib.Path(out_dir)
     payload = dict(

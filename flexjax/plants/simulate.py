@@ -78,7 +78,7 @@ def run_step_experiment(
     the chain step for hinge arms, whose rollout is then jitted with XLA's CPU fusion on).
 
     With ``return_qpos=True`` the dict also holds ``qpos`` [T, nq], the full
-    MuJoCo joint positions every control step (what :mod:`flexjax.render` draws).
+    MuJoCo joint positions every control step (what :mod:`flexjax.viz.render` draws).
     """
     if len(experiment.moves) != spec.n_joints:
         raise ValueError(f"moves: need one angle per actuated joint ({spec.n_joints}), got {len(experiment.moves)}")

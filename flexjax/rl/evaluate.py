@@ -435,7 +435,7 @@ def evaluate_policy(snapshot, env, config: EvalConfig | None = None) -> dict:
 
 def plot_episode(out: pathlib.Path, name: str, traj: dict, index: int, dt: float, eps_st: float) -> list:
     """Tip trajectory (each component vs time, target dashed) and root strain vs time of one episode."""
-    from flexjax.plots import _figure
+    from flexjax.viz.plots import _figure
     from flexjax._util.io import save_figure
 
     T = traj["tip"].shape[1]
@@ -469,7 +469,7 @@ def plot_episode(out: pathlib.Path, name: str, traj: dict, index: int, dt: float
 
 def plot_tip_error(out: pathlib.Path, results: dict) -> pathlib.Path:
     """Tip error vs time of every evaluated set: mean over episodes, shaded 10-90 % band."""
-    from flexjax.plots import _figure
+    from flexjax.viz.plots import _figure
     from flexjax._util.io import save_figure
 
     fig, axes = _figure(1, 1, size=(7, 3.0))

@@ -25,7 +25,7 @@ and writes into ``config.out``:
     final metrics and timing.
 ``progress.png``
     the learning curves of ``progress.csv`` (return, tip error, |strain|
-    against env steps; :func:`flexjax.plots.training_progress`), the whole
+    against env steps; :func:`flexjax.viz.plots.training_progress`), the whole
     run's when it was resumed.
 
 Resuming (``resume=True``)
@@ -557,7 +557,7 @@ def run_training(config: TrainJobConfig, progress_fn: Callable[[dict], None] | N
 
 
 def _plot_progress(out: pathlib.Path, config: TrainJobConfig):
-    from flexjax import plots
+    from flexjax.viz import plots
 
     columns = read_progress(out / "progress.csv") if (out / "progress.csv").exists() else {}
     if columns.get("steps"):  # none when the budget ran out before the first row

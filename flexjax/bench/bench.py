@@ -926,7 +926,7 @@ def bench_compile(cfg: BenchConfig, log: Callable[[str], None], deadline: float 
         probe = json.dumps({"segments": segments, "joint_type": cfg.joint_type, "dynamics": cfg.dynamics})
         for label in ("cold", "cached"):
             t0 = time.perf_counter()
-            proc = subprocess.run([sys.executable, "-m", "flexjax.bench", "--compile-probe", probe], env=env,
+            proc = subprocess.run([sys.executable, "-m", "flexjax.bench.bench", "--compile-probe", probe], env=env,
                                   capture_output=True, text=True, check=False)
             wall = time.perf_counter() - t0
             if proc.returncode != 0:
@@ -1091,5 +1091,5 @@ if __name__ == "__main__":  # the compile probe runs in a fresh interpreter
     if len(sys.argv) == 3 and sys.argv[1] == "--compile-probe":
         print(json.dumps(_compile_probe(**json.loads(sys.argv[2]))))
     else:
-        print("usage: python -m flexjax.bench --compile-probe JSON (use `flexjax bench` instead)", file=sys.stderr)
+        print("usage: python -m flexjax.bench.bench --compile-probe JSON (use `flexjax bench` instead)", file=sys.stderr)
         sys.exit(2)

@@ -1,0 +1,1 @@
+"""flexjax.viz."""
