@@ -42,7 +42,7 @@ from flexjax._util import io
 from flexjax.model import params as P
 from flexjax.viz import plots
 from flexjax.fit import tune as T
-from flexjax.experiments_registry import format_table
+from flexjax.cli.experiments_registry import format_table
 from flexjax.plants.mjx_arm import ArmPlant
 
 TRAIN_TIP = (0.05, 0.15, 0.25)  # kg

@@ -79,7 +79,7 @@ from flexjax._util import io
 from flexjax.control.base import compose
 from flexjax.control.dsfb import DSFBConfig, DSFBParams, dsfb
 from flexjax.control.servo import ServoConfig, pid_servo, servo_params
-from flexjax.experiments_registry import format_table
+from flexjax.cli.experiments_registry import format_table
 from flexjax.model.params import section_moduli
 from flexjax.plants.mjx_arm import ArmPlant
 

@@ -46,7 +46,7 @@ from flexjax.control.base import closed_loop_step
 from flexjax.control.lqr import StateFeedbackParams, lqr, state_feedback
 from flexjax.control.place import place
 from flexjax.control.servo import ServoConfig, pid_servo, servo_params
-from flexjax.experiments_registry import format_table
+from flexjax.cli.experiments_registry import format_table
 from flexjax.plants import flexjoint as fj
 from flexjax._util.xla_flags import compiler_options
 

@@ -37,7 +37,7 @@ from flexjax.control.base import closed_loop_step
 from flexjax.control.lqr import StateFeedbackParams, lqr, output_weights, state_feedback
 from flexjax.control.observer import design_reduced_order, observer_based, reduced_order_observer, zoh
 from flexjax.control.tracking import lq_tracking, reference_r1, tracking_controller
-from flexjax.experiments_registry import format_table
+from flexjax.cli.experiments_registry import format_table
 from flexjax.plants import modal
 from flexjax._util.xla_flags import compiler_options
 

@@ -102,7 +102,7 @@ def select_jobs(jobs: dict[str, Job], selection) -> list[str]:
 
 
 def train_command(job: Job, out: pathlib.Path, s: dict, quick: bool) -> list[str]:
-    cmd = [sys.executable, "-m", "flexjax.cli", "train", "--algo", job.algo, "--reward", job.reward,
+    cmd = [sys.executable, "-m", "flexjax.cli.main", "train", "--algo", job.algo, "--reward", job.reward,
            "--beta", repr(job.beta), "--segments", str(s["segments"]), "--spring-layout", s["spring_layout"],
            "--dynamics", s["dynamics"], "--action-mode", s["action_mode"],
            "--time-budget", repr(float(s["budget_s"])), "--checkpoint-every", "5", "--out", str(out)]
@@ -129,7 +129,7 @@ def train_command(job: Job, out: pathlib.Path, s: dict, quick: bool) -> list[str
 
 
 def eval_command(out: pathlib.Path, s: dict) -> list[str]:
-    return [sys.executable, "-m", "flexjax.cli", "eval", "--policy", str(out), "--episodes", str(s["episodes"]),
+    return [sys.executable, "-m", "flexjax.cli.main", "eval", "--policy", str(out), "--episodes", str(s["episodes"]),
             "--held-out", str(s["held_out"]), "--out", str(out / "eval")]
 
 

@@ -53,7 +53,7 @@ else
 fi
 export JAX_COMPILATION_CACHE_DIR=/tmp/jaxcache
 nvidia-smi -L 2>/dev/null || echo "(no nvidia-smi)"
-FJ="python3 -m flexjax.cli"
+FJ="python3 -m flexjax.cli.main"
 stage() {  # stage NAME SECONDS CMD...: run with a timeout, log to $OUT/NAME.log
   local name=$1 limit=$2; shift 2
   echo "=== $name (limit ${limit}s) $(date +%T)"

@@ -45,14 +45,14 @@ def test_doc_example_runs(lang, code, tmp_path):
     else:
         lines = [ln.split(" #")[0].strip() for ln in code.splitlines() if ln.strip() and not ln.startswith("#")]
         assert all(ln.startswith("flexjax ") for ln in lines), f"only short flexjax commands are tested: {lines}"
-        cmds = [[sys.executable, "-m", "flexjax.cli"] + shlex.split(ln)[1:] for ln in lines]
+        cmds = [[sys.executable, "-m", "flexjax.cli.main"] + shlex.split(ln)[1:] for ln in lines]
     for cmd in cmds:
         out = subprocess.run(cmd, cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=180)
         assert out.returncode == 0, f"{cmd[-1][:200]}\n--- stdout\n{out.stdout[-2000:]}\n--- stderr\n{out.stderr[-4000:]}"
 
 
 def test_docs_only_name_existing_commands():
-    from flexjax.cli import COMMANDS
+    from flexjax.cli.main import COMMANDS
 
     for page in DOCS.glob("*.md"):
         bash = "\n".join(_BASH.findall(page.read_text()))
@@ -71,7 +71,7 @@ def _flexjax_lines(text):
 
 def test_every_documented_command_line_parses():
     # the untested examples too: a renamed or removed flag must not survive in the docs
-    from flexjax import cli
+    from flexjax.cli.main import main as cli
 
     pages = [*DOCS.glob("*.md"), DOCS.parent / "README.md", DOCS.parent / "BENCHMARKS.md"]
     checked = 0

@@ -15,7 +15,7 @@ from flexjax.model.params import sasaki_two_link
 from flexjax.plants.simulate import StepExperiment
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
-FLEXJAX = [sys.executable, "-m", "flexjax.cli"]
+FLEXJAX = [sys.executable, "-m", "flexjax.cli.main"]
 
 
 @pytest.fixture(scope="module")
@@ -90,7 +90,7 @@ def test_write_gif_and_mp4(tmp_path, run):
 
 
 def test_cli_simulate_compare_and_npz(tmp_path):
-    from flexjax.cli import main
+    from flexjax.cli.main import main
 
     out = tmp_path / "r.gif"
     rc = main(["render", "--from", "simulate", "--engine", "mujoco", "--segments", "2", "--hold", "0.2", "--back",
@@ -152,7 +152,7 @@ def test_compare_arms_in_one_vmapped_rollout_match_the_c_preview_each():
 
     import jax
 
-    from flexjax.commands.render import _simulate
+    from flexjax.cli.commands.render import _simulate
 
     spec, params = sasaki_two_link(segments=1)
     arms = [params.replace(tip_mass=np.asarray(m)) for m in (0.05, 0.2)]

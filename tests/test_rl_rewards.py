@@ -7,9 +7,9 @@ import sys
 
 import pytest
 
-from flexjax import cli
-from flexjax import experiments_registry as registry
-from flexjax.commands.experiment import parse_options
+from flexjax.cli.main import main as cli
+from flexjax.cli.main import experiments_registry as registry
+from flexjax.cli.commands.experiment import parse_options
 
 rl = pytest.importorskip("experiments.rl_rewards")
 
@@ -22,12 +22,12 @@ def test_full_job_list_covers_reward_forms_beta_sweep_and_trpo():
 
 
 def test_train_commands_parse_into_the_intended_jobs(tmp_path):
-    from flexjax.commands import train as train_cmd
+    from flexjax.cli.commands import train as train_cmd
 
     s = rl.defaults(quick=False)
     for job in rl.job_list(quick=False):
         cmd = rl.train_command(job, tmp_path / job.name, s, quick=False)
-        assert cmd[:3] == [sys.executable, "-m", "flexjax.cli"]
+        assert cmd[:3] == [sys.executable, "-m", "flexjax.cli.main"]
         cfg = train_cmd.resolve(cli.build_parser(load="train").parse_args(cmd[3:]))
         assert (cfg.algo, cfg.reward, cfg.beta) == (job.algo, job.reward, job.beta)
         assert (cfg.segments, cfg.spring_layout, cfg.time_budget_s) == (4, "fitted", 900.0)
@@ -79,7 +79,7 @@ def test_collect_plot_and_table_from_job_outputs(tmp_path):
     table = rl.format_table(rows)
     assert "ppo_r14_b3.5e+05" in table and "40.0" in table  # job 3 (β 1.5e5): 0.04 m -> 40.0 mm
     assert r["baseline_final_tip_error"] == 0.125 and "servo" in table and "125.0" in table
-    from flexjax.commands import train as train_cmd
+    from flexjax.cli.commands import train as train_cmd
 
     s = rl.defaults(quick=False) | {"action_mode": "target_position", "ppo_preset": "reach_rep10"}
     cmd = rl.train_command(rl.Job("ppo", "r12"), tmp_path / "pos", s, quick=False)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from flexjax.control import shaping
-from flexjax.experiments_registry import REPO_ROOT
+from flexjax.cli.experiments_registry import REPO_ROOT
 from flexjax.control.references import step, trapezoid
 
 if str(REPO_ROOT) not in sys.path:  # experiments/ sits next to the package, not inside it

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from flexjax.commands.simulate import calibration_kwargs
+from flexjax.cli.commands.simulate import calibration_kwargs
 from flexjax.model.params import sasaki_two_link
 from flexjax.viz.render import preview_step_experiment
 from flexjax.plants.simulate import StepExperiment, summarize
@@ -18,7 +18,7 @@ def test_calibration_flag():
 
 
 def test_cli_rejects_calibrated_for_presets_without_one(capsys):
-    from flexjax.cli import main
+    from flexjax.cli.main import main
 
     assert main(["simulate", "--preset", "composite_one_link", "--calibrated"]) == 2
     assert "--calibrated" in capsys.readouterr().err
@@ -40,7 +40,7 @@ def test_default_step_experiment_shows_the_published_first_mode():
 def test_modes_cli_uses_the_calibrated_drives_by_default(tmp_path):
     import json
 
-    from flexjax.cli import main
+    from flexjax.cli.main import main
 
     lowest = {}
     for flag in ([], ["--no-calibrated"]):
@@ -58,7 +58,7 @@ def test_modes_cli_uses_the_calibrated_drives_by_default(tmp_path):
 def test_modes_cli_posture_reports_the_tilted_arm(tmp_path, capsys):
     import json
 
-    from flexjax.cli import main
+    from flexjax.cli.main import main
 
     # upright, the held arm keeps the calibration's 3 / 10 / 20 Hz; tilted 20 / 20 deg, the yaw
     # drive's soft spring (0.48 N m/rad, identified upright) meets the leaning arm's inertia
@@ -81,7 +81,7 @@ def test_modes_cli_posture_reports_the_tilted_arm(tmp_path, capsys):
 
 
 def test_simulate_steps_the_chain_by_default_and_takes_dynamics(tmp_path, capsys):
-    from flexjax.cli import main
+    from flexjax.cli.main import main
 
     out = tmp_path / "sim"
     assert main(["simulate", "--segments", "1", "--hold", "0.1", "--back", "0.05", "--out", str(out)]) == 0

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from flexjax import cli
+from flexjax.cli.main import main as cli
 from flexjax.rl.agents import checkpoint as ckpt
 from flexjax.rl.agents import networks as nets
 from flexjax.rl.agents import trpo
@@ -125,7 +125,7 @@ def test_bad_flags_are_clean_errors_naming_the_flag(flags, flag, tmp_path, capsy
 
 
 def test_config_file_and_flag_precedence(tmp_path):
-    from flexjax.commands import train as train_cmd
+    from flexjax.cli.commands import train as train_cmd
 
     path = tmp_path / "job.json"
     path.write_text(json.dumps({"num-envs": 6, "seed": 3, "reward": "r13", "agent": {"max_kl": 0.02}}))
@@ -253,7 +253,7 @@ def test_eval_holds_each_action_for_the_policys_action_repeat(toy_run):
 
 def test_calibrated_flag_reaches_the_env_and_the_eval_env():
     # --calibrated -> TrainJobConfig -> ReachEnv's arm -> policy meta -> flexjax eval's env (nothing compiles)
-    from flexjax.commands import train as train_cmd
+    from flexjax.cli.commands import train as train_cmd
     from flexjax.rl.evaluate import make_eval_env
     from flexjax.model.params import CALIBRATED_DRIVE_STIFFNESS
     from flexjax.rl.train import make_env, policy_meta
@@ -287,7 +287,7 @@ def test_calibrated_flag_reaches_the_env_and_the_eval_env():
 
 def test_dynamics_flag_reaches_the_plant_and_the_eval_env():
     # --dynamics chain -> TrainJobConfig -> ReachEnv's plant -> policy meta -> flexjax eval's env (nothing compiles)
-    from flexjax.commands import train as train_cmd
+    from flexjax.cli.commands import train as train_cmd
     from flexjax.rl.envs.reach import ReachConfig
     from flexjax.rl.evaluate import make_eval_env
     from flexjax.rl.train import TrainJobConfig, make_env, policy_meta
@@ -308,7 +308,7 @@ def test_dynamics_flag_reaches_the_plant_and_the_eval_env():
 def test_margin_flag_sets_the_physics_step_of_the_plant_and_the_eval_env():
     # --margin 0.85 -> TrainJobConfig -> ReachEnv's plant (10 instead of 17 substeps, 4 fitted segments) ->
     # policy meta -> flexjax eval's env (nothing compiles)
-    from flexjax.commands import train as train_cmd
+    from flexjax.cli.commands import train as train_cmd
     from flexjax.rl.envs.reach import ReachConfig
     from flexjax.rl.evaluate import make_eval_env
     from flexjax.rl.train import TrainJobConfig, make_env, policy_meta
@@ -330,7 +330,7 @@ def test_margin_flag_sets_the_physics_step_of_the_plant_and_the_eval_env():
 
 def test_strain_source_flag_reaches_the_reward_and_the_eval_env():
     # --strain-source -> TrainJobConfig -> the env's reward -> policy meta -> flexjax eval's env (nothing compiles)
-    from flexjax.commands import train as train_cmd
+    from flexjax.cli.commands import train as train_cmd
     from flexjax.rl.evaluate import make_eval_env
     from flexjax.rl.train import TrainJobConfig, make_env, policy_meta
 

@@ -1,1 +1,1 @@
-"""flexjax.cli."""
+"""flexjax.cli.main."""

@@ -86,7 +86,7 @@ def _spec_params(args, defaults: dict):
     import numpy as np
 
     from flexjax.model import params
-    from flexjax.commands.simulate import calibration_kwargs
+    from flexjax.cli.commands.simulate import calibration_kwargs
 
     preset = args.preset or defaults.get("preset", "sasaki_two_link")
     calibrated = args.calibrated if args.calibrated is not None else defaults.get("calibrated")

@@ -30,7 +30,7 @@ def run(args) -> int:
 
     from flexjax.model import convergence, params, timestep
     from flexjax._util import io
-    from flexjax.commands.simulate import calibration_kwargs
+    from flexjax.cli.commands.simulate import calibration_kwargs
 
     kwargs = calibration_kwargs(args.preset, args.calibrated)
     if args.segments is not None:

@@ -1,6 +1,6 @@
 """The ``flexjax`` command.
 
-Each subcommand lives in its own module under :mod:`flexjax.commands` with
+Each subcommand lives in its own module under :mod:`flexjax.cli.commands` with
 ``add_parser(subparsers)`` and ``run(args) -> int``; modules are imported only
 when their subcommand runs, so ``flexjax --help`` stays fast (no JAX import).
 """
@@ -13,16 +13,16 @@ import sys
 
 # name -> (module, one-line help)
 COMMANDS = {
-    "simulate": ("flexjax.commands.simulate", "SPEC §1 step experiment on an arm preset: time series, plots, spectrum"),
-    "modes": ("flexjax.commands.modes", "modal frequencies of a preset and segment-convergence table"),
-    "experiment": ("flexjax.commands.experiment", "run a controller / feed-forward experiment from experiments/"),
-    "train": ("flexjax.commands.train", "train a reach-and-settle policy (PPO or TRPO)"),
-    "eval": ("flexjax.commands.evaluate", "evaluate a trained policy on nominal and held-out arms"),
-    "export": ("flexjax.commands.export", "export a policy checkpoint to a numpy .npz"),
-    "tune": ("flexjax.commands.tune", "tune controller parameters by gradient descent"),
-    "identify": ("flexjax.commands.identify", "identify model parameters from data or targets"),
-    "bench": ("flexjax.commands.bench", "benchmark physics, gradient and training throughput"),
-    "render": ("flexjax.commands.render", "render a rollout to MP4/GIF"),
+    "simulate": ("flexjax.cli.commands.simulate", "SPEC §1 step experiment on an arm preset: time series, plots, spectrum"),
+    "modes": ("flexjax.cli.commands.modes", "modal frequencies of a preset and segment-convergence table"),
+    "experiment": ("flexjax.cli.commands.experiment", "run a controller / feed-forward experiment from experiments/"),
+    "train": ("flexjax.cli.commands.train", "train a reach-and-settle policy (PPO or TRPO)"),
+    "eval": ("flexjax.cli.commands.evaluate", "evaluate a trained policy on nominal and held-out arms"),
+    "export": ("flexjax.cli.commands.export", "export a policy checkpoint to a numpy .npz"),
+    "tune": ("flexjax.cli.commands.tune", "tune controller parameters by gradient descent"),
+    "identify": ("flexjax.cli.commands.identify", "identify model parameters from data or targets"),
+    "bench": ("flexjax.cli.commands.bench", "benchmark physics, gradient and training throughput"),
+    "render": ("flexjax.cli.commands.render", "render a rollout to MP4/GIF"),
 }
 
 

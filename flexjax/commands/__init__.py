@@ -1,1 +1,0 @@
-"""Subcommands of the ``flexjax`` CLI, one module each (see :mod:`flexjax.cli`)."""
