@@ -309,7 +309,7 @@ def _plots(out, t, targets, series, drift):
         **{f"{c} joint {j + 1}": np.rad2deg(series[f"{c}_+100g_q"][:, j]) for c in CASES for j in (1, 2)},
         "target 2": np.rad2deg(targets[:, 1]), "target 3": np.rad2deg(targets[:, 2]),
     }, "time [s]", "angle [deg]", "joint angles, +100 g tip load")
-    fig, axes = plots._figure(2, 1, size=(8, 6))
+    fig, axes = plots.figure(2, 1, size=(8, 6))
     for c in CASES:
         for li in range(2):
             axes[li, 0].plot(t, series[f"{c}_+100g_strain"][:, li] * 1e6, label=c, lw=0.9)

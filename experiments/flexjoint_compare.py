@@ -201,7 +201,7 @@ def run(out_dir, quick: bool = False) -> dict:
         prm = plant.default_params().replace(kc=kc)
         f_cl, f_free = (float(f) for f in fj.link_frequencies(prm))
         designs = design(prm, dt, t)
-        fig, axes = plots._figure(3, 1, size=(8, 8))
+        fig, axes = plots.figure(3, 1, size=(8, 8))
         res_kc = dict(link_hz_hub_fixed=f_cl, link_hz_hub_free=f_free, designs=designs, metrics={})
         for name in CONTROLLERS:
             ys, u = simulate(plant, prm, name, designs[name], T)

@@ -250,7 +250,7 @@ def _replay_estimates(op, ys, us):
 
 
 def _regulation_plot(path, t, sims):
-    fig, axes = plots._figure(3, 1, size=(8, 8))
+    fig, axes = plots.figure(3, 1, size=(8, 8))
     for name, (ys, us) in sims.items():
         axes[0, 0].plot(t, ys["tip"], label=name)
         axes[1, 0].plot(t, ys["tip_vel"], label=name)
@@ -265,7 +265,7 @@ def _regulation_plot(path, t, sims):
 
 
 def _tracking_plot(path, t, tip, r, u):
-    fig, axes = plots._figure(3, 1, size=(8, 7))
+    fig, axes = plots.figure(3, 1, size=(8, 7))
     axes[0, 0].plot(t, r, "--", label="r1(t)")
     axes[0, 0].plot(t, tip, label="tip")
     axes[0, 0].legend(fontsize=8)
@@ -282,7 +282,7 @@ def _tracking_plot(path, t, tip, r, u):
 
 
 def _observer_plot(path, t, ys_fs, us_fs, ys_ob, us_ob, est_err):
-    fig, axes = plots._figure(3, 1, size=(8, 7))
+    fig, axes = plots.figure(3, 1, size=(8, 7))
     axes[0, 0].plot(t, ys_fs["tip"], label="full-state LQR")
     axes[0, 0].plot(t, ys_ob["tip"], "--", label="observer-based LQR")
     axes[0, 0].set_ylabel("tip [m]")

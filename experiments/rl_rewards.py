@@ -184,12 +184,12 @@ def collect(job: Job, out: pathlib.Path) -> dict:
 
 def plot(out_dir: pathlib.Path, rows: dict[str, dict]) -> list[pathlib.Path]:
     from flexjax._util.io import save_figure
-    from flexjax.viz.plots import _figure
+    from flexjax.viz.plots import figure
 
     files = []
     sweep = sorted((r for r in rows.values() if r["algo"] == "ppo" and r["reward"] == "r14"), key=lambda r: r["beta"])
     if sweep:
-        fig, axes = _figure(2, 1, size=(6, 5))
+        fig, axes = figure(2, 1, size=(6, 5))
         b = [r["beta"] for r in sweep]
         for split, mark in (("nominal", "o-"), ("held_out", "s--")):
             axes[0, 0].plot(b, [r[f"{split}_final_tip_error"] * 1e3 for r in sweep], mark, label=split)
@@ -207,7 +207,7 @@ def plot(out_dir: pathlib.Path, rows: dict[str, dict]) -> list[pathlib.Path]:
         files.append(save_figure(fig, out_dir / "beta_sweep.png"))
     forms = sorted((r for r in rows.values() if r["algo"] == "ppo" and r["beta"] == BETA_REF), key=lambda r: r["reward"])
     if forms:
-        fig, axes = _figure(1, 2, size=(9, 3.2))
+        fig, axes = figure(1, 2, size=(9, 3.2))
         x = np.arange(len(forms))
         for j, (key, scale, label) in enumerate((("final_tip_error", 1e3, "final tip error [mm]"),
                                                  ("strain_rms", 1e6, "post-settle strain RMS [µε]"))):
@@ -224,7 +224,7 @@ def plot(out_dir: pathlib.Path, rows: dict[str, dict]) -> list[pathlib.Path]:
         files.append(save_figure(fig, out_dir / "reward_forms.png"))
     curves = [r for r in rows.values() if r["reward"] == "r14" and r["beta"] == BETA_REF and r["curve"]["elapsed_s"]]
     if curves:
-        fig, axes = _figure(2, 1, size=(6, 5))
+        fig, axes = figure(2, 1, size=(6, 5))
         for r in curves:
             c = r["curve"]
             axes[0, 0].plot(c["elapsed_s"], c["episode_return"], ".-", label=r["algo"].upper())

@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 
 from flexjax.model import params as P
-from flexjax.bench.bench import _timed_runs
+from flexjax.bench.bench import timed_runs
 from flexjax.plants.mjx_arm import ArmPlant
 
 seg = int(os.environ.get("SEG", "4"))
@@ -57,7 +57,7 @@ for name, fn, args in (("step", step, (states, actions)), ("observe", observe, (
                 kind = op.group(1)
                 per_comp[current][kind if kind in ("fusion", "custom-call") else "other"] += 1
     # warm-up + 20 timed calls, alone on the card under FLEXJAX_BENCH_LOCK (as flexjax bench times)
-    per_call = _timed_runs(lambda: jax.block_until_ready(compiled(*args)), 20)["median_s"]
+    per_call = timed_runs(lambda: jax.block_until_ready(compiled(*args)), 20)["median_s"]
     # computations that launch kernels: the entry and while bodies (fused computations are not launches)
     launching = {k: v for k, v in per_comp.items() if not k.startswith("fused_") and v["fusion"]}
     report[name] = {"compile_s": compile_s, "ms_per_call": per_call * 1e3, "hlo_lines": len(text.splitlines()),

@@ -16,7 +16,9 @@ import pathlib
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
-import flexjax  # noqa: E402,F401  (sets the CPU XLA flags before JAX starts: flexjax/_util/xla_flags.py)
+import flexjax  # noqa: E402
+
+flexjax.set_cpu_xla_flags()  # before JAX starts, as the flexjax command does (flexjax/_util/xla_flags.py)
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402

@@ -123,7 +123,7 @@ def test_c_mujoco_timing_waits_for_the_device_lock(tmp_path, monkeypatch):
 
 def test_timed_runs_warm_up_then_time_repeats_and_log_the_warm_up():
     calls, lines = [], []
-    timing = bench._timed_runs(lambda: calls.append(1), 3, lines.append)
+    timing = bench.timed_runs(lambda: calls.append(1), 3, lines.append)
     assert len(calls) == 4 and len(timing["times_s"]) == 3  # one warm-up, three timed
     assert timing["min_s"] <= timing["median_s"] and all(t >= 0 for t in timing["times_s"])
     assert len(lines) == 1 and lines[0].strip().startswith("warm-up call")

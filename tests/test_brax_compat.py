@@ -26,6 +26,16 @@ def test_device_put_replicated_layout():
         brax_compat.device_put_replicated(x, [])
 
 
+def test_patched_restores_jax_and_brax():
+    from brax.training.agents.ppo import train as ppo_train
+
+    had = hasattr(jax, "device_put_replicated")
+    original = ppo_train._unpmap
+    with brax_compat.patched():
+        assert hasattr(jax, "device_put_replicated") and ppo_train._unpmap is brax_compat.unpmap
+    assert hasattr(jax, "device_put_replicated") == had and ppo_train._unpmap is original
+
+
 def test_install_is_idempotent():
     brax_compat.install()
     assert hasattr(jax, "device_put_replicated")

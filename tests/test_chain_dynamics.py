@@ -183,7 +183,7 @@ def test_auto_dynamics_takes_the_chain_exactly_where_it_models_the_arm(joint_typ
     if joint_type == "ball" and kw.get("spring_layout") == "fitted":
         pytest.skip("the fitted layout is a hinge layout")
     spec, prm = P.sasaki_two_link(**kw)
-    supported = not chain_dynamics.unsupported(build_model(spec, prm))
+    supported = not chain_dynamics.unsupported(build_model(spec, prm, timestep=spec.control_dt))
     assert resolve_dynamics("auto", spec) == ("chain" if supported else "mjx")
     assert supported == (joint_type != "ball")
     assert resolve_dynamics("mjx", spec) == "mjx" and resolve_dynamics("chain", spec) == "chain"
@@ -236,9 +236,9 @@ def test_unrolled_small_sums_give_the_same_step_and_sensors():
             s1 = step(s0, action)
             obs = jax.jit(lambda s, plant=plant: plant.observe(p, s))(s1)
             out[mode] = (s1.data.qpos, s1.data.qvel, obs["strain"], obs["tip"])
-        assert chain_dynamics._small_sums == "reduce"  # the context is left as it was
     for a, b in zip(out["reduce"], out["unrolled"]):
         assert np.all(np.isfinite(np.asarray(a)))
         np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=1e-10, atol=1e-12 * float(np.abs(a).max()))
+    assert plants["unrolled"]._chain.sums == "unrolled"  # a static field of the plant's structure
     with pytest.raises(ValueError, match="chain_sums"):
         ArmPlant(spec, prm, dynamics="chain", chain_sums="sideways")

@@ -9,6 +9,7 @@ import pytest
 
 from flexjax.model import params as P
 from flexjax.model.layout import Layout
+from flexjax.model.assets import preset_xml
 from flexjax.model.mjcf import build_model, build_xml
 
 ASSETS = pathlib.Path(__file__).resolve().parent.parent / "assets"
@@ -16,9 +17,8 @@ ASSETS = pathlib.Path(__file__).resolve().parent.parent / "assets"
 
 @pytest.mark.parametrize("name", sorted(P.PRESETS))
 def test_assets_are_up_to_date_with_the_builder(name):
-    spec, prm = P.preset(name)
     on_disk = (ASSETS / f"{name}.xml").read_text()
-    assert on_disk == build_xml(spec, prm), f"assets/{name}.xml is stale: run `python -m flexjax.model.mjcf assets`"
+    assert on_disk == preset_xml(name), f"assets/{name}.xml is stale: run `python -m flexjax.model.assets assets`"
 
 
 def test_segment_springs_and_masses_follow_beam_properties():

@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import tf32
 from flexjax._util import precision
 from flexjax.model.params import abduljabbar_one_link
 from flexjax.plants.flexjoint import FlexJointPlant
@@ -77,7 +78,7 @@ def test_emulated_tf32_rounds_default_products_to_ten_mantissa_bits():
     def product(a, **kw):  # a [4] as a [4, 1] x [1, 1] matrix product: one dot_general
         return jnp.matmul(a[:, None], one, **kw)[:, 0]
 
-    with precision.emulated_tf32():
+    with tf32.emulated_tf32():
         rounded = np.asarray(jax.jit(product)(x))
         exact = np.asarray(jax.jit(lambda a: product(a, precision="highest"))(x))
         with jax.default_matmul_precision("highest"):
@@ -92,3 +93,17 @@ def test_emulated_tf32_rounds_default_products_to_ten_mantissa_bits():
     np.testing.assert_array_equal(exact_ctx, x)
     after = np.asarray(jax.jit(product)(x))  # the patch and its cached traces are gone
     np.testing.assert_array_equal(after, x)
+
+
+def test_matmul_precision_is_a_static_field_of_the_plant():
+    """None gives JAX's default products back for one plant, with no process-wide state changed."""
+    plant, default = ModalBeamPlant(matmul_precision=None), ModalBeamPlant()
+    params = _float32(plant.default_params())
+    state = plant.init(params, jax.random.PRNGKey(0))
+    action = jnp.zeros(plant.action_size, jnp.float32)
+    loose = _dot_precisions(jax.make_jaxpr(plant.step)(params, state, action))
+    assert any(p != HIGHEST for p in loose)  # some of JAX's own routines set theirs
+    assert all(p == HIGHEST for p in _dot_precisions(jax.make_jaxpr(default.step)(params, state, action)))
+    assert precision.PHYSICS_MATMUL_PRECISION == "highest"
+    with pytest.raises(ValueError, match="matmul_precision"):
+        ModalBeamPlant(matmul_precision="tf32")

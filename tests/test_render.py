@@ -10,7 +10,9 @@ import sys
 import numpy as np
 import pytest
 
-from flexjax.viz import render  # sets MUJOCO_GL before mujoco is imported (if it is not yet)
+from flexjax.viz import render
+
+render.configure_gl()  # MUJOCO_GL before mujoco is imported (if it is not yet)
 from flexjax.model.params import sasaki_two_link
 from flexjax.plants.simulate import StepExperiment
 
@@ -118,7 +120,7 @@ def test_no_gl_backend_gives_a_clear_error(tmp_path):
     assert "no OpenGL backend" in out.stderr and "libosmesa6" in out.stderr
     assert "Traceback" not in out.stderr
     # glfw without a display: the library call raises RenderBackendError, not a crash
-    code = ("from flexjax import render\n"
+    code = ("from flexjax.viz import render\n"
             "try:\n    render.check_gl()\nexcept render.RenderBackendError as e:\n    print('CLEAR', e)\n")
     out = _no_gl({"MUJOCO_GL": "glfw"}, [sys.executable, "-c", code])
     assert out.returncode == 0 and "CLEAR no OpenGL backend" in out.stdout, out.stdout + out.stderr

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 
-def _atomic(path: pathlib.Path, write) -> pathlib.Path:
+def atomic_write(path: pathlib.Path, write) -> pathlib.Path:
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
@@ -42,18 +42,18 @@ def _jsonable(x: Any):
 def write_json(path, obj) -> pathlib.Path:
     """Write ``obj`` (numpy arrays allowed) as indented JSON, atomically."""
     text = json.dumps(_jsonable(obj), indent=2, sort_keys=True)
-    return _atomic(path, lambda f: f.write(text.encode()))
+    return atomic_write(path, lambda f: f.write(text.encode()))
 
 
 def write_text(path, text: str) -> pathlib.Path:
-    return _atomic(path, lambda f: f.write(text.encode()))
+    return atomic_write(path, lambda f: f.write(text.encode()))
 
 
 def write_npz(path, **arrays) -> pathlib.Path:
-    return _atomic(path, lambda f: np.savez(f, **{k: np.asarray(v) for k, v in arrays.items()}))
+    return atomic_write(path, lambda f: np.savez(f, **{k: np.asarray(v) for k, v in arrays.items()}))
 
 
 def save_figure(fig, path) -> pathlib.Path:
     """Save a matplotlib figure atomically (format from the suffix)."""
     path = pathlib.Path(path)
-    return _atomic(path, lambda f: fig.savefig(f, format=path.suffix.lstrip(".") or "png", dpi=120, bbox_inches="tight"))
+    return atomic_write(path, lambda f: fig.savefig(f, format=path.suffix.lstrip(".") or "png", dpi=120, bbox_inches="tight"))

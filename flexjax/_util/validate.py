@@ -72,3 +72,17 @@ def choice(name: str, value: Any, allowed: tuple) -> None:
     """Require value in a fixed set."""
     if value not in allowed:
         raise ValueError(f"{name}: must be one of {allowed}, got {value!r}")
+
+
+def is_concrete(*trees: Any) -> bool:
+    """True when no leaf of ``trees`` is a JAX tracer, so its values can be checked now (under
+    ``jit`` / ``grad`` the caller validates at the boundary instead)."""
+    import jax
+
+    return not any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(trees))
+
+
+def check_if_concrete(check, name: str, value: Any, *args: Any) -> None:
+    """``check(name, value, *args)`` when ``value`` is concrete (:func:`is_concrete`)."""
+    if is_concrete(value):
+        check(name, value, *args)

@@ -19,10 +19,12 @@ hung, 0 of 5 with the flag, same run time). ``FLEXJAX_XLA_CPU_FUSION=1`` does
 not remove it; setting the flag yourself in ``XLA_FLAGS`` does.
 
 The GPU backends fuse with a cost model (priority fusion) and are not touched.
-``apply()`` runs on ``import flexjax``; it sets the flag only when JAX will run
-on the CPU (``JAX_PLATFORMS=cpu``, or no GPU/TPU plugin installed) and its
-backend has not been initialised yet. Set ``FLEXJAX_XLA_CPU_FUSION=1`` to keep
-XLA's default.
+Importing flexjax changes nothing: :func:`apply` (public as
+``flexjax.set_cpu_xla_flags``) is an explicit call, made by the ``flexjax``
+command before anything starts JAX and by library users who run the MJX arm on
+a CPU. It sets the flags only when JAX will run on the CPU (``JAX_PLATFORMS=cpu``,
+or no GPU/TPU plugin installed) and its backend has not been initialised yet.
+Set ``FLEXJAX_XLA_CPU_FUSION=1`` to keep XLA's default fusion.
 
 The analytic plants (modal beam, Rayleigh chord model, flexible joint) have no
 deep body chain and lose from the unfused code: a jit of their code takes

@@ -70,7 +70,7 @@ class BenchConfig:
         (:mod:`flexjax.plants.chain_dynamics`); physics, grad, trpo, ppo, compile. The JSON holds
         the resolved choice.
       chain_sums: the chain step's small sums, ``reduce`` or ``unrolled`` (physics and grad
-        sections; :func:`flexjax.plants.chain_dynamics.small_sums`).
+        sections; :attr:`flexjax.plants.chain_dynamics.ChainStructure.sums`).
       margin: stability margin of the physics step (:func:`flexjax.model.timestep.choose_timestep`,
         omega_max dt <= 2 margin; default 0.5) for the mujoco, physics and grad sections, so that
         a ratio compares the same step; a larger one means fewer substeps (PERF_NOTES entry 20).
@@ -252,7 +252,7 @@ def exclusive_device(log: Callable[[str], None] | None = None):
             fcntl.flock(fh, fcntl.LOCK_UN)
 
 
-def _timed_runs(run: Callable[[], Any], repeats: int, log: Callable[[str], None] | None = None) -> dict:
+def timed_runs(run: Callable[[], Any], repeats: int, log: Callable[[str], None] | None = None) -> dict:
     """Warm-up + ``repeats`` timed calls of ``run`` (which must block), under :func:`exclusive_device`.
     With ``log``, the warm-up's time is logged as soon as it is known (for calls of a minute, whose
     timed repeat a stage limit may cut off)."""
@@ -427,7 +427,7 @@ def _physics_case(plant, params, batch: int, steps: int, repeats: int, observe: 
         _block((final, ys))
         box["state"] = final
 
-    timing = _timed_runs(run, repeats)
+    timing = timed_runs(run, repeats)
     qpos = np.asarray(box["state"].data.qpos)
     t = timing["median_s"]
     control = batch * steps / t
@@ -721,7 +721,7 @@ def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
             def run():
                 box["out"] = _block(compiled(theta0, states, actions))
 
-            timing = _timed_runs(run, max(1, min(cfg.repeats, 3)), log)
+            timing = timed_runs(run, max(1, min(cfg.repeats, 3)), log)
         except Exception as exc:  # noqa: BLE001
             _stop_sweep_on_oom(exc, res, b, "grad", log)
             break
@@ -985,13 +985,21 @@ def run_bench(cfg: BenchConfig, out=None, log: Callable[[str], None] = print) ->
 
     The JSON is rewritten atomically after every section, so a run cut short
     by a wall-clock limit still leaves every finished section on disk.
+    ``cfg.float64`` runs it in float64 for this call only (``jax.enable_x64``).
     """
+    import jax
+
+    if cfg.float64:
+        with jax.enable_x64(True):
+            return _run_bench(cfg, out, log)
+    return _run_bench(cfg, out, log)
+
+
+def _run_bench(cfg: BenchConfig, out, log: Callable[[str], None]) -> dict:
     import jax
 
     from flexjax._util import io
 
-    if cfg.float64:
-        jax.config.update("jax_enable_x64", True)
     t_start = time.perf_counter()
     deadline = t_start + cfg.time_budget_s if cfg.time_budget_s else None
     result: dict[str, Any] = {

@@ -54,6 +54,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 0
+    from flexjax._util import xla_flags
+
+    xla_flags.apply()  # before any command starts JAX's CPU backend (flexjax/_util/xla_flags.py)
     try:
         return int(importlib.import_module(commands[args.command][0]).run(args) or 0)
     except ValueError as exc:  # bad input: a clear message, no traceback

@@ -99,9 +99,3 @@ def select(y: Any, key: str | None, index: tuple[int, ...] | None = None) -> jax
     if index is not None:
         v = v[jnp.asarray(index, dtype=int)]
     return v
-
-
-def is_concrete(*xs: Any) -> bool:
-    """True when no argument is a JAX tracer (so eager numpy checks are possible)."""
-    leaves = jax.tree_util.tree_leaves(xs)
-    return not any(isinstance(x, jax.core.Tracer) for x in leaves)

@@ -47,7 +47,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from flexjax.control.base import Controller, is_concrete
+from flexjax._util.validate import is_concrete
+from flexjax.control.base import Controller
 
 __all__ = ["DSFBConfig", "DSFBParams", "DSFBState", "dsfb_params", "dsfb", "leaky_gain_step"]
 

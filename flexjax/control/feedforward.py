@@ -232,7 +232,7 @@ def rayleigh_coordinates(n_links: int):
     """
     validate.integer("n_links", n_links, 1, 4)
     n = n_links
-    S = ray._joint_matrix(n)
+    S = ray.joint_matrix(n)
     F = np.zeros((2 * n, 3 * n))
     for i in range(n):
         F[2 * i, 3 * i + 1] = F[2 * i + 1, 3 * i + 2] = 1.0
@@ -250,7 +250,7 @@ def _rayleigh_terms(params: ray.RayleighParams, q, qd):
     M = jax.hessian(ray.kinetic_energy, argnums=2)(params, q, qd)
     dl_dq = jax.grad(lag, 0)(q, qd)
     mix = jax.jacfwd(jax.grad(lag, 1), 0)(q, qd)
-    passive = ray._generalised_force(params, qd, jnp.zeros(q.shape[0] // 3, q.dtype))
+    passive = ray.generalised_force(params, qd, jnp.zeros(q.shape[0] // 3, q.dtype))
     return M, passive + dl_dq - mix @ qd
 
 

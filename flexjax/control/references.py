@@ -33,6 +33,7 @@ import numpy as np
 from flax import struct
 
 from flexjax._util import validate
+from flexjax._util.validate import check_if_concrete, is_concrete
 
 __all__ = [
     "step",
@@ -45,24 +46,6 @@ __all__ = [
     "Reference",
     "KINDS",
 ]
-
-
-def _concrete(value: Any) -> bool:
-    """True when ``value`` holds numbers we may check now (not a tracer)."""
-    # Public-API test (jax.core.Tracer is being moved out of jax.core):
-    # converting a tracer to numpy raises.
-    try:
-        jax.tree_util.tree_map(np.asarray, value)
-    except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
-        return False
-    return True
-
-
-def _check(fn: Callable, name: str, value: Any, *args: Any) -> None:
-    # Checks run on concrete inputs only: under jit/grad the values are
-    # tracers, and the caller has already validated them at the boundary.
-    if _concrete(value):
-        fn(name, value, *args)
 
 
 def _prep(t: Any, *params: Any) -> tuple[jax.Array, list[jax.Array], tuple[int, ...]]:
@@ -127,11 +110,11 @@ def trapezoid(
       ``t.shape + P``.  Exactly piecewise linear in ``t``; differentiable in
       every parameter except at the corners (see the module docstring).
     """
-    _check(validate.positive, "rise", rise)
-    _check(validate.nonnegative, "width", width)
-    _check(validate.positive, "fall", fall)
+    check_if_concrete(validate.positive, "rise", rise)
+    check_if_concrete(validate.nonnegative, "width", width)
+    check_if_concrete(validate.positive, "fall", fall)
     periodic = not (isinstance(period, (int, float)) and math.isinf(period))
-    if periodic and _concrete((period, rise, width, fall)):
+    if periodic and is_concrete((period, rise, width, fall)):
         p = np.asarray(period, dtype=float)
         if np.any(np.isnan(p)) or np.any(p <= 0):
             raise ValueError(f"period: must be > 0 or inf, got {period!r}")
@@ -182,7 +165,7 @@ def min_jerk_derivs(
       ``(pos, vel, acc)``, each ``t.shape + P``, in units of the positions
       per s^0, s^1, s^2.
     """
-    _check(validate.positive, "duration", duration)
+    check_if_concrete(validate.positive, "duration", duration)
     return _min_jerk_derivs(t, start, goal, t0, duration)
 
 
@@ -223,7 +206,7 @@ def r1_derivs(
     Returns:
       ``(pos, vel, acc)``, each ``t.shape + P``.
     """
-    _check(validate.positive, "duration", duration)
+    check_if_concrete(validate.positive, "duration", duration)
     return _r1_derivs(t, amplitude, duration)
 
 
@@ -256,7 +239,7 @@ def sample(ref_fn: Callable[[jax.Array], jax.Array], dt: float, T: int, t0: floa
     Returns:
       ``[T, ...]``.
     """
-    _check(validate.positive, "dt", dt)
+    check_if_concrete(validate.positive, "dt", dt)
     validate.integer("T", T, 1)
     return ref_fn(t0 + dt * jnp.arange(T, dtype=jnp.result_type(float)))
 

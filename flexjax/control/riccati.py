@@ -33,7 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from flexjax.control.base import is_concrete
+from flexjax._util.validate import is_concrete
 
 __all__ = [
     "care",

@@ -25,7 +25,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from flexjax.control.base import Controller, is_concrete, select
+from flexjax._util.validate import is_concrete
+from flexjax.control.base import Controller, select
 
 __all__ = ["ServoConfig", "ServoParams", "servo_params", "pid_servo"]
 

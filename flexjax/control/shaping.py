@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from flexjax._util import validate
-from flexjax.control.references import _check, _concrete
+from flexjax._util.validate import check_if_concrete, is_concrete
 
 __all__ = [
     "Shaper",
@@ -63,8 +63,8 @@ def _as_shaper(shaper: Any) -> Shaper:
 
 
 def _check_mode(omega_n: Any, zeta: Any, zeta_max: float = 1.0) -> None:
-    _check(validate.positive, "omega_n", omega_n)
-    if _concrete(zeta):
+    check_if_concrete(validate.positive, "omega_n", omega_n)
+    if is_concrete(zeta):
         validate.in_range("zeta", zeta, 0.0, zeta_max, hi_open=zeta_max >= 1.0)
 
 
@@ -150,7 +150,7 @@ def ei(omega_n: Any, zeta: Any = 0.0, V: Any = 0.05) -> Shaper:
     Returns:
       ``Shaper`` with 3 impulses at ``[0, t2, T_d]``.
     """
-    if _concrete(V):
+    if is_concrete(V):
         validate.in_range("V", V, 0.0, 0.15)
     _check_mode(omega_n, zeta, zeta_max=0.3)
     return _ei(_f(omega_n), _f(zeta), _f(V))
@@ -208,7 +208,7 @@ def shape_sampled(shaper: Shaper, signal: Any, dt: float, pad: str = "zero") -> 
     Returns:
       ``[T, ...]``, delayed by the shaper's duration relative to ``signal``.
     """
-    _check(validate.positive, "dt", dt)
+    check_if_concrete(validate.positive, "dt", dt)
     validate.choice("pad", pad, ("zero", "hold"))
     x = _f(signal)
     if x.ndim < 1:

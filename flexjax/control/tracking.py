@@ -23,7 +23,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from flexjax.control.base import Controller, is_concrete, select
+from flexjax._util.validate import is_concrete
+from flexjax.control.base import Controller, select
 
 __all__ = ["lq_tracking", "TrackingSolution", "tracking_controller", "reference_r1"]
 

@@ -243,7 +243,7 @@ def linearise(spec, params, lock_motors: bool = True, gravity: bool = True, post
     axis, kind, joint, dofs = [], [], [], []
     for n, j in enumerate(layout.joints):
         d0 = layout.dof_index(n)
-        for d in range(3 if j.axis == "ball" else 1):
+        for d in range(j.ndof):
             if lock_motors and j.kind == "motor":
                 continue
             dofs.append(d0 + d)
@@ -328,7 +328,7 @@ def _dof_stiffness(spec, jnt_stiffness):
     layout = Layout.of(spec)
     out = []
     for n, j in enumerate(layout.joints):
-        out += [jnt_stiffness[n]] * (3 if j.axis == "ball" else 1)
+        out += [jnt_stiffness[n]] * j.ndof
     return jnp.stack(out)
 
 

@@ -97,7 +97,7 @@ def to_plain(tree) -> Any:
     return arr.item() if arr.ndim == 0 else arr.tolist()
 
 
-def _format(tree) -> str:
+def format_values(tree) -> str:
     leaves = [np.asarray(x, dtype=float).reshape(-1) for x in jax.tree_util.tree_leaves(tree)]
     flat = np.concatenate(leaves) if leaves else np.zeros(0)
     return "[" + ", ".join(f"{v:.4g}" for v in flat) + "]"
@@ -215,9 +215,9 @@ def tune(
         natural = to_natural(z, mask)
         history.append(dict(iter=i, cost=cost, grad_norm=gnorm, params=to_plain(natural)))
         if progress is not None and (i % every == 0 or i == steps - 1):
-            progress(f"iter {i:4d}  cost {cost:.6e}  |grad| {gnorm:.3e}  params {_format(natural)}")
+            progress(f"iter {i:4d}  cost {cost:.6e}  |grad| {gnorm:.3e}  params {format_values(natural)}")
         if not np.isfinite(cost):
-            raise ValueError(f"loss_fn: non-finite cost {cost} at iteration {i}, params {_format(natural)}")
+            raise ValueError(f"loss_fn: non-finite cost {cost} at iteration {i}, params {format_values(natural)}")
         if cost < best_cost:
             best_cost, best_z = cost, z
         z = z_new

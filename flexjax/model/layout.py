@@ -41,6 +41,16 @@ class JointInfo:
     body: int  # body index (world = 0)
     index: int  # actuated-joint index for motor/drive, segment index for springs
 
+    @property
+    def ndof(self) -> int:
+        """Degrees of freedom: 3 for a ball joint, 1 for a hinge (MuJoCo's rule)."""
+        return 3 if self.axis == "ball" else 1
+
+    @property
+    def nqpos(self) -> int:
+        """Position coordinates: a ball joint's quaternion has 4, a hinge's angle 1."""
+        return 4 if self.axis == "ball" else 1
+
 
 @dataclasses.dataclass(frozen=True)
 class Layout:
@@ -78,13 +88,13 @@ class Layout:
         return len(self.bodies) + 1
 
     def dof_counts(self) -> tuple[int, ...]:
-        return tuple(3 if j.axis == "ball" else 1 for j in self.joints)
+        return tuple(j.ndof for j in self.joints)
 
     def dof_index(self, joint: int) -> int:
         return sum(self.dof_counts()[:joint])
 
     def qpos_index(self, joint: int) -> int:
-        return sum(4 if j.axis == "ball" else 1 for j in self.joints[:joint])
+        return sum(j.nqpos for j in self.joints[:joint])
 
     @property
     def nv(self) -> int:
@@ -164,7 +174,7 @@ def model_arrays(spec: ArmSpec, params: ArmParams, layout: Layout | None = None)
 
     stiffness, damping, armature = [], [], []
     for j in layout.joints:
-        ndof = 3 if j.axis == "ball" else 1
+        ndof = j.ndof
         if j.kind == "spring":
             i = j.link
             seg_len = params.link_length[i] / spec.segments[i]

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from flexjax._util import validate
 from flexjax.model.layout import Layout, model_arrays
 from flexjax.model.params import ArmParams, validate_params
 from flexjax.model.spec import ArmSpec
@@ -27,18 +28,15 @@ def _f(x) -> str:
     return " ".join(f"{float(v):.10g}" for v in np.atleast_1d(np.asarray(x)))
 
 
-def build_xml(spec: ArmSpec, params: ArmParams, timestep: float | None = None) -> str:
+def build_xml(spec: ArmSpec, params: ArmParams, timestep: float) -> str:
     """MJCF text of the segment model.
 
     Args:
-      timestep: physics step in s; ``None`` uses the stable step chosen by
-        :func:`flexjax.model.timestep.choose_timestep`.
+      timestep: physics step in s (:func:`flexjax.model.timestep.stable_model` builds the model at
+        the stable step chosen from its highest mode).
     """
     validate_params(spec, params)
-    if timestep is None:
-        from flexjax.model.timestep import choose_timestep
-
-        timestep = choose_timestep(spec, params).physics_dt
+    validate.positive("timestep", timestep)
     layout = Layout.of(spec)
     import jax
 
@@ -49,7 +47,7 @@ def build_xml(spec: ArmSpec, params: ArmParams, timestep: float | None = None) -
     dof = 0
     joint_xml: dict[int, list[str]] = {}
     for n, j in enumerate(layout.joints):
-        ndof = 3 if j.axis == "ball" else 1
+        ndof = j.ndof
         attrs = f'name="{j.name}" stiffness="{_f(arr["jnt_stiffness"][n])}" damping="{_f(arr["dof_damping"][dof])}"'
         if j.kind == "motor":
             attrs += f' armature="{_f(arr["dof_armature"][dof])}"'
@@ -128,7 +126,7 @@ def arr_gravity(params: ArmParams) -> np.ndarray:
     return np.asarray(params.gravity, dtype=float)
 
 
-def build_model(spec: ArmSpec, params: ArmParams, timestep: float | None = None):
+def build_model(spec: ArmSpec, params: ArmParams, timestep: float):
     """Compiled ``mujoco.MjModel`` of the segment model."""
     import mujoco
 
@@ -150,24 +148,3 @@ def use_position_servos(model, params: ArmParams):
     model.actuator_forcelimited[:] = 1
     model.actuator_forcerange[:] = np.stack([-limit, limit], axis=1)
     return model
-
-
-def write_preset_assets(folder) -> list:
-    """Write ``<preset>.xml`` for every preset into ``folder`` (used to refresh assets/)."""
-    import pathlib
-
-    from flexjax._util.io import write_text
-    from flexjax.model.params import PRESETS
-
-    paths = []
-    for name, make in PRESETS.items():
-        spec, params = make()
-        paths.append(write_text(pathlib.Path(folder) / f"{name}.xml", build_xml(spec, params)))
-    return paths
-
-
-if __name__ == "__main__":  # python -m flexjax.model.mjcf assets/
-    import sys
-
-    for p in write_preset_assets(sys.argv[1] if len(sys.argv) > 1 else "assets"):
-        print(p)

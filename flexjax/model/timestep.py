@@ -24,6 +24,7 @@ import numpy as np
 import scipy.linalg
 
 from flexjax.model.layout import Layout
+from flexjax.model.mjcf import build_model
 from flexjax.model.params import ArmParams
 from flexjax.model.spec import ArmSpec
 
@@ -49,7 +50,7 @@ def stiffness_matrix(spec: ArmSpec, params: ArmParams, model, include_servo: boo
     k = np.zeros(model.nv)
     for n, j in enumerate(layout.joints):
         dof = layout.dof_index(n)
-        ndof = 3 if j.axis == "ball" else 1
+        ndof = j.ndof
         k[dof : dof + ndof] = model.jnt_stiffness[n]
         if j.kind == "motor" and include_servo:
             k[dof] += float(np.asarray(params.servo_kp)[j.index])
@@ -76,8 +77,6 @@ def modal_frequencies(spec: ArmSpec, params: ArmParams, model=None, include_serv
     qpos0, gravity's geometric stiffness neglected.
     """
     if model is None:
-        from flexjax.model.mjcf import build_model
-
         model = build_model(spec, params, timestep=spec.control_dt)
     mass = mass_matrix(model)
     stiff = stiffness_matrix(spec, params, model, include_servo)
@@ -177,3 +176,8 @@ def bending_frequencies(spec: ArmSpec, params: ArmParams, n_modes: int = 3) -> n
     weight = np.sum(modes[x_dofs] ** 2, axis=0) / np.sum(modes**2, axis=0)
     picked = [f for f, w in zip(freqs, weight) if w > 0.5 and f > 0]
     return np.array(picked[:n_modes])
+
+
+def stable_model(spec: ArmSpec, params: ArmParams, margin: float = DEFAULT_MARGIN, include_servo: bool = True):
+    """``mujoco.MjModel`` of the segment model at the physics step :func:`choose_timestep` picks."""
+    return build_model(spec, params, timestep=choose_timestep(spec, params, margin, include_servo).physics_dt)

@@ -32,7 +32,7 @@ and through ``jax.grad``.
 Small products are written as broadcast multiplies and sums, never
 ``dot_general``: under ``vmap`` a 3x3 ``matmul`` becomes a batched GEMM call of
 its own on a GPU, while elementwise code fuses. How their sums over 3 or 6 terms
-are written is :func:`small_sums`' choice: ``"reduce"`` (default, a ``reduce``
+are written is the structure's ``sums`` field (:class:`ChainStructure`): ``"reduce"`` (default, a ``reduce``
 op; fastest on a CPU) or ``"unrolled"`` (adds of slices, all elementwise: on a
 GPU a reduction ends a kernel, so this lets XLA fuse across products; PERF_NOTES
 entry 18).
@@ -40,7 +40,6 @@ entry 18).
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import functools
 import operator
@@ -52,20 +51,6 @@ import numpy as np
 from flexjax._util import validate
 
 SMALL_SUMS = ("reduce", "unrolled")
-_small_sums = "reduce"  # read at trace time; set by small_sums()
-
-
-@contextlib.contextmanager
-def small_sums(mode: str):
-    """Trace the chain dynamics with its small sums written as ``mode`` (:data:`SMALL_SUMS`); same
-    values either way up to rounding (the order of the additions)."""
-    global _small_sums
-    validate.choice("small_sums", mode, SMALL_SUMS)
-    previous, _small_sums = _small_sums, mode
-    try:
-        yield
-    finally:
-        _small_sums = previous
 
 
 @dataclasses.dataclass(frozen=True)
@@ -83,7 +68,9 @@ class ChainStructure:
     coordinate axis of its body, whose world axis is then a column of the frame
     (else -1); ``joint_at_body_origin[j]``: its ``jnt_pos`` is zero;
     ``body_quat_identity[b]`` / ``body_iquat_identity[b]``: body ``b``'s frame /
-    inertia frame is not rotated. These fields
+    inertia frame is not rotated. ``sums``: how the step writes its sums over
+    3 or 6 terms (:data:`SMALL_SUMS`, module docstring); a static choice, like
+    MJX's ``m.opt``, so one traced function never depends on outside state. These fields
     (``jnt_axis``, ``jnt_pos``, ``body_quat``, ``body_iquat``) are structure,
     not params: a model passed to the step must have the values they were read from.
     """
@@ -98,6 +85,10 @@ class ChainStructure:
     joint_at_body_origin: tuple[bool, ...] = ()
     body_quat_identity: tuple[bool, ...] = ()
     body_iquat_identity: tuple[bool, ...] = ()
+    sums: str = "reduce"
+
+    def __post_init__(self):
+        validate.choice("sums", self.sums, SMALL_SUMS)
 
 
 def unsupported(mj_model) -> list[str]:
@@ -135,8 +126,9 @@ def unsupported(mj_model) -> list[str]:
     return why
 
 
-def chain_structure(mj_model) -> ChainStructure:
-    """:class:`ChainStructure` of ``mj_model``; ``ValueError`` naming every unsupported feature."""
+def chain_structure(mj_model, sums: str = "reduce") -> ChainStructure:
+    """:class:`ChainStructure` of ``mj_model`` with the small sums written as ``sums``; ``ValueError``
+    naming every unsupported feature."""
     why = unsupported(mj_model)
     if why:
         raise ValueError("dynamics='chain' cannot step this model:\n  " + "\n  ".join(why))
@@ -156,6 +148,7 @@ def chain_structure(mj_model) -> ChainStructure:
         joint_at_body_origin=tuple(bool(np.all(p == 0)) for p in np.asarray(m.jnt_pos)),
         body_quat_identity=tuple(bool(np.array_equal(q, [1, 0, 0, 0])) for q in np.asarray(m.body_quat)),
         body_iquat_identity=tuple(bool(np.array_equal(q, [1, 0, 0, 0])) for q in np.asarray(m.body_iquat)),
+        sums=sums,
     )
 
 
@@ -169,23 +162,27 @@ def _coordinate_axis(axis) -> int:
 
 # ------------------------------------------------------------------ small linear algebra (fusable)
 
-def _contract(a, b, axis: int = -1):
-    """``sum(a * b, axis)`` (broadcasting), as a reduce or as adds of slices (:func:`small_sums`)."""
-    if _small_sums == "reduce":
-        return jnp.sum(a * b, axis=axis)
-    a, b = jnp.broadcast_arrays(a, b)
-    ax = axis % a.ndim
-    terms = [jax.lax.index_in_dim(a, i, ax, keepdims=False) * jax.lax.index_in_dim(b, i, ax, keepdims=False)
-             for i in range(a.shape[ax])]
-    return functools.reduce(operator.add, terms)
+@dataclasses.dataclass(frozen=True)
+class _SmallOps:
+    """Products of small vectors and matrices with their sums written as ``sums`` (:data:`SMALL_SUMS`)."""
 
+    sums: str
 
-def _mm(a, b):
-    return _contract(a[..., :, :, None], b[..., None, :, :], axis=-2)
+    def contract(self, a, b, axis: int = -1):
+        """``sum(a * b, axis)`` (broadcasting), as a reduce or as adds of slices."""
+        if self.sums == "reduce":
+            return jnp.sum(a * b, axis=axis)
+        a, b = jnp.broadcast_arrays(a, b)
+        ax = axis % a.ndim
+        terms = [jax.lax.index_in_dim(a, i, ax, keepdims=False) * jax.lax.index_in_dim(b, i, ax, keepdims=False)
+                 for i in range(a.shape[ax])]
+        return functools.reduce(operator.add, terms)
 
+    def mm(self, a, b):
+        return self.contract(a[..., :, :, None], b[..., None, :, :], axis=-2)
 
-def _mv(a, v):
-    return _contract(a, v[..., None, :], axis=-1)
+    def mv(self, a, v):
+        return self.contract(a, v[..., None, :], axis=-1)
 
 
 def _cross(a, b):
@@ -206,10 +203,10 @@ def _quat_to_mat(q):
     ])
 
 
-def _axis_angle(axis, angle):
+def _axis_angle(o: _SmallOps, axis, angle):
     """Rotation matrix about the unit ``axis`` by ``angle`` (Rodrigues)."""
     k = _skew(axis)
-    return jnp.eye(3, dtype=angle.dtype) + jnp.sin(angle) * k + (1 - jnp.cos(angle)) * _mm(k, k)
+    return jnp.eye(3, dtype=angle.dtype) + jnp.sin(angle) * k + (1 - jnp.cos(angle)) * o.mm(k, k)
 
 
 def _cross_motion(v, u):
@@ -222,10 +219,10 @@ def _cross_force(v, f):
     return jnp.concatenate([_cross(v[:3], f[:3]) + _cross(v[3:], f[3:]), _cross(v[:3], f[3:])])
 
 
-def _spatial_inertia(mass, com, inertia_c):
+def _spatial_inertia(o: _SmallOps, mass, com, inertia_c):
     """6x6 inertia at the world origin of a body with ``mass``, world ``com`` and world inertia at the COM."""
     c = _skew(com)
-    top = jnp.concatenate([inertia_c + mass * _mm(c, c.T), mass * c], axis=1)
+    top = jnp.concatenate([inertia_c + mass * o.mm(c, c.T), mass * c], axis=1)
     bottom = jnp.concatenate([mass * c.T, mass * jnp.eye(3, dtype=mass.dtype)], axis=1)
     return jnp.concatenate([top, bottom], axis=0)
 
@@ -236,6 +233,7 @@ def kinematics(model, structure: ChainStructure, qpos):
     """Forward kinematics. Returns ``(axes, frames, inertias)``: each hinge's world motion axis
     [6] (per dof), each body's world ``(rotation [3, 3], position [3])`` and spatial inertia [6, 6]
     (per body; index 0, the world, is None)."""
+    o = _SmallOps(structure.sums)
     rot = jnp.eye(3, dtype=qpos.dtype)
     pos = jnp.zeros(3, qpos.dtype)
     axes, frames, inertias = [None] * structure.nv, [None] * structure.nbody, [None] * structure.nbody
@@ -245,23 +243,23 @@ def kinematics(model, structure: ChainStructure, qpos):
     quat_identity = structure.body_quat_identity or (False,) * structure.nbody
     iquat_identity = structure.body_iquat_identity or (False,) * structure.nbody
     for b in range(1, structure.nbody):
-        pos = pos + _mv(rot, model.body_pos[b])
+        pos = pos + o.mv(rot, model.body_pos[b])
         if not quat_identity[b]:
-            rot = _mm(rot, _quat_to_mat(model.body_quat[b]))
+            rot = o.mm(rot, _quat_to_mat(model.body_quat[b]))
         for j in structure.joints_of_body[b]:
-            anchor = pos if at_origin[j] else pos + _mv(rot, model.jnt_pos[j])
+            anchor = pos if at_origin[j] else pos + o.mv(rot, model.jnt_pos[j])
             i = axis_index[j]
-            axis = rot[:, i] if i >= 0 else _mv(rot, model.jnt_axis[j])
+            axis = rot[:, i] if i >= 0 else o.mv(rot, model.jnt_axis[j])
             axes[j] = jnp.concatenate([axis, _cross(anchor, axis)])
             # kept a full 3x3 product: written as column updates (half the flops) it ran 2-6x slower on a
             # CPU, the slices and stacks letting XLA fuse the whole chain of frames into one deep expression
-            rot = _mm(rot, _axis_angle(model.jnt_axis[j], qpos[j]))
-            pos = anchor if at_origin[j] else anchor - _mv(rot, model.jnt_pos[j])
+            rot = o.mm(rot, _axis_angle(o, model.jnt_axis[j], qpos[j]))
+            pos = anchor if at_origin[j] else anchor - o.mv(rot, model.jnt_pos[j])
         frames[b] = (rot, pos)
-        com = pos + _mv(rot, model.body_ipos[b])
-        r_i = rot if iquat_identity[b] else _mm(rot, _quat_to_mat(model.body_iquat[b]))
-        inertia_c = _mm(r_i * model.body_inertia[b][None, :], r_i.T)
-        inertias[b] = _spatial_inertia(model.body_mass[b], com, inertia_c)
+        com = pos + o.mv(rot, model.body_ipos[b])
+        r_i = rot if iquat_identity[b] else o.mm(rot, _quat_to_mat(model.body_iquat[b]))
+        inertia_c = o.mm(r_i * model.body_inertia[b][None, :], r_i.T)
+        inertias[b] = _spatial_inertia(o, model.body_mass[b], com, inertia_c)
     return axes, frames, inertias
 
 
@@ -271,6 +269,7 @@ def articulated_body(model, structure: ChainStructure, qpos, qvel, ctrl, h):
     ``link_acc`` (spatial, gravity included as an upward world acceleration), ``art_inertia``
     and ``art_bias`` (each link's articulated inertia [6, 6] and bias force [6]), and the
     kinematics' ``axes``, ``frames`` and ``inertias``."""
+    o = _SmallOps(structure.sums)
     nv = structure.nv
     axes, frames, body_inertia = kinematics(model, structure, qpos)
     dt = qpos.dtype
@@ -303,20 +302,20 @@ def articulated_body(model, structure: ChainStructure, qpos, qvel, ctrl, h):
             ia, pa = ia_child, pa_child
         else:
             ia = link_inertia[k] + ia_child
-            pa = _cross_force(vels[k], _mv(link_inertia[k], vels[k])) + pa_child
-        u = _mv(ia, axes[k])
-        d = _contract(axes[k], u) + model.dof_armature[k] + h * damping[k]
-        us = force[k] - _contract(axes[k], pa)
+            pa = _cross_force(vels[k], o.mv(link_inertia[k], vels[k])) + pa_child
+        u = o.mv(ia, axes[k])
+        d = o.contract(axes[k], u) + model.dof_armature[k] + h * damping[k]
+        us = force[k] - o.contract(axes[k], pa)
         u_vec[k], pivot[k], u_scalar[k] = u, d, us
         art_inertia[k], art_bias[k] = ia, pa
         ia_child = ia - u[:, None] * u[None, :] / d
-        pa_child = pa + _mv(ia_child, bias_acc[k]) + u * (us / d)
+        pa_child = pa + o.mv(ia_child, bias_acc[k]) + u * (us / d)
     # outward: accelerations (gravity as an upward acceleration of the world)
     a = jnp.concatenate([jnp.zeros(3, dt), -model.opt.gravity])
     qacc, accs = [], []
     for k in range(nv):
         a = a + bias_acc[k]
-        qdd = (u_scalar[k] - _contract(u_vec[k], a)) / pivot[k]
+        qdd = (u_scalar[k] - o.contract(u_vec[k], a)) / pivot[k]
         a = a + axes[k] * qdd
         qacc.append(qdd)
         accs.append(a)
@@ -352,6 +351,7 @@ def site_sensors(model, structure: ChainStructure, qpos, qvel, ctrl, site_ids):
     first hinge, ``I^A a + p^A`` of that link in the ABA's sweeps, so only a body
     welded to its parent sums the subtree body by body.
     """
+    o = _SmallOps(structure.sums)
     r = articulated_body(model, structure, qpos, qvel, ctrl, 0.0)
     dt = qpos.dtype
     zero6 = jnp.zeros(6, dt)
@@ -371,14 +371,14 @@ def site_sensors(model, structure: ChainStructure, qpos, qvel, ctrl, site_ids):
             if joints:
                 # the force across b's first hinge, straight from the ABA: f = I^A a + p^A of that link
                 k = joints[0]
-                subtree[b] = _mv(r["art_inertia"][k], r["link_acc"][k]) + r["art_bias"][k]
+                subtree[b] = o.mv(r["art_inertia"][k], r["link_acc"][k]) + r["art_bias"][k]
             else:
                 # a body welded to its parent shares the parent's link: sum its subtree body by body
                 acc = zero6
                 for c in reversed(range(b, structure.nbody)):
                     v, a = body_motion(c)
                     inertia = r["inertias"][c]
-                    acc = acc + _mv(inertia, a) + _cross_force(v, _mv(inertia, v))
+                    acc = acc + o.mv(inertia, a) + _cross_force(v, o.mv(inertia, v))
                 subtree[b] = acc
         return subtree[b]
 
@@ -386,12 +386,12 @@ def site_sensors(model, structure: ChainStructure, qpos, qvel, ctrl, site_ids):
     for s in site_ids:
         b = structure.site_body[s]
         rot_b, pos_b = r["frames"][b]
-        pos = pos_b + _mv(rot_b, model.site_pos[s])
-        rot = _mm(rot_b, _quat_to_mat(model.site_quat[s]))
+        pos = pos_b + o.mv(rot_b, model.site_pos[s])
+        rot = o.mm(rot_b, _quat_to_mat(model.site_quat[s]))
         f = subtree_force(b)
         v = body_motion(b)[0]
-        out["force"].append(_mv(rot.T, f[3:]))
-        out["torque"].append(_mv(rot.T, f[:3] - _cross(pos, f[3:])))
+        out["force"].append(o.mv(rot.T, f[3:]))
+        out["torque"].append(o.mv(rot.T, f[:3] - _cross(pos, f[3:])))
         out["pos"].append(pos)
         out["linvel"].append(v[3:] + _cross(v[:3], pos))
     return {k: jnp.stack(v) for k, v in out.items()}

@@ -47,8 +47,9 @@ import jax.numpy as jnp
 from flax import struct
 
 from flexjax._util import validate
-from flexjax.plants.linear import LinearState, fold_if_concrete, is_concrete, zoh
-from flexjax._util.precision import exact_matmuls
+from flexjax._util.validate import is_concrete
+from flexjax.plants.linear import LinearState, fold_if_concrete, zoh
+from flexjax._util.precision import PHYSICS_MATMUL_PRECISION, check_matmul_precision, exact_matmuls
 
 
 @struct.dataclass
@@ -167,8 +168,10 @@ class FlexJointPlant:
     cpu_fusion: ClassVar[bool] = True  # jit its code with XLA's CPU fusion on (flexjax._util.xla_flags)
 
     control_dt: float = 0.002
+    matmul_precision: str | None = PHYSICS_MATMUL_PRECISION  # static: flexjax._util.precision
 
     def __post_init__(self):
+        check_matmul_precision(self.matmul_precision)
         validate.positive("control_dt", self.control_dt)
 
     @property

@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from flexjax._util.validate import is_concrete
 from flexjax._util.xla_flags import FUSION_ON
 
 
@@ -53,11 +54,6 @@ def zoh(A: jax.Array, B: jax.Array, dt: float) -> tuple[jax.Array, jax.Array]:
     aug = aug.at[:n, :n].set(A).at[:n, n:].set(B)
     e = jax.scipy.linalg.expm(aug * dt)
     return e[:n, :n], e[:n, n:]
-
-
-def is_concrete(tree: Any) -> bool:
-    """True when no leaf of ``tree`` is a JAX tracer (so values can be checked)."""
-    return not any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(tree))
 
 
 def run_compiled(fn: Callable, params: Any, *static_args: Any) -> Any:

@@ -51,7 +51,7 @@ from flexjax.model.mjcf import SENSORS_PER_LINK, build_model
 from flexjax._util.mjx_import import import_mjx
 from flexjax.model.params import ArmParams, section_moduli, validate_params
 from flexjax.plants import DYNAMICS, chain_dynamics
-from flexjax._util.precision import exact_matmuls
+from flexjax._util.precision import PHYSICS_MATMUL_PRECISION, check_matmul_precision, exact_matmuls
 from flexjax.model.spec import ArmSpec
 from flexjax.model.timestep import TimestepChoice, choose_timestep
 
@@ -105,7 +105,7 @@ class ArmPlant:
       dynamics: ``"auto"``, ``"mjx"`` or ``"chain"`` (module docstring); ``"auto"`` is replaced by
         the one it resolves to.
       chain_sums: how the chain step writes its 3- and 6-term sums
-        (:func:`flexjax.plants.chain_dynamics.small_sums`: ``"reduce"`` or ``"unrolled"``); same
+        (:attr:`flexjax.plants.chain_dynamics.ChainStructure.sums`: ``"reduce"`` or ``"unrolled"``); same
         physics, a different program for XLA (PERF_NOTES entry 18).
     """
 
@@ -115,8 +115,10 @@ class ArmPlant:
     margin: float = 0.5
     dynamics: str = "auto"
     chain_sums: str = "reduce"
+    matmul_precision: str | None = PHYSICS_MATMUL_PRECISION  # static: flexjax._util.precision
 
     def __post_init__(self):
+        check_matmul_precision(self.matmul_precision)
         validate.choice("action_mode", self.action_mode, ACTION_MODES)
         validate.choice("chain_sums", self.chain_sums, chain_dynamics.SMALL_SUMS)
         object.__setattr__(self, "dynamics", resolve_dynamics(self.dynamics, self.spec))
@@ -135,7 +137,7 @@ class ArmPlant:
         step_model = sensor_model.replace(
             opt=sensor_model.opt.replace(disableflags=sensor_model.opt.disableflags | mujoco.mjtDisableBit.mjDSBL_SENSOR)
         )
-        chain = chain_dynamics.chain_structure(mj_model) if self.dynamics == "chain" else None
+        chain = chain_dynamics.chain_structure(mj_model, sums=self.chain_sums) if self.dynamics == "chain" else None
         site_ids = {
             "tip": mj_model.site("tip").id,
             "gauge": [mj_model.site(f"link{i}_gauge").id for i in range(self.spec.n_links)],
@@ -270,9 +272,8 @@ class ArmPlant:
                 return (qpos, qvel, torque, t, integral), None
 
             d = state.data
-            with chain_dynamics.small_sums(self.chain_sums):  # the scan traces its body here
-                (qpos, qvel, ctrl, t, integral), _ = jax.lax.scan(
-                    substep, (d.qpos, d.qvel, d.ctrl, d.time, state.servo_integral), None, length=self.substeps)
+            (qpos, qvel, ctrl, t, integral), _ = jax.lax.scan(
+                substep, (d.qpos, d.qvel, d.ctrl, d.time, state.servo_integral), None, length=self.substeps)
             data = d.replace(qpos=qpos, qvel=qvel, ctrl=ctrl, time=t)
         else:
             def substep(carry, _):
@@ -303,9 +304,8 @@ class ArmPlant:
         nl = self.spec.n_links
         if self.dynamics == "chain":
             ids = self._site_ids
-            with chain_dynamics.small_sums(self.chain_sums):
-                r = chain_dynamics.site_sensors(model, self._chain, data.qpos, data.qvel, data.ctrl,
-                                                ids["gauge"] + ids["root"] + [ids["tip"]])
+            r = chain_dynamics.site_sensors(model, self._chain, data.qpos, data.qvel, data.ctrl,
+                                            ids["gauge"] + ids["root"] + [ids["tip"]])
             force, torque, tip, tip_vel = r["force"][:nl], r["torque"][nl : 2 * nl], r["pos"][-1], r["linvel"][-1]
         else:
             mjx = import_mjx()

@@ -66,8 +66,9 @@ import numpy as np
 from flax import struct
 
 from flexjax._util import validate
-from flexjax.plants.linear import LinearState, fold_if_concrete, is_concrete, zoh
-from flexjax._util.precision import exact_matmuls
+from flexjax._util.validate import is_concrete
+from flexjax.plants.linear import LinearState, fold_if_concrete, zoh
+from flexjax._util.precision import PHYSICS_MATMUL_PRECISION, check_matmul_precision, exact_matmuls
 
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(48)
 # Gauss-Legendre nodes/weights mapped to [0, 1]; 48 nodes integrate the
@@ -389,8 +390,10 @@ class ModalBeamPlant:
     n_modes: int = 3
     control_dt: float = 0.002
     integrator: str = "exact"
+    matmul_precision: str | None = PHYSICS_MATMUL_PRECISION  # static: flexjax._util.precision
 
     def __post_init__(self):
+        check_matmul_precision(self.matmul_precision)
         validate.integer("n_modes", self.n_modes, 1, _MAX_MODES)
         validate.positive("control_dt", self.control_dt)
         validate.choice("integrator", self.integrator, ("exact",))

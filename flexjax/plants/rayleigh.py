@@ -73,8 +73,9 @@ import numpy as np
 from flax import struct
 
 from flexjax._util import validate
-from flexjax.plants.linear import fold_if_concrete, is_concrete, run_compiled
-from flexjax._util.precision import exact_matmuls
+from flexjax._util.validate import is_concrete
+from flexjax.plants.linear import fold_if_concrete, run_compiled
+from flexjax._util.precision import PHYSICS_MATMUL_PRECISION, check_matmul_precision, exact_matmuls
 
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(6)
 _GL_X = 0.5 * (_GL_X + 1.0)
@@ -230,7 +231,7 @@ def rk4_step(deriv, y, h):
     return y_next, jax.tree_util.tree_map(lambda a: a[0], aux)
 
 
-def _joint_matrix(n: int) -> np.ndarray:
+def joint_matrix(n: int) -> np.ndarray:
     """S [n, 3n] with q_joint = S q."""
     S = np.zeros((n, 3 * n))
     for i in range(n):
@@ -266,7 +267,7 @@ def kinetic_energy(params: RayleighParams, q, qd):
     w = jnp.asarray(_GL_W)
     t_link = 0.5 * jnp.sum(params.rho * params.length * jnp.sum(w * jnp.sum(vpts**2, -1), -1))
     t_joint = 0.5 * jnp.sum(params.m_joint * jnp.sum(vroots**2, -1))
-    qj_dot = jnp.asarray(_joint_matrix(n)) @ qd
+    qj_dot = jnp.asarray(joint_matrix(n)) @ qd
     t_rotor = 0.5 * jnp.sum(params.J_joint * qj_dot**2)
     tip_rate = qd[3 * (n - 1)] + qd[3 * (n - 1) + 2]
     t_tip = 0.5 * params.m_tip * jnp.sum(vtip**2) + 0.5 * params.J_tip * tip_rate**2
@@ -288,9 +289,9 @@ def potential_energy(params: RayleighParams, q):
     return v_el + params.gravity * height
 
 
-def _generalised_force(params: RayleighParams, qd, tau):
+def generalised_force(params: RayleighParams, qd, tau):
     n = qd.shape[0] // 3
-    S = jnp.asarray(_joint_matrix(n), qd.dtype)
+    S = jnp.asarray(joint_matrix(n), qd.dtype)
     qj_dot = S @ qd
     Q = S.T @ (tau - params.b_joint * qj_dot)
     qq = qd.reshape(n, 3)
@@ -306,7 +307,7 @@ def accelerations(params: RayleighParams, q, qd, tau):
     M = jax.hessian(kinetic_energy, argnums=2)(params, q, qd)
     dl_dq = jax.grad(lag, 0)(q, qd)
     mix = jax.jacfwd(jax.grad(lag, 1), 0)(q, qd)
-    rhs = _generalised_force(params, qd, tau) + dl_dq - mix @ qd
+    rhs = generalised_force(params, qd, tau) + dl_dq - mix @ qd
     return jnp.linalg.solve(M, rhs)
 
 
@@ -419,8 +420,10 @@ class RayleighChordPlant:
     control_dt: float = 0.002
     substeps: int | None = None
     max_omega_dt: float = 0.2
+    matmul_precision: str | None = PHYSICS_MATMUL_PRECISION  # static: flexjax._util.precision
 
     def __post_init__(self):
+        check_matmul_precision(self.matmul_precision)
         validate.integer("n_links", self.n_links, 1, _MAX_LINKS)
         validate.positive("control_dt", self.control_dt)
         validate.in_range("max_omega_dt", self.max_omega_dt, 0.0, 2.5, lo_open=True)
@@ -500,7 +503,7 @@ class RayleighChordPlant:
         n = self.n_links
         q, qd = state.q, state.qd
         qq = q.reshape(n, 3)
-        S = jnp.asarray(_joint_matrix(n), q.dtype)
+        S = jnp.asarray(joint_matrix(n), q.dtype)
         (_, _, tip), (_, _, vtip) = jax.jvp(lambda s: _kinematics(params, s), (q,), (qd,))
         strain = 0.5 * params.thickness * curvature(0.0, params.length, qq[:, 1], qq[:, 2])
         return dict(

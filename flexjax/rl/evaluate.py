@@ -435,14 +435,14 @@ def evaluate_policy(snapshot, env, config: EvalConfig | None = None) -> dict:
 
 def plot_episode(out: pathlib.Path, name: str, traj: dict, index: int, dt: float, eps_st: float) -> list:
     """Tip trajectory (each component vs time, target dashed) and root strain vs time of one episode."""
-    from flexjax.viz.plots import _figure
+    from flexjax.viz.plots import figure
     from flexjax._util.io import save_figure
 
     T = traj["tip"].shape[1]
     t = dt * np.arange(1, T + 1)
     tip, target = traj["tip"][index], traj["target"][index]
     D = tip.shape[-1]
-    fig, axes = _figure(D, 1, size=(7, 2.0 * D))
+    fig, axes = figure(D, 1, size=(7, 2.0 * D))
     for j, label in zip(range(D), "xyz"):
         ax = axes[j, 0]
         ax.plot(t, tip[:, j], label=f"tip e{label}")
@@ -454,7 +454,7 @@ def plot_episode(out: pathlib.Path, name: str, traj: dict, index: int, dt: float
     axes[0, 0].set_title(f"{name}: tip position, episode {index}")
     paths = [save_figure(fig, out / f"tip_{name}.png")]
     if "strain" in traj:
-        fig, axes = _figure(1, 1, size=(7, 2.6))
+        fig, axes = figure(1, 1, size=(7, 2.6))
         ax = axes[0, 0]
         ax.plot(t, traj["strain"][index], label="root strain ε (link 1)")
         ax.axhline(eps_st, ls="--", color="k", lw=0.9, label="ε_st")
@@ -469,10 +469,10 @@ def plot_episode(out: pathlib.Path, name: str, traj: dict, index: int, dt: float
 
 def plot_tip_error(out: pathlib.Path, results: dict) -> pathlib.Path:
     """Tip error vs time of every evaluated set: mean over episodes, shaded 10-90 % band."""
-    from flexjax.viz.plots import _figure
+    from flexjax.viz.plots import figure
     from flexjax._util.io import save_figure
 
-    fig, axes = _figure(1, 1, size=(7, 3.0))
+    fig, axes = figure(1, 1, size=(7, 3.0))
     ax = axes[0, 0]
     labels = {"nominal": "policy, nominal arm", "held_out": "policy, held-out arms",
               "baseline": "servo baseline, nominal arm"}

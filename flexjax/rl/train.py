@@ -481,8 +481,18 @@ def run_training(config: TrainJobConfig, progress_fn: Callable[[dict], None] | N
 
     ``progress_fn`` (optional) gets each progress row (a dict). Returns the
     summary dict (also written to ``out/summary.json``), with the snapshot
-    under ``'snapshot'`` (not written).
+    under ``'snapshot'`` (not written). ``config.float64`` traces the job in
+    float64 for this call only (``jax.enable_x64``), not process-wide.
     """
+    import jax
+
+    if config.float64:
+        with jax.enable_x64(True):
+            return _run_training(config, progress_fn)
+    return _run_training(config, progress_fn)
+
+
+def _run_training(config: TrainJobConfig, progress_fn: Callable[[dict], None] | None) -> dict:
     if config.coordinator is not None:
         import jax
 
@@ -490,8 +500,6 @@ def run_training(config: TrainJobConfig, progress_fn: Callable[[dict], None] | N
                                    process_id=config.process_id)
     import jax
 
-    if config.float64:
-        jax.config.update("jax_enable_x64", True)
     from flexjax._util import io
     from flexjax.rl.agents import checkpoint as ckpt
 

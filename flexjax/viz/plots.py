@@ -13,7 +13,7 @@ from flexjax.model import analysis
 from flexjax._util.io import save_figure
 
 
-def _figure(rows=1, cols=1, size=(8, 4)):
+def figure(rows=1, cols=1, size=(8, 4)):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -25,7 +25,7 @@ def _figure(rows=1, cols=1, size=(8, 4)):
 
 def joint_angles(path, t, q, target=None, labels=None) -> pathlib.Path:
     """Joint angles [T, nj] (rad) vs time, in degrees, with targets dashed."""
-    fig, ax = _figure()
+    fig, ax = figure()
     ax = ax[0, 0]
     for j in range(q.shape[1]):
         name = labels[j] if labels else f"joint {j + 1}"
@@ -42,7 +42,7 @@ def joint_angles(path, t, q, target=None, labels=None) -> pathlib.Path:
 def strains(path, t, strain, strain_paper=None) -> pathlib.Path:
     """Root strains [T, nl, 2] vs time (pitch-plane and out-of-plane), per link."""
     nl = strain.shape[1]
-    fig, axes = _figure(nl, 1, size=(8, 2.6 * nl))
+    fig, axes = figure(nl, 1, size=(8, 2.6 * nl))
     for i in range(nl):
         ax = axes[i, 0]
         ax.plot(t, strain[:, i, 0], label="bending, pitch plane (moment / ZE)")
@@ -60,7 +60,7 @@ def spectrum(path, signal, dt, n_peaks=3, title="link 1 root strain") -> pathlib
     """Welch power spectrum with its largest peaks annotated."""
     freqs, psd = analysis.power_spectrum(signal, dt)
     peaks = analysis.spectral_peaks(freqs, psd, n=n_peaks)
-    fig, ax = _figure()
+    fig, ax = figure()
     ax = ax[0, 0]
     ax.semilogy(freqs, psd)
     for f, p in peaks:
@@ -76,7 +76,7 @@ def spectrum(path, signal, dt, n_peaks=3, title="link 1 root strain") -> pathlib
 
 def lines(path, x, series: dict, xlabel: str, ylabel: str, title: str = "", logy: bool = False) -> pathlib.Path:
     """Generic multi-line plot: ``series`` maps label -> y array."""
-    fig, ax = _figure()
+    fig, ax = figure()
     ax = ax[0, 0]
     for label, y in series.items():
         (ax.semilogy if logy else ax.plot)(x, y, label=label)
@@ -103,7 +103,7 @@ def training_progress(path, columns: dict, title: str = "", algo: str | None = N
     if "steps" not in columns or not panels:
         raise ValueError("progress: needs a 'steps' column and one of episode_return / tip_error / distance / "
                          f"strain_abs, got {sorted(columns)}")
-    fig, axes = _figure(1, len(panels), size=(4.2 * len(panels), 3.6))
+    fig, axes = figure(1, len(panels), size=(4.2 * len(panels), 3.6))
     steps = np.asarray(columns["steps"], float)
     for ax, (key, label) in zip(axes[0], panels):
         y = np.asarray(columns[key], float)

@@ -87,8 +87,6 @@ def configure_gl() -> str | None:
     return os.environ.get("MUJOCO_GL")
 
 
-configure_gl()
-
 
 def _mujoco():
     try:
@@ -482,7 +480,7 @@ def _tile(tiles: list[np.ndarray]) -> np.ndarray:
 
 def write_video(path, frames, fps: float = 30.0) -> pathlib.Path:
     """Write frames [F, H, W, 3] uint8 to ``.gif`` (Pillow) or ``.mp4`` (the ffmpeg binary)."""
-    from flexjax._util.io import _atomic
+    from flexjax._util.io import atomic_write
 
     path = pathlib.Path(path)
     frames = np.asarray(frames, dtype=np.uint8)
@@ -498,7 +496,7 @@ def write_video(path, frames, fps: float = 30.0) -> pathlib.Path:
             images[0].save(f, format="GIF", save_all=True, append_images=images[1:],
                            duration=max(10, int(round(1000 / fps))), loop=0)
 
-        return _atomic(path, write)
+        return atomic_write(path, write)
     if suffix == ".mp4":
         ffmpeg = shutil.which("ffmpeg")
         if ffmpeg is None:

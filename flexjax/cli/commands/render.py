@@ -164,7 +164,7 @@ def run(args) -> int:
     if args.float64:
         jax.config.update("jax_enable_x64", True)
     from flexjax._util import io
-    from flexjax.model.mjcf import build_model
+    from flexjax.model.timestep import stable_model
     from flexjax.plants.simulate import StepExperiment
 
     width, height = _size(args.size)
@@ -181,7 +181,7 @@ def run(args) -> int:
         defaults = json.loads(summary.read_text()) if summary else {}
         spec, prm = _spec_params(args, defaults)
         data = dict(np.load(path, allow_pickle=False))
-        model = build_model(spec, prm)
+        model = stable_model(spec, prm)
         if "qpos" in data:
             qpos = data["qpos"]
             batched = qpos.ndim == 3
@@ -227,7 +227,7 @@ def run(args) -> int:
             print("engine mjx: compiling the MJX rollout (minutes on a CPU; --engine mujoco previews in seconds)",
                   flush=True)
         results = _simulate(args, spec, prm_list, experiment)
-        models = [build_model(spec, p) for p in prm_list]
+        models = [stable_model(spec, p) for p in prm_list]
         qlist = [r["qpos"] for r in results]
         times = [r["t"] for r in results]
         strains = [r["strain"][:, 0, 0] for r in results]

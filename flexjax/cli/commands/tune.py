@@ -61,6 +61,6 @@ def run(args) -> int:
     extra = dict(config=dict(plant=cfg.plant, tip_masses=cfg.tip_masses, moves=cfg.moves, T=cfg.T, gradient=cfg.gradient,
                              window=cfg.window), held_out_tip_masses=held_m.tolist(), held_out_cost=held)
     tn.save_result(res, out, "dsfb", extra)
-    print(f"tuned {tn._format(res.best_params)} (alpha, beta, k0); held-out cost untuned {held['untuned']:.4g} -> tuned {held['tuned']:.4g}")
+    print(f"tuned {tn.format_values(res.best_params)} (alpha, beta, k0); held-out cost untuned {held['untuned']:.4g} -> tuned {held['tuned']:.4g}")
     print(f"wrote {out}/dsfb.json, dsfb_cost.png")
     return 0

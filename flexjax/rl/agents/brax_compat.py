@@ -11,7 +11,11 @@ brax 0.14.2's ``ppo.train`` (and ``apg``, ``pmap.bcast_local_devices``) call
 i.e. every leaf gets a new leading axis of size ``len(devices)`` whose slice
 ``i`` lives on ``devices[i]``: the layout ``jax.pmap`` expects for its mapped
 inputs (and what the removed function returned). ``install()`` is idempotent
-and never replaces a ``jax.device_put_replicated`` that already exists.
+and never replaces a ``jax.device_put_replicated`` that already exists; it is
+the one call a user makes before calling brax's ``ppo.train`` directly.
+flexjax's own :func:`flexjax.rl.agents.ppo.train_ppo` uses :func:`patched`,
+which removes the shims again when training ends, so that nothing outside the
+call sees a changed ``jax`` or brax.
 
 Both shims also keep brax's jitted programs from compiling again on every call.
 A jit's cache key includes each argument's sharding (mesh axis names
@@ -34,7 +38,8 @@ compiled 2 times and the eval unroll 4 times; once each with the shims.
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+import contextlib
+from typing import Any, Iterator, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -88,3 +93,18 @@ def install() -> bool:
         return False
     jax.device_put_replicated = device_put_replicated
     return True
+
+
+@contextlib.contextmanager
+def patched() -> Iterator[None]:
+    """:func:`install` for the duration of a ``with`` block, then everything as it was."""
+    from brax.training.agents.ppo import train as ppo_train
+
+    original_unpmap = ppo_train._unpmap
+    added = install()
+    try:
+        yield
+    finally:
+        ppo_train._unpmap = original_unpmap
+        if added:
+            del jax.device_put_replicated

@@ -1,6 +1,6 @@
 """Brax PPO on flexjax envs, returning the same policy format as TRPO.
 
-:func:`train_ppo` installs :mod:`flexjax.rl.agents.brax_compat` and calls
+:func:`train_ppo` calls, with :func:`flexjax.rl.agents.brax_compat.patched` for the call only,
 ``brax.training.agents.ppo.train.train`` with a :class:`PPOConfig`. Any env
 with the Brax interface works (``reset``, ``step``, ``observation_size``,
 ``action_size``, a State with ``pipeline_state, obs, reward, done, metrics,
@@ -243,7 +243,6 @@ def train_ppo(
     config = config or default_config()
     validate.integer("num_timesteps", num_timesteps, 1)
     validate.integer("seed", seed, 0)
-    brax_compat.install()
 
     def network_factory(obs_size, action_size, preprocess_observations_fn):
         return make_networks(config, obs_size, action_size, preprocess_observations_fn)
@@ -291,7 +290,8 @@ def train_ppo(
         kwargs["restore_params"] = restore_params
     stopped = False
     try:
-        make_policy, params, _ = ppo_train.train(environment=env, num_timesteps=num_timesteps, **kwargs)
+        with brax_compat.patched():  # brax 0.14.2 on current JAX, for this call only
+            make_policy, params, _ = ppo_train.train(environment=env, num_timesteps=num_timesteps, **kwargs)
     except _StopTraining:
         stopped = True
         make_policy, params = latest["make_policy"], latest["params"]
