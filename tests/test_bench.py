@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from flexjax.bench.bench import bench
+from flexjax.bench import bench
 
 
 def test_bench_tiny_cpu_run_writes_expected_json(tmp_path):

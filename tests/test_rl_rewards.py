@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from flexjax.cli.main import main as cli
+from flexjax.cli import main as cli
 from flexjax.cli.main import experiments_registry as registry
 from flexjax.cli.commands.experiment import parse_options
 

@@ -7,7 +7,7 @@ actuator, so nothing of flexjax's JAX code is in these numbers.
 import numpy as np
 import pytest
 
-from flexjax.bench.bench import bench
+from flexjax.bench import bench
 from flexjax.model.params import sasaki_two_link
 from flexjax.model.step_accuracy import servo_step_trajectory, step_margin_errors
 

@@ -89,7 +89,7 @@ def add_parser(p):
 
 
 def run(args) -> int:
-    from flexjax.bench.bench import bench
+    from flexjax.bench import bench
 
     cfg = bench.BenchConfig(
         sections=_strs(args.sections), segments=args.segments, joint_type=args.joint_type,
