@@ -3,7 +3,7 @@
 The plant, servo, strain units, sign and move are those of :mod:`experiments.dsfb_two_link`
 (``sasaki_two_link(calibrated=True)``, torque mode, joints 2/3 to 10°/30° at 0.1 s).
 
-Tuning. ``flexjax.fit.tune.tune`` (Adam in log space, so every gain stays > 0) over
+Tuning. ``flexjax.fit.optimize.tune`` (Adam in log space, so every gain stays > 0) over
 ``alpha`` [2] (joints 2, 3), ``beta`` and ``k0`` of the leaky law, from the hand
 choice of SPEC §2 (alpha = (0.03, 0.05), beta = 0.5, k0 = 0.45). The gradient flows
 through the jit-compiled closed-loop MJX rollout (``jax.value_and_grad``), batched
@@ -41,7 +41,7 @@ from experiments import dsfb_two_link as base
 from flexjax._util import io
 from flexjax.model import params as P
 from flexjax.viz import plots
-from flexjax.fit import tune as T
+from flexjax.fit import optimize as T
 from flexjax.cli.experiments_registry import format_table
 from flexjax.plants.mjx_arm import ArmPlant
 

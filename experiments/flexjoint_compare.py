@@ -42,7 +42,7 @@ import scipy.linalg
 
 from flexjax._util import io
 from flexjax.viz import plots
-from flexjax.control.base import closed_loop_step
+from flexjax.control.closed_loop import closed_loop
 from flexjax.control.lqr import StateFeedbackParams, lqr, state_feedback
 from flexjax.control.place import place
 from flexjax.control.servo import ServoConfig, pid_servo, servo_params
@@ -173,13 +173,9 @@ def simulate(plant, prm, name, d, T):
         ctrl = state_feedback("x")
         cp = StateFeedbackParams(K=jnp.asarray([d["K"]]))
         ref = jnp.array([STEP, 0.0, 0.0, 0.0])
-    step = closed_loop_step(plant, ctrl)
-
     @functools.partial(jax.jit, compiler_options=compiler_options(plant))
     def go(prm, cp):
-        carry = (plant.init(prm, None), ctrl.init(cp))
-        _, (ys, us) = jax.lax.scan(lambda c, _: step(prm, cp, c, ref), carry, None, length=T)
-        return ys, us
+        return closed_loop(plant, prm, ctrl, cp, plant.init(prm, None), jnp.broadcast_to(ref, (T,) + ref.shape))
 
     ys, us = go(prm, cp)
     return jax.tree_util.tree_map(np.asarray, ys), np.asarray(us)[:, 0]

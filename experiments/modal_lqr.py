@@ -33,7 +33,7 @@ import numpy as np
 
 from flexjax._util import io
 from flexjax.viz import plots
-from flexjax.control.base import closed_loop_step
+from flexjax.control.closed_loop import closed_loop
 from flexjax.control.lqr import StateFeedbackParams, lqr, output_weights, state_feedback
 from flexjax.control.observer import design_reduced_order, observer_based, reduced_order_observer, zoh
 from flexjax.control.tracking import lq_tracking, reference_r1, tracking_controller
@@ -63,13 +63,9 @@ class _ZeroController:
 
 def simulate(plant, prm, controller, cparams, x0, T):
     """Closed loop for T control steps; returns (ys dict [T, ...], u [T, 1]) as numpy."""
-    step = closed_loop_step(plant, controller)
-
     @functools.partial(jax.jit, compiler_options=compiler_options(plant))
     def go(cparams, x0):
-        carry = (plant.init(prm, None, x0), controller.init(cparams))
-        _, (ys, us) = jax.lax.scan(lambda c, _: step(prm, cparams, c, None), carry, None, length=T)
-        return ys, us
+        return closed_loop(plant, prm, controller, cparams, plant.init(prm, None, x0), None, T=T)
 
     ys, us = go(cparams, x0)
     return jax.tree_util.tree_map(np.asarray, ys), np.asarray(us)

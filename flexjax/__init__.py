@@ -40,6 +40,10 @@ _EXPORTS = {
     "rollout": "flexjax.plants.rollout",
     "rollout_batch": "flexjax.plants.rollout",
     "stack_params": "flexjax.plants.rollout",
+    "FullAdjoint": "flexjax.plants.adjoint",
+    "CheckpointAdjoint": "flexjax.plants.adjoint",
+    "TruncatedAdjoint": "flexjax.plants.adjoint",
+    "ForwardAdjoint": "flexjax.plants.adjoint",
     # control: Controller(init, apply) pairs and design tools
     "Controller": "flexjax.control.base",
     "compose": "flexjax.control.base",
@@ -53,11 +57,12 @@ _EXPORTS = {
     "dare": "flexjax.control.riccati",
     "lq_tracking": "flexjax.control.tracking",
     "place": "flexjax.control.place",
+    "closed_loop": "flexjax.control.closed_loop",
     # fit: gradients, tuning, identification
     "value_and_grad": "flexjax.fit.autodiff",
-    "tune": "flexjax.fit.tune",
-    "tune_dsfb": "flexjax.fit.tune",
-    "tune_lqr": "flexjax.fit.tune",
+    "tune": "flexjax.fit.optimize",
+    "tune_dsfb": "flexjax.fit.dsfb",
+    "tune_lqr": "flexjax.fit.lqr",
     "identify_timeseries": "flexjax.fit.identify",
     "calibrate_sasaki": "flexjax.fit.identify",
     # rl: env, trainers, evaluation, export

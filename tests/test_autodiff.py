@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from flexjax.fit import autodiff
-from flexjax.fit import tune as tn
+from flexjax import fit as tn
+from flexjax.plants.adjoint import as_adjoint
 
 
 def _f(x, a):
@@ -60,7 +61,7 @@ def test_forward_mode_closed_loop_gradient_equals_reverse():
     m, mv = SMALL.scenarios()
     loss_full, _ = tn.make_dsfb_problem(SMALL)
     forward = tn.DSFBTuneConfig(**{**SMALL.__dict__, "gradient": "forward"})
-    assert tn.ad_mode_of(forward.gradient) == "forward" and tn.ad_mode_of(SMALL.gradient) == "reverse"
+    assert as_adjoint(forward.gradient).ad_mode == "forward" and as_adjoint(SMALL.gradient).ad_mode == "reverse"
     loss_fwd, _ = tn.make_dsfb_problem(forward)
     p0 = dict(alpha=jnp.asarray(3e8), beta=jnp.asarray(1.0), k0=jnp.asarray(5.0))
     v_r, g_r = jax.jit(jax.value_and_grad(lambda p: loss_full(p, m, mv)))(p0)

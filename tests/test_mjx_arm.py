@@ -96,7 +96,7 @@ def test_gradients_match_finite_differences():
             joint_damping=jnp.full(1, 1e-3) * damping_scale,
             structural_damping=prm.structural_damping + 1e-3 * damping_scale,
         )
-        _, ys = rollout(plant, p, plant.init(p), actions, remat="step")
+        _, ys = rollout(plant, p, plant.init(p), actions, adjoint="remat")
         return jnp.sum(ys["strain"][:, :, 0] ** 2) * 1e10 + jnp.sum(ys["q"] ** 2) * 1e3
 
     # One program for the gradients and for the FD loss values (a second, forward-only
@@ -140,13 +140,13 @@ def test_minimal_state_is_all_that_step_and_observe_read(saved_bytes_per_step):
     for (path, w), g in zip(jax.tree_util.tree_leaves_with_path(want), jax.tree_util.tree_leaves(got)):
         np.testing.assert_array_equal(np.asarray(g), np.asarray(w), err_msg=jax.tree_util.keystr(path))
 
-    # and a remat="step" rollout keeps only that (plus the action) per control step
+    # and an adjoint="remat" rollout keeps only that (plus the action) per control step
     T = 11  # no index constant of the layout has this length
     actions = jnp.full((T, 1), 0.1)
 
     def loss(kp):
         p = prm.replace(servo_kp=kp)
-        _, ys = rollout(plant, p, plant.init(p), actions, remat="step")
+        _, ys = rollout(plant, p, plant.init(p), actions, adjoint="remat")
         return jnp.sum(ys["strain"])
 
     per_step = saved_bytes_per_step(loss, jnp.asarray(prm.servo_kp), T)

@@ -1,11 +1,12 @@
-"""rollout_in_chunks against one unchunked rollout; remat="step" and its minimal state (cheap plants)."""
+"""rollout_in_chunks against one unchunked rollout; adjoint="remat" and its minimal state; the adjoints' gradients (cheap plants)."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from flexjax.plants.rollout import checkpoint_body, rollout, rollout_in_chunks
+from flexjax.plants.adjoint import checkpoint_body
+from flexjax.plants.rollout import rollout, rollout_in_chunks
 
 
 class _Oscillator:
@@ -69,18 +70,47 @@ def test_remat_step_saves_only_the_minimal_state_and_keeps_the_gradient(saved_by
 
     def loss(w2, remat):
         params = {"w2": w2, "c": jnp.asarray(0.3)}
-        final, ys = rollout(plant, params, state, actions, remat=remat)
+        final, ys = rollout(plant, params, state, actions, adjoint=remat)
         return jnp.sum(ys["x"]) + final[3]  # linear in ys: the loss itself saves nothing
 
-    for remat in ("step", "none"):
+    for remat in ("remat", "full"):
         assert np.isfinite(float(loss(jnp.asarray(40.0), remat)))
-    g_none = jax.grad(loss)(jnp.asarray(40.0), "none")
-    g_step = jax.grad(loss)(jnp.asarray(40.0), "step")
+    g_none = jax.grad(loss)(jnp.asarray(40.0), "full")
+    g_step = jax.grad(loss)(jnp.asarray(40.0), "remat")
     np.testing.assert_allclose(g_step, g_none, rtol=1e-12)
-    np.testing.assert_allclose(loss(jnp.asarray(40.0), "step"), loss(jnp.asarray(40.0), "none"), rtol=1e-14)
+    np.testing.assert_allclose(loss(jnp.asarray(40.0), "remat"), loss(jnp.asarray(40.0), "full"), rtol=1e-14)
     # per step: the 3-number minimal state and the action (float64), not the 4-number state
-    per_step = saved_bytes_per_step(lambda w: loss(w, "step"), jnp.asarray(40.0), T)
+    per_step = saved_bytes_per_step(lambda w: loss(w, "remat"), jnp.asarray(40.0), T)
     assert per_step == (3 + 1) * 8, per_step
+
+
+def test_every_adjoint_gives_the_finite_difference_gradient_and_truncation_is_biased():
+    """full, remat, forward and truncated with window = T agree with central differences; shorter
+    windows give a different (biased) gradient, as documented."""
+    from flexjax.fit.autodiff import value_and_grad
+    from flexjax.plants.adjoint import ForwardAdjoint, TruncatedAdjoint, as_adjoint
+
+    plant, T = _OscillatorWithCache(), 40
+    state = jnp.array([0.2, 0.0, 0.0, 0.04])
+    actions = jnp.asarray(np.random.default_rng(2).normal(size=(T, 1)))
+
+    def loss_with(adjoint):
+        def loss(w2):
+            _, ys = rollout(plant, {"w2": w2, "c": jnp.asarray(0.3)}, state, actions, adjoint=adjoint)
+            return jnp.sum(ys["x"] ** 2)
+        return loss
+
+    w, h = 40.0, 1e-5
+    fd = (loss_with("full")(jnp.asarray(w + h)) - loss_with("full")(jnp.asarray(w - h))) / (2 * h)
+    for adjoint in ("full", "remat", ForwardAdjoint(), TruncatedAdjoint(T)):
+        value, grad = value_and_grad(loss_with(adjoint), as_adjoint(adjoint))(jnp.asarray(w))
+        np.testing.assert_allclose(float(grad), float(fd), rtol=1e-6, err_msg=str(adjoint))
+    _, biased = jax.value_and_grad(loss_with(TruncatedAdjoint(4)))(jnp.asarray(w))
+    assert abs(float(biased) - float(fd)) > 1e-3 * abs(float(fd))
+    with pytest.raises(ValueError, match="window"):
+        rollout(plant, {"w2": jnp.asarray(w), "c": jnp.asarray(0.3)}, state, actions, adjoint=TruncatedAdjoint(7))
+    with pytest.raises(ValueError, match="adjoint"):
+        as_adjoint("step")
 
 
 def test_checkpoint_body_reaches_the_plant_state_inside_a_tuple_carry():

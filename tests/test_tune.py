@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from flexjax.fit import costs
-from flexjax.fit import tune as tn
+from flexjax import fit as tn
 
 
 def test_cost_terms_match_numpy():

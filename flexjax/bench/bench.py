@@ -656,7 +656,7 @@ def bench_mjwarp(cfg: BenchConfig, log: Callable[[str], None], deadline: float |
 
 def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | None) -> dict:
     """Value and gradient of a closed-loop strain cost (servo in the loop): reverse mode with
-    remat='step', or forward mode (``cfg.grad_mode``)."""
+    a checkpoint per control step (adjoint ``"remat"``), or forward mode (``cfg.grad_mode``)."""
     import jax
     import jax.numpy as jnp
 
@@ -677,13 +677,13 @@ def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
         theta0 = {"tip_mass": params_j.tip_mass}
 
     # forward mode stores nothing, so a checkpoint would only add work
-    remat = "step" if cfg.grad_mode == "reverse" else "none"
+    adjoint = "remat" if cfg.grad_mode == "reverse" else "forward"
 
     def cost(theta, states, actions):
         p = params_j.replace(**theta)
 
         def one(s, a):
-            _, ys = rollout(plant, p, s, a, remat=remat)
+            _, ys = rollout(plant, p, s, a, adjoint=adjoint)
             return strain_cost(ys["strain"], plant.control_dt)
 
         return jnp.mean(jax.vmap(one)(states, actions))
@@ -694,7 +694,7 @@ def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
     res: dict[str, Any] = {
         "segments": cfg.segments, "joint_type": cfg.joint_type, "dynamics": plant.dynamics,
         "chain_sums": plant.chain_sums, "margin": plant.margin, "steps": steps,
-        "substeps": plant.substeps, "remat": remat, "mode": cfg.grad_mode, "wrt": cfg.grad_wrt,
+        "substeps": plant.substeps, "adjoint": adjoint, "mode": cfg.grad_mode, "wrt": cfg.grad_wrt,
         "cost": "mean over envs of sum_t (1e6 strain)^2 * dt, strain [n_links, 2] at the link roots; "
                 "servo step to a random held target in [-0.3, 0.3] rad",
         "rows": [], "oom": None, "skipped": [],
@@ -1060,7 +1060,7 @@ def format_table(result: dict) -> str:
                          f"{r['physics_steps_per_s']:>13.4g} phys/s")
     if "grad" in sec:
         g = sec["grad"]
-        lines.append(f"\ngrad ({g['steps']} control steps, {g.get('mode', 'reverse')} mode, remat={g['remat']}, "
+        lines.append(f"\ngrad ({g['steps']} control steps, {g.get('mode', 'reverse')} mode, adjoint={g.get('adjoint', g.get('remat'))}, "
                      f"wrt {g['wrt']}):")
         for r in g["rows"]:
             mem = (r.get("memory") or {}).get("temp_size_in_bytes")

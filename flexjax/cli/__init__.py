@@ -1,1 +1,1 @@
-"""flexjax.cli.main."""
+"""cli: the ``flexjax`` command (:mod:`flexjax.cli.main`) and its subcommands."""

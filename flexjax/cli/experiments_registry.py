@@ -31,7 +31,7 @@ EXPERIMENTS: dict[str, str] = {
     "rl_rewards": "SPEC §3 RL: reward forms R12/R13/R14, the R14 beta sweep, TRPO vs PPO on one wall-clock budget",
 }
 
-REPO_ROOT = pathlib.Path(__file__).resolve().parent.parent
+REPO_ROOT = pathlib.Path(__file__).resolve().parents[2]  # flexjax/cli/ -> the repository root
 
 
 def names() -> list[str]:

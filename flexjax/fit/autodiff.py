@@ -57,7 +57,8 @@ def value_and_grad(f: Callable[..., jax.Array], mode: str = "reverse") -> Callab
     Args:
       f: scalar function of a pytree of float arrays ``x`` (and of further
         arguments, not differentiated).
-      mode: ``"reverse"`` (``jax.value_and_grad``), ``"forward"`` (one
+      mode: an adjoint (:mod:`flexjax.plants.adjoint`: its ``ad_mode``), ``"reverse"``
+        (``jax.value_and_grad``), ``"forward"`` (one
         ``jax.jvp`` per parameter, vmapped over the unit basis, so the primal
         is computed once and the tangents side by side) or ``"auto"``
         (:func:`resolve_mode`, decided from ``x`` at the first trace).
@@ -65,6 +66,7 @@ def value_and_grad(f: Callable[..., jax.Array], mode: str = "reverse") -> Callab
     Returns:
       A function with the signature of ``jax.value_and_grad(f)``.
     """
+    mode = getattr(mode, "ad_mode", mode)  # an adjoint (flexjax.plants.adjoint) names its mode
     validate.choice("mode", mode, AD_CHOICES)
     if mode == AUTO:
         return lambda x, *args: value_and_grad(f, resolve_mode(AUTO, x))(x, *args)

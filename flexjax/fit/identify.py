@@ -2,7 +2,7 @@
 
 * Time-series fit (:func:`identify_timeseries`): minimise the normalised MSE
   between simulated and measured channels (strain, angles, tip) through the
-  rollout, in log space, by L-BFGS (default) or Adam (:func:`flexjax.fit.tune.tune`).
+  rollout, in log space, by L-BFGS (default) or Adam (:func:`flexjax.fit.optimize.tune`).
   :func:`modal_timeseries_problem` and :func:`mjx_timeseries_problem` build
   synthetic problems (data from known params, fit from other params).
 * Modal targets (:func:`identify_modal`): natural frequencies and damping
@@ -41,7 +41,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from flexjax._util import validate
-from flexjax.fit.tune import TuneResult, to_plain, tune
+from flexjax.fit.optimize import TuneResult, to_plain, tune
 from flexjax._util.xla_flags import FUSION_ON
 
 LN20 = math.log(20.0)
@@ -109,7 +109,7 @@ def modal_timeseries_problem(fields=("E", "m_tip"), T: int = 500, dt: float = 0.
     """
     from flexjax.plants.modal import ModalBeamParams
     from flexjax.plants.rollout import rollout
-    from flexjax.fit.tune import PreparedModalPlant
+    from flexjax.plants.modal_prepared import PreparedModalPlant
 
     base = ModalBeamParams() if base is None else base
     for f in fields:

@@ -7,13 +7,12 @@
 ``ys`` is the observation dict stacked over time, observed *before* each step
 (so ``ys[k]`` is what a controller sees when choosing action ``k``).
 
-Gradient memory is an explicit choice (as diffrax's ``adjoint=``):
-``remat="none"`` stores every intermediate of every substep; ``"step"`` wraps
-each control step (observation included) in ``jax.checkpoint`` so the backward
-pass stores only the state between control steps and recomputes the rest. A
-plant may say which part of its state that is (``minimal_state`` /
-``restore_state``, see :func:`checkpoint_body`): the MJX arm with 4 segments per
-link keeps about 50 numbers per control step (PERF_NOTES.md entry 12).
+How the rollout is differentiated is an object (as diffrax's ``adjoint=``,
+:mod:`flexjax.plants.adjoint`): ``adjoint="full"`` stores every intermediate of
+every substep; ``"remat"`` (:class:`~flexjax.plants.adjoint.CheckpointAdjoint`)
+wraps each control step (observation included) in ``jax.checkpoint`` so the
+backward pass stores only the plant's minimal state between control steps and
+recomputes the rest; ``"forward"`` is built for forward-mode AD.
 """
 
 from __future__ import annotations
@@ -25,37 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from flexjax._util import validate
-
-REMAT_MODES = ("none", "step")
-
-
-def checkpoint_body(plant, params, body: Callable, state_index: int | None = None) -> Callable:
-    """``jax.checkpoint`` of a scan ``body(carry, x)`` whose carry is (or holds) a plant state.
-
-    A checkpoint saves its inputs for the backward pass. When the plant has
-    ``minimal_state(state)`` and ``restore_state(params, minimal)`` (what its
-    ``step`` and ``observe`` actually read, and the state rebuilt from it), only
-    the minimal part is saved and the body runs on the restored state; outputs
-    and gradients are unchanged. ``state_index``: the plant state's position
-    when the carry is a tuple (e.g. ``(plant_state, controller_state)``).
-    """
-    if not (hasattr(plant, "minimal_state") and hasattr(plant, "restore_state")):
-        return jax.checkpoint(body)
-
-    def split(carry):
-        return carry if state_index is None else carry[state_index]
-
-    def join(carry, state):
-        if state_index is None:
-            return state
-        return carry[:state_index] + (state,) + carry[state_index + 1:]
-
-    @jax.checkpoint
-    def from_minimal(carry_minimal, x):
-        return body(join(carry_minimal, plant.restore_state(params, split(carry_minimal))), x)
-
-    return lambda carry, x: from_minimal(join(carry, plant.minimal_state(split(carry))), x)
-
+from flexjax.plants.adjoint import Adjoint, as_adjoint
 
 def rollout(
     plant,
@@ -63,7 +32,7 @@ def rollout(
     state: Any,
     actions_or_policy: jax.Array | Callable[[dict], jax.Array],
     T: int | None = None,
-    remat: str = "none",
+    adjoint: Adjoint | str = "full",
     observe: bool = True,
 ):
     """Roll a plant forward for ``T`` control steps.
@@ -75,14 +44,15 @@ def rollout(
       actions_or_policy: open-loop actions ``[T, nu]``, or a function
         ``policy(y) -> action [nu]`` of the observation dict.
       T: number of control steps (required for a policy; checked for actions).
-      remat: ``"none"`` or ``"step"`` (``jax.checkpoint`` per control step).
+      adjoint: how it is differentiated: an :class:`~flexjax.plants.adjoint.Adjoint` or its name
+        (``"full"``, ``"remat"``: ``jax.checkpoint`` per control step, ``"forward"``).
       observe: record observations (else ``ys`` is ``None`` and only the final
         state is returned; cheaper).
 
     Returns:
       ``(final_state, ys)`` with ``ys`` a dict of arrays ``[T, ...]``.
     """
-    validate.choice("remat", remat, REMAT_MODES)
+    adjoint = as_adjoint(adjoint)
     if callable(actions_or_policy):
         if T is None:
             raise ValueError("T: required when a policy is given")
@@ -93,7 +63,7 @@ def rollout(
             y = plant.observe(params, s)
             return plant.step(params, s, policy(y)), y
 
-        return jax.lax.scan(_maybe_checkpoint(plant, params, body, remat), state, None, length=T)
+        return adjoint.scan(plant, params, body, state, None, length=T)
 
     actions = jnp.asarray(actions_or_policy)
     if actions.ndim != 2 or actions.shape[1] != plant.action_size:
@@ -105,17 +75,13 @@ def rollout(
         y = plant.observe(params, s) if observe else None
         return plant.step(params, s, a), y
 
-    return jax.lax.scan(_maybe_checkpoint(plant, params, body, remat), state, actions)
-
-
-def _maybe_checkpoint(plant, params, body, remat: str):
-    return checkpoint_body(plant, params, body) if remat == "step" else body
+    return adjoint.scan(plant, params, body, state, actions)
 
 
 BATCH_METHODS = ("vmap", "map")
 
 
-def rollout_batch(plant, params, states, actions, remat: str = "none", params_batched: bool = True,
+def rollout_batch(plant, params, states, actions, adjoint: Adjoint | str = "full", params_batched: bool = True,
                   method: str = "vmap"):
     """:func:`rollout` over a leading batch axis.
 
@@ -126,7 +92,7 @@ def rollout_batch(plant, params, states, actions, remat: str = "none", params_ba
     than the unbatched step (measured: batch 4 took 30-50x one env's time).
     """
     validate.choice("method", method, BATCH_METHODS)
-    fn = lambda p, s, a: rollout(plant, p, s, a, remat=remat)  # noqa: E731
+    fn = lambda p, s, a: rollout(plant, p, s, a, adjoint=adjoint)  # noqa: E731
     if method == "vmap":
         return jax.vmap(fn, in_axes=(0 if params_batched else None, 0, 0))(params, states, actions)
     if params_batched:

@@ -28,7 +28,7 @@ def run(args) -> int:
 
     from flexjax.fit import identify as idf
     from flexjax._util import io
-    from flexjax.fit.tune import save_result
+    from flexjax.fit.optimize import save_result
 
     out = pathlib.Path(args.out)
     if args.steps < 1:

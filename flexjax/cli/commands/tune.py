@@ -1,10 +1,10 @@
-"""``flexjax tune dsfb|lqr``: gradient-based controller tuning (see :mod:`flexjax.fit.tune`)."""
+"""``flexjax tune dsfb|lqr``: gradient-based controller tuning (see :mod:`flexjax.fit.dsfb`, :mod:`flexjax.fit.lqr`)."""
 
 from __future__ import annotations
 
 import pathlib
 
-from flexjax.fit.tune import GRADIENTS
+from flexjax.plants.adjoint import ADJOINTS as GRADIENTS
 
 
 def add_parser(p):
@@ -28,7 +28,7 @@ def run(args) -> int:
     jax.config.update("jax_enable_x64", True)
     import numpy as np
 
-    from flexjax.fit import tune as tn
+    from flexjax import fit as tn
 
     out = pathlib.Path(args.out)
     if args.steps is not None and args.steps < 1:

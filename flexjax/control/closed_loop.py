@@ -1,0 +1,38 @@
+"""The closed loop: a plant step composed with a controller, scanned over references.
+
+How it is differentiated is an adjoint (:mod:`flexjax.plants.adjoint`): ``"full"``,
+``"remat"`` (checkpoint per step), ``"truncated"`` (windows, biased) or ``"forward"``.
+"""
+
+from __future__ import annotations
+
+from flexjax.control.base import closed_loop_step
+from flexjax.plants.adjoint import Adjoint, as_adjoint
+
+
+def closed_loop(plant, params, controller, cparams, pstate, refs, adjoint: Adjoint | str = "full",
+                window: int | None = None, T: int | None = None):
+    """Closed-loop rollout of ``T = len(refs)`` control steps (or ``T`` steps with ``refs=None``:
+    a regulator, whose controller is given ``ref=None``).
+
+    Args:
+      plant: step-API plant; params: its params.
+      controller: :class:`flexjax.control.base.Controller`; cparams its params.
+      pstate: initial plant state. refs: references ``[T, ...]``.
+      adjoint: an :class:`~flexjax.plants.adjoint.Adjoint` or its name (``"full"``, ``"remat"``,
+        ``"truncated"``, ``"forward"``); ``window``: the window of ``"truncated"`` (divides T).
+
+    Returns:
+      ``(ys, us)``: observations before each step ``[T, ...]``, actions ``[T, nu]``.
+    """
+    adjoint = as_adjoint(adjoint, window)
+    step = closed_loop_step(plant, controller)
+    body = lambda carry, ref: step(params, cparams, carry, ref)  # noqa: E731
+    carry = (pstate, controller.init(cparams))
+    if refs is None:
+        if T is None:
+            raise ValueError("T: required when refs is None")
+        _, (ys, us) = adjoint.scan(plant, params, lambda c, _: body(c, None), carry, None, length=T, state_index=0)
+        return ys, us
+    _, (ys, us) = adjoint.scan(plant, params, body, carry, refs, state_index=0)
+    return ys, us
