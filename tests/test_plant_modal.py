@@ -19,7 +19,8 @@ from flexjax.plants.modal import (
 )
 from flexjax.xla_flags import FUSION_ON
 
-P = ModalBeamParams()
+P = ModalBeamParams()  # pinned formulation (the default)
+PC = ModalBeamParams(formulation="coupled")  # beam clamped to a free hub
 
 
 def _float(p):
@@ -82,9 +83,9 @@ def _fe_model(p, n_el=60):
 
 
 def test_roots_are_zeros_of_frequency_equation_and_match_scan():
-    pf = _float(P)
+    pf = _float(PC)
     mu_h, mu_t = pf["J_hub"] / (pf["rho"] * pf["length"] ** 3), pf["m_tip"] / (pf["rho"] * pf["length"])
-    modes = modal_analysis(P, 3)
+    modes = modal_analysis(PC, 3)
     lam = np.asarray(modes.lam)
     # Determinant at the roots vs its typical size between roots.
     scale = np.max(np.abs(jax.vmap(frequency_determinant, (0, None, None))(jnp.linspace(0.5, 11, 50), mu_h, mu_t)))
@@ -96,22 +97,26 @@ def test_roots_are_zeros_of_frequency_equation_and_match_scan():
     np.testing.assert_allclose(modes.omega, ref**2 * np.sqrt(pf["EI"] / (pf["rho"] * pf["length"] ** 4)), rtol=1e-11)
 
 
-def test_frequencies_match_finite_element_beam():
-    pf = _float(P)
+@pytest.mark.parametrize("formulation", ["coupled", "pinned"])
+def test_frequencies_match_finite_element_beam(formulation):
+    p = P.replace(formulation=formulation)
+    pf = _float(p)
+    if formulation == "pinned":  # the hub's inertia is not in the flexible modes: FE beam on a bare pin
+        pf["J_hub"] = 0.0
     K, M = _fe_model(pf)
     w2 = scipy.linalg.eigh(K, M, eigvals_only=True)
     omega_fe = np.sqrt(np.abs(w2[:4]))
     assert omega_fe[0] < 1e-3  # rigid mode
-    modes = modal_analysis(P, 3)
+    modes = modal_analysis(p, 3)
     # consistent-mass FE converges from above as h^4; measured with 60 elements:
-    # rel. error 1.4e-7 on the third mode, less on the others
+    # rel. error on the third mode 1.4e-7 (coupled) and 4.3e-7 (pinned), less on the others
     assert np.all(omega_fe[1:] >= np.asarray(modes.omega) * (1 - 1e-12))
-    np.testing.assert_allclose(modes.omega, omega_fe[1:], rtol=3e-7)
+    np.testing.assert_allclose(modes.omega, omega_fe[1:], rtol=3e-7 if formulation == "coupled" else 6e-7)
 
 
 @pytest.mark.parametrize("m_tip", [0.0, 2.453e-2, 0.5])
 def test_infinite_hub_inertia_gives_clamped_free_with_tip_mass(m_tip):
-    p = P.replace(J_hub=1e9, m_tip=m_tip)
+    p = PC.replace(J_hub=1e9, m_tip=m_tip)
     mu = m_tip / float(P.rho * P.length)
 
     def f(lam):  # clamped-free beam with tip mass (standard closed form)
@@ -127,39 +132,108 @@ def test_infinite_hub_inertia_gives_clamped_free_with_tip_mass(m_tip):
 
 
 def test_zero_hub_and_tip_gives_pinned_free():
-    lam = modal_analysis(P.replace(J_hub=0.0, m_tip=0.0), 3).lam
     # pinned-free: tan(lam) = tanh(lam)
     ref = [scipy.optimize.brentq(lambda x: np.tan(x) - np.tanh(x), (k + 0.25) * np.pi - 0.1, (k + 0.25) * np.pi + 0.01) for k in (1, 2, 3)]
-    np.testing.assert_allclose(lam, ref, rtol=1e-10)
+    np.testing.assert_allclose(modal_analysis(PC.replace(J_hub=0.0, m_tip=0.0), 3).lam, ref, rtol=1e-10)
+    np.testing.assert_allclose(modal_analysis(P.replace(m_tip=0.0), 3).lam, ref, rtol=1e-10)  # any J_hub
+
+
+def _pinned_tip_mass_det(lam, mu_t):
+    """Pinned-free beam with tip mass, phi = a sin(lam xi) + c sinh(lam xi) (so phi(0) = phi_xx(0) = 0).
+
+    Rows: phi_xx(1) = 0 and phi_xxx(1) + mu_t lam^4 phi(1) = 0 (tip shear = tip mass
+    inertia), each divided by a power of lam; the determinant is divided by cosh(lam).
+    """
+    s, c, sh, ch = np.sin(lam), np.cos(lam), np.sinh(lam), np.cosh(lam)
+    m = np.array([[-s, sh], [-c + mu_t * lam * s, ch + mu_t * lam * sh]])
+    return np.linalg.det(m) / ch
+
+
+def _pinned_tip_mass_roots(mu_t, n=3):
+    grid = np.linspace(0.5, 14.0, 27001)
+    vals = np.array([_pinned_tip_mass_det(x, mu_t) for x in grid])
+    idx = np.nonzero(np.sign(vals[:-1]) != np.sign(vals[1:]))[0][:n]
+    return np.array([scipy.optimize.brentq(_pinned_tip_mass_det, grid[i], grid[i + 1], args=(mu_t,), xtol=1e-14) for i in idx])
+
+
+def _clamped_tip_mass_roots(mu, n=3):
+    def f(lam):  # clamped-free beam with tip mass, scaled by cosh
+        return (1 + np.cos(lam) * np.cosh(lam) + mu * lam * (np.cos(lam) * np.sinh(lam) - np.sin(lam) * np.cosh(lam))) / np.cosh(lam)
+
+    grid = np.linspace(0.1, 12.0, 12001)
+    v = f(grid)
+    idx = np.nonzero(np.sign(v[:-1]) != np.sign(v[1:]))[0][:n]
+    return np.array([scipy.optimize.brentq(f, grid[i], grid[i + 1], xtol=1e-14) for i in idx])
+
+
+@pytest.mark.parametrize("m_tip", [0.0, 2.453e-2, 0.5])
+def test_pinned_frequencies_are_pinned_free_tip_mass_roots_for_any_hub_inertia(m_tip):
+    pf = _float(P)
+    mu_t = m_tip / (pf["rho"] * pf["length"])
+    ref = _pinned_tip_mass_roots(mu_t)
+    scale = np.sqrt(pf["EI"] / (pf["rho"] * pf["length"] ** 4))
+    for J_hub in (0.0, 3.2063e-4, 1e-2, 10.0):
+        modes = modal_analysis(P.replace(m_tip=m_tip, J_hub=J_hub), 3)
+        np.testing.assert_allclose(modes.lam, ref, rtol=1e-10)
+        np.testing.assert_allclose(modes.omega, ref**2 * scale, rtol=1e-10)
+        np.testing.assert_allclose(modes.J_total, J_hub + pf["rho"] * pf["length"] ** 3 / 3 + m_tip * pf["length"] ** 2)
+    if m_tip == 2.453e-2:  # the SPEC beam: 15.88, 55.30, 120.00 rad/s
+        np.testing.assert_allclose(ref**2 * scale, [15.8806, 55.3005, 120.0018], rtol=2e-5)
+    # the flexible frequencies carry no gradient in J_hub
+    g = jax.grad(lambda j: jnp.sum(modal_analysis(P.replace(m_tip=m_tip, J_hub=j), 3).omega))(jnp.asarray(3.2063e-4))
+    assert float(g) == 0.0
+
+
+def test_coupled_tends_to_pinned_as_hub_inertia_vanishes_and_to_clamped_as_it_grows():
+    pf = _float(PC)
+    mu_t = pf["m_tip"] / (pf["rho"] * pf["length"])
+    pinned, clamped = _pinned_tip_mass_roots(mu_t), _clamped_tip_mass_roots(mu_t)
+    hub = np.array([1e-10, 1e-8, 1e-6, 1e-4, 1e-2, 1.0, 1e2, 1e4, 1e6])
+    lam = np.array([np.asarray(modal_analysis(PC.replace(J_hub=j), 3).lam) for j in hub])
+    assert np.all(np.diff(lam, axis=0) <= 1e-12)  # more hub inertia, lower flexible roots
+    assert np.all(lam <= pinned * (1 + 1e-12)) and np.all(lam >= clamped * (1 - 1e-12))
+    err_pinned = np.max(np.abs(lam / pinned - 1), axis=1)
+    err_clamped = np.max(np.abs(lam / clamped - 1), axis=1)
+    assert np.all(np.diff(err_pinned) > 0) and np.all(np.diff(err_clamped) < 0)
+    assert err_pinned[0] < 1e-6 and err_clamped[-1] < 1e-5, (err_pinned, err_clamped)
+    # the SPEC hub (mu_h = 3.3e-3) sits well between: 15.31, 47.24, 87.00 rad/s
+    np.testing.assert_allclose(modal_analysis(PC, 3).omega, [15.3086, 47.2393, 86.9955], rtol=2e-5)
 
 
 # ---- modes -------------------------------------------------------------------------------
 
 
-def test_mode_orthogonality_and_normalisation():
-    pf = _float(P)
-    modes = modal_analysis(P, 3)
+@pytest.mark.parametrize("formulation", ["coupled", "pinned"])
+def test_mode_orthogonality_and_normalisation(formulation):
+    p = P.replace(formulation=formulation)
+    pf = _float(p)
+    modes = modal_analysis(p, 3)
+    J_flex = pf["J_hub"] if formulation == "coupled" else 0.0  # pinned: the hub's inertia is in the rigid mode only
     L = pf["length"]
     slopes0 = [1.0] + list(np.asarray(modes.dphi_root))
     tips = [L] + list(np.asarray(modes.phi_tip))
     # dense-sample the shapes once, integrate with scipy's Simpson on a fine grid
     xs = np.linspace(0, L, 4001)
-    shapes = np.vstack([xs, np.asarray(mode_shape(P, modes, jnp.asarray(xs)))])
+    shapes = np.vstack([xs, np.asarray(mode_shape(p, modes, jnp.asarray(xs)))])
     gm = np.zeros((4, 4))
     for a in range(4):
         for b in range(4):
             gm[a, b] = (
-                pf["J_hub"] * slopes0[a] * slopes0[b]
+                J_flex * slopes0[a] * slopes0[b]
                 + pf["rho"] * scipy.integrate.simpson(shapes[a] * shapes[b], x=xs)
                 + pf["m_tip"] * tips[a] * tips[b]
             )
-    expect = np.diag([float(modes.J_total), 1, 1, 1])
+    expect = np.diag([float(modes.J_total) - pf["J_hub"] + J_flex, 1, 1, 1])
     np.testing.assert_allclose(gm, expect, atol=1e-9)
     np.testing.assert_allclose(shapes[1:, -1], tips[1:], rtol=1e-12)
 
 
-def test_mode_shape_derivatives_and_boundary_conditions():
+@pytest.mark.parametrize("formulation", ["coupled", "pinned"])
+def test_mode_shape_derivatives_and_boundary_conditions(formulation):
+    P = PC.replace(formulation=formulation)  # noqa: N806
     pf = _float(P)
+    pf["gauge_x"] = float(P.gauge_x)
+    J_flex = pf["J_hub"] if formulation == "coupled" else 0.0
     modes = modal_analysis(P, 3)
     L, EI, h = pf["length"], pf["EI"], 1e-4
     xs = jnp.linspace(0.1, 0.9, 9)
@@ -169,18 +243,19 @@ def test_mode_shape_derivatives_and_boundary_conditions():
     w2 = np.asarray(modes.omega) ** 2
     at = lambda x, d: np.asarray(mode_shape(P, modes, jnp.array([x]), d))[:, 0]  # noqa: E731
     np.testing.assert_allclose(at(0.0, 0), 0.0, atol=1e-12)
-    np.testing.assert_allclose(EI * at(0.0, 2), -pf["J_hub"] * w2 * at(0.0, 1), rtol=1e-9)
+    np.testing.assert_allclose(EI * at(0.0, 2), -J_flex * w2 * at(0.0, 1), rtol=1e-9, atol=1e-9 * EI)
     np.testing.assert_allclose(at(L, 2), 0.0, atol=1e-9)
     np.testing.assert_allclose(EI * at(L, 3), -pf["m_tip"] * w2 * at(L, 0), rtol=1e-9)
     np.testing.assert_allclose(at(0.0, 1), modes.dphi_root, rtol=1e-12)
-    np.testing.assert_allclose(at(0.0, 2), modes.ddphi_root, rtol=1e-12)
+    np.testing.assert_allclose(at(0.0, 2), modes.ddphi_root, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(at(pf["gauge_x"], 2), modes.ddphi_gauge, rtol=1e-12)
 
 
 def test_mass_normalised_modes_match_finite_element_eigenvectors():
-    pf = _float(P)
+    pf = _float(PC)
     K, M = _fe_model(pf)
     w2, V = scipy.linalg.eigh(K, M)  # eigh normalises V^T M V = I
-    modes = modal_analysis(P, 3)
+    modes = modal_analysis(PC, 3)
     for i in range(3):
         v = V[:, i + 1]
         v = v * np.sign(v[-2])  # same sign rule: phi(L) > 0
@@ -204,7 +279,11 @@ def test_state_space_structure():
     np.testing.assert_allclose(ev, np.sort_complex(expect), atol=1e-8)
     # static check: tip C row is L theta + phi(L) q; strain row is (h/2) phi''(0)
     np.testing.assert_allclose(C[0, 2::2], modes.phi_tip)
-    np.testing.assert_allclose(Cs[0, 2::2], 0.5 * float(P.thickness) * np.asarray(modes.ddphi_root))
+    np.testing.assert_allclose(Cs[0, 2::2], 0.5 * float(P.thickness) * np.asarray(modes.ddphi_gauge))
+    curv = np.asarray(mode_shape(P, modes, jnp.array([float(P.gauge_x)]), 2))[:, 0]
+    np.testing.assert_allclose(Cs[0, 2::2], 0.5 * float(P.thickness) * curv, rtol=1e-12)
+    assert np.all(np.abs(curv) > 1.0)  # off the pin the gauge sees every mode (on it, pinned: 0)
+    np.testing.assert_allclose(B[1, 0], 1.0 / float(modes.J_total))
     np.testing.assert_allclose(G[0, 1::2], C[0, 0::2])
 
 
@@ -253,13 +332,14 @@ def test_observe_consistent_with_rows():
     np.testing.assert_allclose(y["tip_vel"], (G @ x)[0])
 
 
-def test_gradients_match_central_differences():
+@pytest.mark.parametrize("formulation", ["pinned", "coupled"])
+def test_gradients_match_central_differences(formulation):
     plant = ModalBeamPlant()
     n = 100
     us = jnp.asarray(1e-3 * np.random.default_rng(1).normal(size=(n, 1)))
 
     def loss(m_tip, J_hub, us):
-        p = P.replace(m_tip=m_tip, J_hub=J_hub)
+        p = P.replace(m_tip=m_tip, J_hub=J_hub, formulation=formulation)
         xs = _rollout(plant, p, us)
         _, _, C, _, Cs = linear_system(p, 3)
         return jnp.sum((xs @ C[0]) ** 2) + 1e6 * jnp.sum((xs @ Cs[0]) ** 2)
@@ -308,3 +388,7 @@ def test_bad_input_raises():
         plant.init(P.replace(m_tip=-1.0), None)
     with pytest.raises(ValueError, match="x0"):
         plant.init(P, None, x0=jnp.zeros(3))
+    with pytest.raises(ValueError, match="formulation"):
+        modal_analysis(P.replace(formulation="clamped"), 3)
+    with pytest.raises(ValueError, match="gauge_x"):
+        plant.init(P.replace(gauge_x=2.0), None)

@@ -140,7 +140,8 @@ def test_clamped_hub_first_mode_vs_euler_bernoulli(mu, tol):
 )
 def test_pinned_hub_first_mode_vs_modal_euler_bernoulli(J_hub, tol):
     w = natural_frequencies(P1.replace(J_joint=jnp.array([J_hub])))
-    ref = float(modal_analysis(ModalBeamParams(J_hub=J_hub), 1).omega[0])
+    # the exact hub-beam problem (the hub inertia in the flexible mode): the coupled formulation
+    ref = float(modal_analysis(ModalBeamParams(J_hub=J_hub, formulation="coupled"), 1).omega[0])
     assert abs(w[1] / ref - 1) < tol
 
 

@@ -11,10 +11,33 @@ the pin, the hub angle is ``y'(0, t)`` and the actuator torque ``tau`` acts on i
     y(0) = 0,   J_hub y_xtt(0) - EI y_xx(0) = tau   (hub)
     EI y_xx(L) = 0,   m_tip y_tt(L) - EI y_xxx(L) = 0 (tip)
 
-Mode set: the *unconstrained* ("pinned-free with hub inertia") modes. The
-eigenfunctions of the homogeneous problem are the rigid mode ``x`` (frequency 0)
-and flexible modes ``phi_i`` whose ``beta_i L = lambda_i`` solve the frequency
-equation det M(lambda) = 0 for ``phi(xi) = c0 sin(lam xi) + c1 cos(lam xi) +
+Two formulations (``ModalBeamParams.formulation``) differ in where the hub
+inertia enters:
+
+* ``"pinned"`` (default; the source's model: "the mode shapes and the
+  corresponding natural frequencies for the pinned-tip mass beam are derived
+  and used in this study"): assumed modes of the pinned-free beam with tip mass
+  (``mu_h = 0`` below). The hub's lumped inertia enters through the rigid-body
+  mode only (its kinetic energy is taken as ``J_hub theta_t^2 / 2``), so the
+  flexible frequencies and shapes do not depend on ``J_hub``; the flexible modes
+  are orthogonal to the rigid mode ``x`` in ``int rho f g dx + m_tip f(L) g(L)``.
+* ``"coupled"``: the beam clamped to a free hub of inertia ``J_hub`` (the
+  boundary-value problem above, solved exactly): the hub inertia also enters
+  every flexible mode through the root condition. Its flexible frequencies fall
+  with ``J_hub`` from the pinned-free ones (``J_hub -> 0``) to the clamped-free
+  ones (``J_hub -> inf``: the hub then cannot turn in a mode).
+
+Both share the rigid mode. Their flexible modes agree while ``mu_h lam_i^3 << 1``
+(``mu_h = J_hub / (rho L^3)``: the hub's inertia small against the beam's at the
+mode's wavelength), so they part first in the higher modes. For the SPEC beam
+(``mu_h = 3.27e-3``, ``mu_t = 0.25``) the pinned model's first three flexible
+frequencies are 15.88, 55.30, 120.00 rad/s and the coupled model's 15.31, 47.24,
+87.00 rad/s (3.6, 14.6, 27.5 % lower).
+
+Mode set of the coupled model: the *unconstrained* ("pinned-free with hub
+inertia") modes. The eigenfunctions of the homogeneous problem are the rigid
+mode ``x`` (frequency 0) and flexible modes ``phi_i`` whose ``beta_i L =
+lambda_i`` solve the frequency equation det M(lambda) = 0 for ``phi(xi) = c0 sin(lam xi) + c1 cos(lam xi) +
 c2 exp(-lam xi) + c3 exp(-lam (1 - xi))`` (``xi = x / L``; the exponential basis keeps
 the 4x4 matrix well conditioned) with rows
 
@@ -27,7 +50,9 @@ the 4x4 matrix well conditioned) with rows
 orthogonal in the mass inner product ``<f, g> = J_hub f'(0) g'(0) +
 int rho f g dx + m_tip f(L) g(L)``, so with ``y = x theta + sum_i phi_i(x) q_i``
 and each ``phi_i`` scaled to unit generalised mass ``<phi_i, phi_i> = 1``
-(``phi_i`` in 1/sqrt(kg), ``q_i`` in m sqrt(kg)), the equations decouple:
+(``phi_i`` in 1/sqrt(kg), ``q_i`` in m sqrt(kg)), the equations decouple (the
+pinned formulation: the same with ``J_hub = 0`` in the frequency equation and
+the inner product, and ``J_hub`` kept in ``J_tot``):
 
     J_tot theta_tt = tau,          J_tot = J_hub + rho L^3 / 3 + m_tip L^2
     q_i,tt + 2 zeta omega_i q_i,t + omega_i^2 q_i = phi_i'(0) tau
@@ -36,9 +61,13 @@ and each ``phi_i`` scaled to unit generalised mass ``<phi_i, phi_i> = 1``
 ``theta`` is therefore the rigid-mode coordinate, not the hub angle; the hub angle
 is ``theta + sum phi_i'(0) q_i``. Modal damping ``zeta`` acts on the flexible modes
 only. Outputs: tip ``y_t = L theta + sum phi_i(L) q_i`` (C row), its rate (G row),
-and the root surface strain ``eps = (h/2) y''(0) = (h/2) sum phi_i''(0) q_i`` (Cs
-row; the axial strain of the face on the -y side, the side that trails a positive
-rotation, tensile positive).
+and the surface strain at the gauge ``eps = (h/2) y''(x_g) = (h/2) sum phi_i''(x_g)
+q_i`` (Cs row; the axial strain of the face on the -y side, the side that trails a
+positive rotation, tensile positive). The gauge sits at ``x_g = gauge_x``, by
+default 0.02 m from the pin (the MJX preset's ``strain_lever``): the pinned-free
+modes have no curvature at the pin (``phi_i''(0) = 0``), so a gauge on the pin
+would read nothing of the vibration in the pinned formulation (the root moment
+of that model is the rigid mode's ``J_beam tau / J_tot`` alone).
 
 The sign of each mode is fixed by ``phi_i(L) > 0``.
 
@@ -78,6 +107,7 @@ _GL_W = 0.5 * _GL_W
 
 _LAM_MIN = 0.05
 _MAX_MODES = 10
+FORMULATIONS = ("pinned", "coupled")
 
 
 @struct.dataclass
@@ -95,6 +125,12 @@ class ModalBeamParams:
       J_hub: hub inertia about the pin [kg m^2] (exponent of the source value
         illegible; default 3.2063e-4).
       zeta: modal damping ratio of the flexible modes [-].
+      gauge_x: position of the strain gauge along the beam [m] (0 <= gauge_x
+        <= length; default 0.02 m, near the root but off the pin).
+      formulation: ``"pinned"`` (default; the source's assumed modes of the
+        pinned beam with tip mass, hub inertia in the rigid mode only) or
+        ``"coupled"`` (beam clamped to a free hub: the hub inertia enters the
+        flexible modes too). Static (not a pytree leaf): see the module docstring.
     """
 
     length: jax.Array = 1.0
@@ -105,6 +141,8 @@ class ModalBeamParams:
     m_tip: jax.Array = 2.453e-2
     J_hub: jax.Array = 3.2063e-4
     zeta: jax.Array = 0.05
+    gauge_x: jax.Array = 0.02
+    formulation: str = struct.field(pytree_node=False, default="pinned")
 
     @property
     def EI(self) -> jax.Array:
@@ -114,6 +152,7 @@ class ModalBeamParams:
 
 def check_params(params: ModalBeamParams) -> None:
     """Raise ``ValueError`` if concrete ``params`` are outside the model's range."""
+    validate.choice("formulation", params.formulation, FORMULATIONS)
     if not is_concrete(params):
         return
     for name in ("length", "E", "width", "thickness", "rho"):
@@ -121,12 +160,16 @@ def check_params(params: ModalBeamParams) -> None:
     validate.nonnegative("m_tip", params.m_tip)
     validate.nonnegative("J_hub", params.J_hub)
     validate.in_range("zeta", params.zeta, 0.0, 1.0, hi_open=True)
+    validate.in_range("gauge_x", params.gauge_x, 0.0, float(np.asarray(params.length)))
     mu_t = np.asarray(params.m_tip) / (np.asarray(params.rho) * np.asarray(params.length))
     validate.in_range("m_tip / (rho * length)", mu_t, 0.0, 5e5)
 
 
 class Modes(NamedTuple):
     """Flexible modes of the hub-beam-tip-mass problem, n = n_modes.
+
+    In the pinned formulation the shapes are the pinned-free beam's with tip
+    mass (independent of ``J_hub``) and ``J_total`` still includes ``J_hub``.
 
     Attributes:
       omega: natural frequencies [n] [rad/s].
@@ -138,6 +181,7 @@ class Modes(NamedTuple):
       dphi_root: phi_i'(0) [n] [1/(m sqrt(kg))] (hub slope per unit q_i).
       ddphi_root: phi_i''(0) [n] [1/(m^2 sqrt(kg))] (root curvature per unit q_i).
       J_total: rigid-mode inertia J_hub + rho L^3/3 + m_tip L^2 [kg m^2].
+      ddphi_gauge: phi_i''(gauge_x) [n] [1/(m^2 sqrt(kg))] (curvature at the strain gauge).
     """
 
     omega: jax.Array
@@ -147,6 +191,7 @@ class Modes(NamedTuple):
     dphi_root: jax.Array
     ddphi_root: jax.Array
     J_total: jax.Array
+    ddphi_gauge: jax.Array
 
 
 def _basis(lam, xi, deriv):
@@ -243,13 +288,16 @@ def modal_analysis(params: ModalBeamParams, n_modes: int = 3) -> Modes:
       :class:`Modes` with arrays of length ``n_modes``.
     """
     validate.integer("n_modes", n_modes, 1, _MAX_MODES)
+    validate.choice("formulation", params.formulation, FORMULATIONS)
     return fold_if_concrete(_modal_analysis, params, n_modes)
 
 
 @jax.jit(static_argnames="n_modes")
 def _modal_analysis(params: ModalBeamParams, n_modes: int) -> Modes:
     L, rho, EI = params.length, params.rho, params.EI
-    mu_h = params.J_hub / (rho * L**3)
+    # Hub inertia in the flexible modes: the coupled model only (pinned: rigid mode only).
+    J_flex = params.J_hub if params.formulation == "coupled" else jnp.zeros_like(params.J_hub)
+    mu_h = J_flex / (rho * L**3)
     mu_t = params.m_tip / (rho * L)
     lam = _roots(mu_h, mu_t, n_modes)
     omega = lam**2 * jnp.sqrt(EI / (rho * L**4))
@@ -264,7 +312,7 @@ def _modal_analysis(params: ModalBeamParams, n_modes: int) -> Modes:
     def gen_mass(l, c):
         phi_q = values(l, c, xi, 0)
         return (
-            params.J_hub * values(l, c, 0.0, 1) ** 2
+            J_flex * values(l, c, 0.0, 1) ** 2
             + rho * L * jnp.sum(w * phi_q**2)
             + params.m_tip * values(l, c, 1.0, 0) ** 2
         )
@@ -276,8 +324,9 @@ def _modal_analysis(params: ModalBeamParams, n_modes: int) -> Modes:
     phi_tip = jax.vmap(lambda l, c: values(l, c, 1.0, 0))(lam, coef)
     dphi = jax.vmap(lambda l, c: values(l, c, 0.0, 1))(lam, coef)
     ddphi = jax.vmap(lambda l, c: values(l, c, 0.0, 2))(lam, coef)
+    ddphi_g = jax.vmap(lambda l, c: values(l, c, params.gauge_x / L, 2))(lam, coef)
     J_total = params.J_hub + rho * L**3 / 3.0 + params.m_tip * L**2
-    return Modes(omega, lam, coef, phi_tip, dphi, ddphi, J_total)
+    return Modes(omega, lam, coef, phi_tip, dphi, ddphi, J_total, ddphi_g)
 
 
 def mode_shape(params: ModalBeamParams, modes: Modes, x: jax.Array, deriv: int = 0) -> jax.Array:
@@ -307,7 +356,7 @@ def linear_system(params: ModalBeamParams, n_modes: int = 3):
 
     Returns:
       (A [N, N], B [N, 1], C [1, N] tip position [m], G [1, N] tip velocity
-      [m/s], Cs [1, N] root strain [-]) with N = 2 + 2 n_modes.
+      [m/s], Cs [1, N] strain at the gauge [-]) with N = 2 + 2 n_modes.
     """
     validate.integer("n_modes", n_modes, 1, _MAX_MODES)
     return fold_if_concrete(_linear_system_of, params, n_modes)
@@ -332,7 +381,7 @@ def _linear_system(params: ModalBeamParams, modes: Modes):
     B = B.at[i + 1, 0].set(modes.dphi_root)
     C = jnp.zeros((1, n), A.dtype).at[0, 0].set(params.length).at[0, i].set(modes.phi_tip)
     G = jnp.zeros((1, n), A.dtype).at[0, 1].set(params.length).at[0, i + 1].set(modes.phi_tip)
-    Cs = jnp.zeros((1, n), A.dtype).at[0, i].set(0.5 * params.thickness * modes.ddphi_root)
+    Cs = jnp.zeros((1, n), A.dtype).at[0, i].set(0.5 * params.thickness * modes.ddphi_gauge)
     return A, B, C, G, Cs
 
 
