@@ -177,3 +177,133 @@ def bending_frequencies(spec: ArmSpec, params: ArmParams, n_modes: int = 3) -> n
     weight = np.sum(modes[x_dofs] ** 2, axis=0) / np.sum(modes**2, axis=0)
     picked = [f for f, w in zip(freqs, weight) if w > 0.5 and f > 0]
     return np.array(picked[:n_modes])
+
+
+# --- where each mode's energy sits ---------------------------------------------
+
+ENERGY_CATEGORIES = ("drive", "bend_in", "bend_out", "torsion")
+_CATEGORY_WORDS = {"drive": "drive", "bend_in": "bending in plane", "bend_out": "bending out of plane",
+                   "torsion": "torsion"}
+_SPRING_CATEGORY = {"x": "bend_in", "y": "bend_out", "z": "torsion"}
+
+
+def dof_groups(spec: ArmSpec) -> list[tuple[str, str]]:
+    """(group, category) of every dof of the segment model, in dof order.
+
+    Groups: ``"joint k motor (a)"`` and ``"joint k drive spring (a)"`` (category
+    ``drive``: the motor-side hinge, held by the servo's kp when it is in the
+    stiffness, and the harmonic-drive spring; k counts actuated joints from 1, a
+    is the joint axis) and, per link i (from 1), ``"link i bending in plane"``
+    (spring dofs about x: the plane the pitch joints move the links in),
+    ``"link i bending out of plane"`` (about y) and ``"link i torsion"`` (about
+    the link axis z). A ball joint's three dofs are x, y, z in that order.
+    """
+    layout = Layout.of(spec)
+    out = []
+    for j in layout.joints:
+        if j.kind in ("motor", "drive"):
+            what = "motor" if j.kind == "motor" else "drive spring"
+            out += [(f"joint {j.index + 1} {what} ({j.axis})", "drive")] * (3 if j.axis == "ball" else 1)
+        else:
+            for axis in ("x", "y", "z") if j.axis == "ball" else (j.axis,):
+                cat = _SPRING_CATEGORY[axis]
+                out.append((f"link {j.link + 1} {_CATEGORY_WORDS[cat]}", cat))
+    return out
+
+
+def mode_energy_breakdown(spec: ArmSpec, mass: np.ndarray, stiffness: np.ndarray, modes: np.ndarray,
+                          groups: list[tuple[str, str]] | None = None, rigid_tol: float = 1e-9) -> dict:
+    """Where each mode's kinetic and elastic energy sit, per joint / link and axis.
+
+    For a mode shape ``v`` (a column of ``modes``, dofs ``i``) the kinetic energy
+    share of dof ``i`` is ``v_i (M v)_i / v'Mv`` and the elastic share
+    ``v_i (K v)_i / v'Kv`` (the modal energy split over the coordinates; with a
+    non-diagonal M or K single entries can be slightly negative, the shares of a
+    mode always sum to 1). With the diagonal spring stiffness the elastic share
+    is each spring's own strain energy ``k_i v_i^2 / 2`` (the servo's kp counts
+    as the motor hinge's spring). For an undamped mode ``K v = omega^2 M v``, so
+    the two splits coincide; they are kept apart for shapes that are not exact
+    eigenvectors (a reduced or measured shape). Shares are summed over the groups of
+    :func:`dof_groups` and over the four categories ``drive``, ``bend_in``,
+    ``bend_out``, ``torsion``. Rigid modes (``v'Kv <= rigid_tol v'Mv``) have no
+    elastic energy: their elastic shares are 0 and their label ``"rigid"``.
+
+    Args:
+      spec: the arm (dof layout).
+      mass, stiffness: [nv, nv] (e.g. :func:`mass_matrix`, :func:`stiffness_matrix`;
+        a posture linearisation's K may include gravity's stiffness).
+      modes: [nv, n] mode shapes (columns).
+      groups: [(group, category)] per dof (default :func:`dof_groups`; pass one
+        for a subset of dofs).
+
+    Returns dict: ``groups`` [G] names, ``kinetic`` / ``elastic`` [n, G] shares,
+    ``categories`` (= ``ENERGY_CATEGORIES``), ``kinetic_category`` /
+    ``elastic_category`` [n, 4] shares, ``label`` [n] (the group holding the most
+    of the mode's kinetic + elastic energy, e.g. ``"joint 1 motor (z)"``,
+    ``"link 2 bending out of plane"``), ``label_share`` [n] (that group's mean of
+    the two shares).
+    """
+    groups = dof_groups(spec) if groups is None else groups
+    mass, stiffness, modes = (np.asarray(a, dtype=float) for a in (mass, stiffness, modes))
+    if len(groups) != mass.shape[0]:
+        raise ValueError(f"groups: {len(groups)} entries for {mass.shape[0]} dofs")
+    names = list(dict.fromkeys(g for g, _ in groups))
+    g_of = np.zeros((len(groups), len(names)))
+    c_of = np.zeros((len(groups), len(ENERGY_CATEGORIES)))
+    for i, (g, c) in enumerate(groups):
+        g_of[i, names.index(g)] = 1.0
+        c_of[i, ENERGY_CATEGORIES.index(c)] = 1.0
+    ke = modes * (mass @ modes)  # [nv, n]
+    pe = modes * (stiffness @ modes)
+    ke_tot, pe_tot = ke.sum(axis=0), pe.sum(axis=0)
+    rigid = pe_tot <= rigid_tol * ke_tot
+    ke = ke / ke_tot
+    pe = np.where(rigid, 0.0, pe / np.where(rigid, 1.0, pe_tot))
+    kinetic, elastic = ke.T @ g_of, pe.T @ g_of
+    both = np.where(rigid[:, None], kinetic, 0.5 * (kinetic + elastic))
+    top = np.argmax(both, axis=1)
+    label = ["rigid" if r else names[t] for r, t in zip(rigid, top)]
+    return dict(groups=names, kinetic=kinetic, elastic=elastic, categories=ENERGY_CATEGORIES,
+                kinetic_category=ke.T @ c_of, elastic_category=pe.T @ c_of, label=label,
+                label_share=both[np.arange(len(top)), top])
+
+
+def modal_energy(spec: ArmSpec, params: ArmParams, model=None, include_servo: bool = True) -> dict:
+    """:func:`modal_frequencies` with :func:`mode_energy_breakdown` of every mode.
+
+    Returns the breakdown's dict plus ``freqs_hz`` [nv] (ascending, rigid = 0).
+    """
+    if model is None:
+        from flexjax.mjcf import build_model
+
+        model = build_model(spec, params, timestep=spec.control_dt)
+    freqs, modes = modal_frequencies(spec, params, model, include_servo)
+    out = mode_energy_breakdown(spec, mass_matrix(model), stiffness_matrix(spec, params, model, include_servo), modes)
+    return dict(freqs_hz=freqs, **out)
+
+
+def format_mode_energy(breakdown: dict, n_modes: int = 8, min_hz: float = 1e-6) -> str:
+    """Table of the first ``n_modes`` non-rigid modes: frequency, label (its share), category shares [%].
+
+    A share cell reads ``kinetic`` alone when the kinetic and elastic shares agree
+    to 0.05 % (always, for exact undamped modes), else ``kinetic/elastic``.
+    """
+    cats = breakdown["categories"]
+    head = (f"{'Hz':>8}  {'where the energy is (most)':<30} {'share':>6}  "
+            + "  ".join(f"{_CATEGORY_WORDS[c]:>20}" for c in cats))
+    lines = [head, "-" * len(head)]
+    shown = 0
+    for i, f in enumerate(breakdown["freqs_hz"]):
+        if f <= min_hz or breakdown["label"][i] == "rigid":
+            continue
+        cells = []
+        for k in range(len(cats)):
+            a, b = 100 * breakdown["kinetic_category"][i, k], 100 * breakdown["elastic_category"][i, k]
+            cells.append(f"{abs(a):.1f}" if abs(a - b) < 0.05 else f"{a:.1f}/{b:.1f}")
+        lines.append(f"{f:8.2f}  {breakdown['label'][i]:<30} {100 * breakdown['label_share'][i]:5.1f}%  "
+                     + "  ".join(f"{c:>20}" for c in cells))
+        shown += 1
+        if shown == n_modes:
+            break
+    lines.append("(shares of each mode's kinetic and elastic energy, %; kinetic = elastic for an undamped mode)")
+    return "\n".join(lines)

@@ -39,7 +39,8 @@ def run(args) -> int:
     spec, prm = params.preset(args.preset, **kwargs)
     if args.spring_layout is not None:
         spec = dataclasses.replace(spec, spring_layout=args.spring_layout)
-    freqs, _ = timestep.modal_frequencies(spec, prm, include_servo=True)
+    energy = timestep.modal_energy(spec, prm, include_servo=True)
+    freqs = energy["freqs_hz"]
     choice = timestep.choose_timestep(spec, prm)
     nonzero = freqs[freqs > 1e-6]
     label = {True: " (calibrated drives)", False: " (source drives, uncalibrated)"}.get(kwargs.get("calibrated"), "")
@@ -47,6 +48,8 @@ def run(args) -> int:
           "lowest modes (servo locked, Hz): " + ", ".join(f"{f:.2f}" for f in nonzero[:8]))
     print(f"highest mode {choice.f_max_hz:.0f} Hz -> physics dt {choice.physics_dt * 1e6:.1f} us, "
           f"{choice.substeps} substeps per control step")
+    print()
+    print(timestep.format_mode_energy(energy, n_modes=8))
     at_posture = None
     if args.posture is not None:
         if len(args.posture) != spec.n_joints:
@@ -55,6 +58,7 @@ def run(args) -> int:
         at_posture = posture_modes(spec, prm, np.deg2rad(args.posture))
         print(f"about the equilibrium at motor angles {tuple(args.posture)} deg (motors held, gravity included), Hz: "
               + ", ".join(f"{f:.2f} ({a})" for f, a in zip(at_posture["freqs_hz"][:8], at_posture["axes"][:8])))
+        print(timestep.format_mode_energy(at_posture["energy"], n_modes=8))
     tables = []
     for link in range(spec.n_links):
         table = convergence.convergence_table(spec, prm, link, tuple(args.convergence), joint_type=args.joint_type)
@@ -66,6 +70,9 @@ def run(args) -> int:
             preset=args.preset, calibrated=kwargs.get("calibrated"), segments=spec.segments,
             joint_type=spec.joint_type, spring_layout=spec.spring_layout, freqs_hz=np.asarray(freqs),
             physics_dt=choice.physics_dt, substeps=choice.substeps, convergence=tables,
+            mode_labels=energy["label"], energy_groups=energy["groups"], kinetic_share=energy["kinetic"],
+            elastic_share=energy["elastic"], energy_categories=list(energy["categories"]),
+            kinetic_category_share=energy["kinetic_category"], elastic_category_share=energy["elastic_category"],
             posture_deg=args.posture, posture_modes=at_posture))
         print(f"wrote {path}")
     return 0
@@ -74,17 +81,27 @@ def run(args) -> int:
 def posture_modes(spec, prm, posture) -> dict:
     """Modes about the static equilibrium at motor angles ``posture`` [nj] rad (motors held).
 
-    Returns ``freqs_hz`` [n] ascending and ``axes`` [n]: the joint axis ('x' pitch, 'y'
-    out of plane, 'z' yaw/torsion) holding most of each mode's kinetic energy.
+    Returns ``freqs_hz`` [n] ascending, ``axes`` [n]: the joint axis ('x' pitch, 'y'
+    out of plane, 'z' yaw/torsion) holding most of each mode's kinetic energy, and
+    ``energy``: :func:`flexjax.timestep.mode_energy_breakdown` of the modes (held
+    motors are not dofs here; gravity's stiffness is in the elastic shares).
     """
     import jax
     import numpy as np
 
-    from flexjax import identify
+    from flexjax import identify, timestep
+    from flexjax.layout import model_arrays
 
     with jax.enable_x64(True):  # the stiffnesses span five decades: float32 eigenvalues are off by ~5 %
-        modes = identify.arm_modes(spec, prm, identify.linearise(spec, prm, posture=posture))
+        lin = identify.linearise(spec, prm, posture=posture)
+        modes = identify.arm_modes(spec, prm, lin)
         modes = jax.tree.map(np.asarray, modes)
+        idx = np.array(lin.dofs)
+        stiff = np.asarray(identify._dof_stiffness(spec, model_arrays(spec, prm)["jnt_stiffness"]))[idx]
+    groups = timestep.dof_groups(spec)
+    energy = timestep.mode_energy_breakdown(spec, np.asarray(lin.M), np.diag(stiff) + np.asarray(lin.Kg),
+                                            modes["shapes"], groups=[groups[i] for i in idx])
+    energy["freqs_hz"] = modes["freq_hz"]
     axes = sorted(modes["share"])
     share = np.stack([modes["share"][a] for a in axes])
-    return dict(freqs_hz=modes["freq_hz"], axes=[axes[i] for i in np.argmax(share, axis=0)])
+    return dict(freqs_hz=modes["freq_hz"], axes=[axes[i] for i in np.argmax(share, axis=0)], energy=energy)
