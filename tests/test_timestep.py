@@ -91,3 +91,64 @@ def test_chosen_step_keeps_c_mujoco_bounded_where_a_coarse_step_explodes():
     assert run(choice.physics_dt) < 0.1
     coarse = 2.5 / choice.omega_max  # omega dt = 2.5 > 2
     assert run(coarse) > 1e3
+
+
+# ---- where each mode's energy sits ------------------------------------------------------
+
+
+def test_energy_breakdown_of_uncoupled_dofs_is_exact():
+    # seven decoupled oscillators: every mode's energy is all in its own dof
+    spec, _ = P.sasaki_two_link(segments=1, drive_compliance=False)  # 3 motors + 4 spring dofs = 7 dofs
+    groups = T.dof_groups(spec)  # in the body chain's dof order
+    assert groups == [("joint 1 motor (z)", "drive"), ("joint 2 motor (x)", "drive"),
+                      ("link 1 bending in plane", "bend_in"), ("link 1 bending out of plane", "bend_out"),
+                      ("joint 3 motor (x)", "drive"),
+                      ("link 2 bending in plane", "bend_in"), ("link 2 bending out of plane", "bend_out")]
+    m = np.diag([1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0])
+    k = np.diag([7.0, 1.0, 5.0, 3.0, 2.0, 40.0, 9.0])
+    w2, v = np.linalg.eigh(np.linalg.solve(np.sqrt(m), np.linalg.solve(np.sqrt(m), k).T))
+    v = np.linalg.solve(np.sqrt(m), v)
+    out = T.mode_energy_breakdown(spec, m, k, v)
+    dof = np.argmax(np.abs(v), axis=0)
+    for i, d in enumerate(dof):
+        assert out["label"][i] == groups[d][0]
+        assert out["label_share"][i] == pytest.approx(1.0)
+    np.testing.assert_allclose(out["kinetic"].sum(axis=1), 1.0)
+    np.testing.assert_allclose(out["elastic_category"].sum(axis=1), 1.0)
+
+
+def test_clamped_link_bending_modes_are_labelled_bending():
+    # clamped rectangular link (2.5 x 5 mm, hinge3 springs): the lowest modes bend, in the two planes
+    # apart (the section's two stiffnesses differ 4:1), torsion comes far higher; no drives at all
+    spec1, prm1 = P.abduljabbar_one_link(segments=3)
+    from flexjax.convergence import clamped_link
+
+    spec, prm = clamped_link(spec1, prm1, 0, 4, 0.0, joint_type="hinge3")
+    out = T.modal_energy(spec, prm, include_servo=False)
+    f = out["freqs_hz"]
+    cat = dict(zip(out["categories"], out["kinetic_category"].T))
+    assert np.all(cat["drive"] == 0.0)
+    bend = [i for i, lab in enumerate(out["label"]) if "bending" in lab]
+    assert bend[:4] == [0, 1, 2, 3]  # the four lowest modes bend
+    for i in bend:
+        assert max(cat["bend_in"][i], cat["bend_out"][i]) > 0.999
+    in_plane = [f[i] for i in range(len(f)) if out["label"][i] == "link 1 bending in plane"]
+    np.testing.assert_allclose(in_plane[:3], T.bending_frequencies(spec, prm, 3), rtol=1e-12)
+    torsion = [i for i, lab in enumerate(out["label"]) if lab == "link 1 torsion"]
+    assert torsion and all(cat["torsion"][i] > 0.999 for i in torsion) and f[torsion[0]] > f[3]
+    np.testing.assert_allclose(out["kinetic"], out["elastic"], atol=1e-8)  # K v = w^2 M v
+
+
+def test_motor_mode_is_labelled_drive():
+    # the source drives: joint 1's rotor (armature 10.5 kg m^2) swings on its servo's kp (+ the 23 N m/rad
+    # drive spring to a light arm): a mode at sqrt(kp / armature) whose energy is all in joint 1's motor
+    spec, prm = P.sasaki_two_link(segments=2)
+    out = T.modal_energy(spec, prm)
+    i = out["label"].index("joint 1 motor (z)")
+    kp, arm = float(prm.servo_kp[0]), float(prm.armature[0])
+    assert out["freqs_hz"][i] == pytest.approx(math.sqrt(kp / arm) / (2 * math.pi), rel=0.01)
+    assert out["label_share"][i] > 0.99
+    assert out["kinetic_category"][i, out["categories"].index("drive")] > 0.999
+    # and link 1's out-of-plane bending mode near 6.5 Hz (the drives cannot move it upright)
+    j = out["label"].index("link 1 bending out of plane")
+    assert 6.0 < out["freqs_hz"][j] < 7.0 and out["label_share"][j] > 0.6
