@@ -26,8 +26,8 @@ reflected motor inertia; modal arm: fixed gains, see MODAL_KP), optionally plus 
 
 Shaper design (documented choice). The shapers cancel the *servo-loaded* first
 mode, the one that rings after a move. For the beam, the free-hub first mode of
-``modal_analysis`` (2.44 Hz) is not it: the stiff hub servo nearly clamps the hub
-and the ringing mode is the clamped-like ~0.45 Hz mode. So the design frequency
+``modal_analysis`` (2.53 Hz) is not it: the stiff hub servo nearly clamps the hub
+and the ringing mode is the clamped-like ~0.49 Hz mode. So the design frequency
 and damping come from the eigenvalues of the linear model of
 ``modal.linear_system`` with the PI servo (and, for the DSFB rows, the strain
 feedback) closed around it (the free-hub ``modal_analysis`` frequency is
