@@ -13,9 +13,11 @@ Parts:
   2. LQ tracking of the tip path r1(t) with R = p = 0.01, output weight 1,
      x(0) = 0, horizon tf (Riccati DE and s(t) integrated backwards);
   3. LQR (a = 0.01, p = 0.1) fed by a reduced-order Luenberger observer that
-     measures tip position, hub rate and root strain (observer poles 5x the
-     fastest plant mode; initial estimate 0, i.e. the observer does not know
-     the initial modal excitation) vs the same LQR with the full state.
+     measures tip position, hub rate and the strain near the root (at the
+     gauge 0.02 m from the pin, where the pinned modes have curvature; observer
+     poles 5x the fastest plant mode; initial estimate 0, i.e. the observer
+     does not know the initial modal excitation) vs the same LQR with the full
+     state.
 
 Writes ``regulation.png``, ``tracking.png``, ``observer.png``,
 ``timeseries.npz`` and ``metrics.json`` into the output folder.
@@ -286,7 +288,7 @@ def _observer_plot(path, t, ys_fs, us_fs, ys_ob, us_ob, est_err):
     axes[0, 0].plot(t, ys_ob["tip"], "--", label="observer-based LQR")
     axes[0, 0].set_ylabel("tip [m]")
     axes[0, 0].legend(fontsize=8)
-    axes[0, 0].set_title("reduced-order observer (tip, hub rate, root strain) vs full state")
+    axes[0, 0].set_title("reduced-order observer (tip, hub rate, strain at the gauge) vs full state")
     axes[1, 0].plot(t, us_fs[:, 0], label="full state")
     axes[1, 0].plot(t, us_ob[:, 0], "--", label="observer")
     axes[1, 0].set_ylabel("torque [N m]")

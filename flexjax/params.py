@@ -13,8 +13,10 @@ Presets (each returns ``(spec, params)``):
   entry to be a decimal slip and default to the solid-rod mass
   (``link1_mass="solid"``); ``link1_mass="paper"`` gives 0.027 kg.
 * :func:`abduljabbar_one_link` — SPEC §4 beam (2.5 x 5 mm, 1 m) on a hub, as
-  an MJX segment model (the modal plant in :mod:`flexjax.plants.modal` is
-  its analytic reference).
+  an MJX segment model (the hub's armature turns with the beam's root, so
+  its analytic reference is the modal plant's ``formulation="coupled"`` in
+  :mod:`flexjax.plants.modal`; the modal plant's default, ``"pinned"``, is the
+  source's model, with the hub inertia in the rigid-body mode only).
 * :func:`composite_one_link` — SPEC §5 composite link behind a compliant gearbox.
 """
 

@@ -90,8 +90,8 @@ def to_plain(tree) -> Any:
         return {str(k): to_plain(v) for k, v in tree.items()}
     if isinstance(tree, (list, tuple)):
         return [to_plain(v) for v in tree]
-    if tree is None:
-        return None
+    if tree is None or isinstance(tree, str):  # a static field (e.g. ModalBeamParams.formulation)
+        return tree
     arr = np.asarray(tree, dtype=float)
     return arr.item() if arr.ndim == 0 else arr.tolist()
 
