@@ -55,6 +55,23 @@ def test_modes_cli_uses_the_calibrated_drives_by_default(tmp_path):
     assert abs(lowest[False][0] - 1.59) < 0.02, lowest[False][:8]
 
 
+def test_modes_cli_labels_each_mode_with_where_its_energy_is(tmp_path, capsys):
+    import json
+
+    from flexjax.cli import main
+
+    assert main(["modes", "--convergence", "--out", str(tmp_path)]) == 0
+    printed = capsys.readouterr().out
+    saved = json.loads((tmp_path / "modes.json").read_text())
+    f, labels = np.asarray(saved["freqs_hz"]), saved["mode_labels"]
+    # joint 1's rotor on its servo gain, and link 1 bending out of the pitch plane
+    assert labels[int(np.argmin(np.abs(f - 3.47)))] == "joint 1 motor (z)"
+    assert labels[int(np.argmin(np.abs(f - 6.51)))] == "link 1 bending out of plane"
+    assert "joint 1 motor (z)" in printed and "bending out of plane" in printed
+    share = np.asarray(saved["kinetic_category_share"])
+    np.testing.assert_allclose(share[f > 1e-6].sum(axis=1), 1.0, atol=1e-9)
+
+
 def test_modes_cli_posture_reports_the_tilted_arm(tmp_path, capsys):
     import json
 
