@@ -21,6 +21,8 @@ inertia enters:
   mode only (its kinetic energy is taken as ``J_hub theta_t^2 / 2``), so the
   flexible frequencies and shapes do not depend on ``J_hub``; the flexible modes
   are orthogonal to the rigid mode ``x`` in ``int rho f g dx + m_tip f(L) g(L)``.
+  The torque still does work on the root slope ``y'(0)`` (so the flexible modes
+  are driven), and the hub angle and rate outputs are that slope and its rate.
 * ``"coupled"``: the beam clamped to a free hub of inertia ``J_hub`` (the
   boundary-value problem above, solved exactly): the hub inertia also enters
   every flexible mode through the root condition. Its flexible frequencies fall
