@@ -215,7 +215,12 @@ def test_reset_step_jit_vmap_rollout(env):
     assert n_obs == 22 and env.action_size == 3
     assert s.obs.shape == (B, n_obs) and s.obs.dtype == jnp.float64
     assert s.reward.shape == (B,) and s.done.shape == (B,) and s.reward.dtype == jnp.float64
-    assert set(s.metrics) == {"tip_error", "strain_abs", "r_pos", "r_strain"}
+    assert set(s.metrics) == {"tip_error", "strain_abs", "strain_dev", "r_pos", "r_strain"}
+    # each env's strain target: its own arm's static strain at rest on its own target
+    ps = s.pipeline_state
+    want = jax.jit(jax.vmap(env.static_strain))(s.info["params"], ps.target_angles, ps.target)
+    np.testing.assert_allclose(ps.strain_target, want, rtol=1e-9, atol=1e-15)
+    assert ps.strain_target[0] != ps.strain_target[1]
     # randomised arms: each env has its own tip mass, inside the training range
     tm = np.asarray(s.info["params"].tip_mass)
     assert tm.shape == (B,) and tm[0] != tm[1] and np.all((tm >= 0.1) & (tm <= 0.2))

@@ -20,10 +20,18 @@ Reported per set (means over episodes, plus per-episode arrays):
 
 ``final_tip_error``
     ‖e − g‖ at the last step, m.
+``strain_dev_rms``, ``strain_dev_band``
+    the post-settle root strain (the last ``1 - settle_fraction`` of the
+    episode) as its deviation from the pose's static strain ε_pose, the
+    reward channel's strain of the episode's arm at rest with its tip on the
+    target (:meth:`~flexjax.rl.envs.reach.ReachEnv.static_strain`, whatever the
+    policy's ``strain_target``): the RMS of ε − ε_pose over that window, and
+    the band max |ε − ε_pose| it stays within. An arm settled on its target
+    scores 0 on both; the scripted baseline, whose tip sags below the target,
+    keeps the offset of its own rest pose.
 ``strain_rms``
-    RMS of ε − ε_st over the post-settle window (the last
-    ``1 - settle_fraction`` of the episode): how far the root strain sits from
-    its steady value, the quantity R13/R14 reward.
+    RMS of ε − ε_st, the source's constant, over the same window (the
+    quantity R13/R14 rewarded with ``strain_target='constant'``).
 ``strain_vib_rms``
     RMS of ε about its own mean over the same window: residual vibration.
 ``success_rate``
@@ -134,7 +142,7 @@ def _run_meta(ckpt_path: pathlib.Path) -> dict:
         cfg = parent / "config.json"
         if cfg.is_file():
             job = json.loads(cfg.read_text()).get("job", {})
-            keys = ("env", "reward", "beta", "segments", "spring_layout", "calibrated", "episode_length", "action_mode",
+            keys = ("env", "reward", "beta", "strain_source", "strain_target", "segments", "spring_layout", "calibrated", "episode_length", "action_mode",
                     "randomize", "seed")
             return {"trainer": job.get("algo"), **{k: job[k] for k in keys if k in job and job[k] is not None}}
     return {}
@@ -236,7 +244,9 @@ def make_eval_env(meta: dict, env: str | None = None, segments: int | None = Non
                      action_mode=meta.get("action_mode", "target_increment"),
                      reward=rw.RewardConfig(kind=meta.get("reward", "r14"), beta=float(meta.get("beta", 2.5e5)),
                                             # policies from before 2026-12-18 stored none: they used 'torque'
-                                            strain_source=meta.get("strain_source", "torque")))
+                                            strain_source=meta.get("strain_source", "torque"),
+                                            # policies from before the pose-dependent target stored none
+                                            strain_target=meta.get("strain_target", "constant")))
     return ReachEnv(rc)
 
 
@@ -281,8 +291,11 @@ def rollout(env, snapshot, keys, params=None, noise=None, action_repeat: int = 1
 
     Returns numpy arrays: ``tip`` [B, T, D] (m; D = 3 reach, 2 toy), ``target``
     [B, D], ``reward`` [B, T], ``done`` [B, T], ``truncation`` [B, T], and for
-    the reach env ``strain`` [B, T] (the reward's strain channel) and
-    ``strain_links`` [B, T, nl, 2]. T = the env's episode length.
+    the reach env ``strain`` [B, T] (the reward's strain channel),
+    ``strain_links`` [B, T, nl, 2], ``strain_pose`` [B] (the channel's static
+    strain at rest on the target, :meth:`~flexjax.rl.envs.reach.ReachEnv.static_strain`)
+    and ``strain_target`` [B] (what the reward centred r_strain on). T = the
+    env's episode length.
     """
     import jax
     import jax.numpy as jnp
@@ -326,7 +339,12 @@ def rollout(env, snapshot, keys, params=None, noise=None, action_repeat: int = 1
 
         no_action = jnp.zeros(int(env.action_size), state.obs.dtype)
         _, traj = jax.lax.scan(body, (state, no_action), jnp.arange(steps))
-        traj["target"] = state.pipeline_state.target
+        ps = state.pipeline_state
+        traj["target"] = ps.target
+        if reach:
+            traj["strain_target"] = ps.strain_target
+            traj["strain_pose"] = (ps.strain_target if env.config.reward.strain_target == "pose" else
+                                   env.static_strain(state.info["params"], ps.target_angles, ps.target, "pose"))
         return traj
 
     from flexjax._util.xla_flags import compiler_options
@@ -376,12 +394,29 @@ def summarize(traj: dict, config: EvalConfig, eps_st: float = 0.0) -> dict:
         vib = np.where(diverged, np.nan, np.std(s, axis=1))
         res.update(strain_rms=_nanmean(rms), strain_vib_rms=_nanmean(vib))
         res["per_episode"].update(strain_rms=rms, strain_vib_rms=vib)
+    if "strain_pose" in traj:  # deviation from the pose's static strain (module docstring)
+        dev = traj["strain"][:, start:] - traj["strain_pose"][:, None]
+        dev_rms = np.where(diverged, np.nan, np.sqrt(np.mean(dev**2, axis=1)))
+        band = np.where(diverged, np.nan, np.max(np.abs(dev), axis=1))
+        res.update(strain_dev_rms=_nanmean(dev_rms), strain_dev_band=_nanmean(band),
+                   strain_dev_rms_median=_nanmedian(dev_rms), strain_dev_band_max=_nanmax(band))
+        res["per_episode"].update(strain_dev_rms=dev_rms, strain_dev_band=band, strain_pose=traj["strain_pose"])
     return res
 
 
 def _nanmean(x) -> float:
     x = np.asarray(x, float)
     return float(np.nanmean(x)) if np.any(np.isfinite(x)) else math.nan
+
+
+def _nanmedian(x) -> float:
+    x = np.asarray(x, float)
+    return float(np.nanmedian(x)) if np.any(np.isfinite(x)) else math.nan
+
+
+def _nanmax(x) -> float:
+    x = np.asarray(x, float)
+    return float(np.nanmax(x)) if np.any(np.isfinite(x)) else math.nan
 
 
 def evaluate_policy(snapshot, env, config: EvalConfig | None = None) -> dict:
@@ -457,7 +492,9 @@ def plot_episode(out: pathlib.Path, name: str, traj: dict, index: int, dt: float
         fig, axes = figure(1, 1, size=(7, 2.6))
         ax = axes[0, 0]
         ax.plot(t, traj["strain"][index], label="root strain ε (link 1)")
-        ax.axhline(eps_st, ls="--", color="k", lw=0.9, label="ε_st")
+        if "strain_pose" in traj:
+            ax.axhline(traj["strain_pose"][index], ls="--", color="k", lw=0.9, label="static strain at the target pose")
+        ax.axhline(eps_st, ls=":", color="0.5", lw=0.9, label="ε_st (source's constant)")
         ax.set_xlabel("time [s]")
         ax.set_ylabel("strain [-]")
         ax.set_title(f"{name}: root strain, episode {index}")
@@ -522,6 +559,9 @@ def format_summary(name: str, res: dict) -> str:
     line = (f"{name:9s} episodes {res['episodes']:3d} | final tip error {res['final_tip_error']:.4f} m "
             f"(median {res['final_tip_error_median']:.4f}, max {res['final_tip_error_max']:.4f}) | "
             f"success {100 * res['success_rate']:.0f}% | settled {100 * res['settled_rate']:.0f}%")
+    if "strain_dev_rms" in res:
+        line += (f" | post-settle strain - pose's static: rms {res['strain_dev_rms']:.3e} "
+                 f"(median {res['strain_dev_rms_median']:.3e}), band {res['strain_dev_band']:.3e}")
     if "strain_rms" in res:
         line += f" | post-settle strain rms {res['strain_rms']:.3e} (vibration {res['strain_vib_rms']:.3e})"
     line += f" | episode mean: tip error {res['tip_error_episode_mean']:.4f} m"

@@ -69,6 +69,7 @@ REWARDS = ("r12", "r13", "r14")
 # == flexjax.rl.envs.rewards.BETA_RANGE / STRAIN_SOURCES (kept here so validation needs no jax)
 BETA_RANGE = (1e4, 3.5e5)
 STRAIN_SOURCES = ("paper", "torque")
+STRAIN_TARGETS = ("pose", "joints", "constant")  # == flexjax.rl.envs.rewards.STRAIN_TARGETS
 ACTION_MODES = ("target_increment", "target_position", "torque")  # == flexjax.rl.envs.reach.ACTION_MODES
 PPO_PRESETS = ("reach", "reach_rep10", "reach_episode", "cpu_small")  # == tuple(flexjax.rl.agents.ppo.PRESETS)
 MAX_MARGIN = 0.9  # == flexjax.model.timestep.MAX_FORCED_FRACTION (TrainJobConfig.margin's 0.5: DEFAULT_MARGIN)
@@ -86,6 +87,10 @@ class TrainJobConfig:
       strain_source: the strain R13/R14 (and the eval's strain figures) use:
         ``'paper'`` (SPEC §1's force-sensor formula, the channel of eps_st) or
         ``'torque'`` (root bending moment); see :mod:`flexjax.rl.envs.rewards`.
+      strain_target: what R13/R14's strain term is centred on: ``'pose'`` (each
+        episode's static strain at rest with the tip on the target; default),
+        ``'joints'`` (at rest with the motors at the target's joint angles) or
+        ``'constant'`` (the source's eps_st = -2.982e-6); see :mod:`flexjax.rl.envs.rewards`.
       num_envs: parallel envs; None: the algorithm's default (TRPO 10, the
         published update interval of 5000 steps with 500-step rollouts; PPO 1024).
       timesteps: total env steps to train for (the run ends at the first
@@ -127,6 +132,7 @@ class TrainJobConfig:
     reward: str = "r14"
     beta: float = 2.5e5
     strain_source: str = "paper"
+    strain_target: str = "pose"
     num_envs: int | None = None
     timesteps: int = 1_000_000
     segments: int = 5
@@ -159,6 +165,7 @@ class TrainJobConfig:
         validate.choice("reward", self.reward, REWARDS)
         validate.in_range("beta", self.beta, *BETA_RANGE)
         validate.choice("strain_source", self.strain_source, STRAIN_SOURCES)
+        validate.choice("strain_target", self.strain_target, STRAIN_TARGETS)
         if self.num_envs is not None:
             validate.integer("num_envs", self.num_envs, 1)
         validate.integer("timesteps", self.timesteps, 1)
@@ -250,7 +257,8 @@ def make_env(config: TrainJobConfig):
     kw = {} if config.episode_length is None else {"episode_length": config.episode_length}
     rc = ReachConfig(segments=config.segments, spring_layout=config.spring_layout, dynamics=config.dynamics,
                      margin=config.margin, calibrated=config.calibrated,
-                     reward=rw.RewardConfig(kind=config.reward, beta=config.beta, strain_source=config.strain_source),
+                     reward=rw.RewardConfig(kind=config.reward, beta=config.beta, strain_source=config.strain_source,
+                                            strain_target=config.strain_target),
                      randomize=config.randomize, action_mode=config.action_mode, **kw)
     return ReachEnv(rc)
 
@@ -399,7 +407,8 @@ def format_progress(m: Mapping[str, Any], algo: str) -> str:
              f"ep_reward {_fmt(m.get('episode_return', math.nan))}"]
     if algo == "trpo":
         parts.append(f"kl {_fmt(m.get('kl', math.nan), '.2e')}")
-    for key, label in (("tip_error", "tip_err"), ("strain_abs", "|strain|"), ("distance", "dist")):
+    for key, label in (("tip_error", "tip_err"), ("strain_abs", "|strain|"), ("strain_dev", "|strain-target|"),
+                       ("distance", "dist")):
         if key in m:
             parts.append(f"{label} {_fmt(m[key], '.3e')}")
     return " | ".join(parts)
@@ -424,7 +433,7 @@ def _standard_row(m: dict, algo: str, steps_offset: int = 0, episode_length: int
         # brax sums each metric once per policy step (the last of its action_repeat env steps) while
         # its episode length counts env steps: the per-step mean divides by the policy steps
         decisions = length / action_repeat
-        for name in ("tip_error", "strain_abs", "distance", "r_pos", "r_strain"):
+        for name in ("tip_error", "strain_abs", "strain_dev", "distance", "r_pos", "r_strain"):
             if f"eval/episode_{name}" in m:
                 row[name] = m[f"eval/episode_{name}"] / decisions
     return row
@@ -449,7 +458,7 @@ def policy_meta(config: TrainJobConfig, env, steps: int, action_repeat: int = 1)
     meta = {"trainer": config.algo, "env": config.env, "seed": config.seed, "steps": int(steps),
             "action_repeat": int(action_repeat),
             "reward": config.reward, "beta": config.beta, "strain_source": config.strain_source,
-            "randomize": config.randomize,
+            "strain_target": config.strain_target, "randomize": config.randomize,
             "obs_size": int(env.observation_size)}
     if config.env == "reach":
         meta.update(segments=config.segments, spring_layout=config.spring_layout, dynamics=env.plant.dynamics,

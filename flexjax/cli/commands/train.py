@@ -39,10 +39,10 @@ import pathlib
 
 from flexjax.plants import DYNAMICS
 from flexjax.model.spring_layout import SPRING_LAYOUTS
-from flexjax.rl.train import ACTION_MODES, PPO_PRESETS, STRAIN_SOURCES  # jax-free, like the rest of flexjax.rl.train's top level
+from flexjax.rl.train import ACTION_MODES, PPO_PRESETS, STRAIN_SOURCES, STRAIN_TARGETS  # jax-free, like the rest of flexjax.rl.train's top level
 
 # flag dest -> TrainJobConfig field (same names); used to name the flag in errors
-_FIELDS = ("algo", "env", "reward", "beta", "strain_source", "num_envs", "timesteps", "segments", "spring_layout", "dynamics", "margin", "calibrated",
+_FIELDS = ("algo", "env", "reward", "beta", "strain_source", "strain_target", "num_envs", "timesteps", "segments", "spring_layout", "dynamics", "margin", "calibrated",
            "episode_length", "unroll_length", "seed", "out", "resume", "checkpoint_every", "randomize", "action_mode",
            "num_devices", "ppo_preset", "agent", "float64", "tensorboard", "coordinator", "num_processes", "process_id",
            "quiet", "time_budget_s")
@@ -69,6 +69,10 @@ def add_parser(p: argparse.ArgumentParser):
     a("--strain-source", choices=STRAIN_SOURCES, default=None,
       help="strain of R13/R14: paper (SPEC's force-sensor formula, the channel of eps_st; default) or torque "
            "(root bending moment)")
+    a("--strain-target", choices=STRAIN_TARGETS, default=None,
+      help="what R13/R14's strain term is centred on: pose (default: each episode's static strain at rest with "
+           "the tip on the target), joints (at rest with the motors at the target's joint angles) or constant "
+           "(the source's eps_st = -2.982e-6)")
     a("--num-envs", type=int, default=None, help="parallel envs (default: TRPO 10, PPO 1024)")
     a("--timesteps", type=int, default=None, help="total env steps (default 1e6)")
     a("--segments", type=int, default=None, help="rigid segments per link of the arm (default 5)")

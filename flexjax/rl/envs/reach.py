@@ -3,7 +3,9 @@
 Each episode the arm starts at rest in the vertical posture (or, with
 ``start_low`` / ``start_high``, at joint angles drawn from that box) and must bring its
 tip e to a target g drawn in the reachable space, while keeping the root strain
-near its steady value (rewards in :mod:`flexjax.rl.envs.rewards`). One env step is
+near its steady value: by default the static strain of the episode's arm at rest
+with its tip on the target, solved at reset (``pipeline_state.strain_target``,
+:meth:`ReachEnv.strain_target`; rewards in :mod:`flexjax.rl.envs.rewards`). One env step is
 one control period of the plant (0.002 s); an episode is ``episode_length``
 steps (500 = 1 s, the paper's).
 
@@ -97,7 +99,7 @@ except ImportError:  # pragma: no cover - exercised only without brax
 
 
 ACTION_MODES = ("target_increment", "target_position", "torque")
-METRICS = ("tip_error", "strain_abs", "r_pos", "r_strain")
+METRICS = ("tip_error", "strain_abs", "strain_dev", "r_pos", "r_strain")
 
 
 @struct.dataclass
@@ -110,6 +112,8 @@ class ReachPipelineState:
       target_angles: [nj] rad, the joint angles g was drawn from.
       command: [nj] rad, current servo target (target modes; zeros in torque mode).
       t: [] int32, control steps taken this episode.
+      strain_target: [] the strain r_strain is centred on this episode
+        (:meth:`ReachEnv.strain_target`; ``reward.eps_st`` with ``strain_target='constant'``).
     """
 
     arm: ArmState
@@ -117,6 +121,7 @@ class ReachPipelineState:
     target_angles: jax.Array
     command: jax.Array
     t: jax.Array
+    strain_target: jax.Array
 
 
 @dataclasses.dataclass(frozen=True)
@@ -145,7 +150,8 @@ class ReachConfig:
       max_increment: rad per step at |a| = 1 (target-increment mode).
       command_limit: rad, bound on the servo target of every joint (the
         target at |a| = 1 in target-position mode).
-      reward: :class:`~flexjax.rl.envs.rewards.RewardConfig` (kind, beta, eps_st, strain channel).
+      reward: :class:`~flexjax.rl.envs.rewards.RewardConfig` (kind, beta, strain channel and
+        the strain target: by default each episode's static strain at rest on its target).
       target_low, target_high: [nj] rad, joint-angle box the targets are drawn
         from (default yaw +-60 deg, shoulder pitch +-45 deg, elbow pitch +-60 deg).
       rate_scale: observation scale of joint rates (s/rad).
@@ -340,10 +346,37 @@ class ReachEnv(_EnvBase):
             parts.append(ps.command)
         return jnp.concatenate([jnp.asarray(p, q.dtype) for p in parts])
 
+    def rest_state(self, params: ArmParams, target_angles: jax.Array, target: jax.Array | None = None) -> ArmState:
+        """The arm ``params`` at rest (:func:`flexjax.plants.static.rest_state`): with its tip on
+        ``target`` [3] m (motor angles solved, ``target_angles`` [nj] the first guess), or with the
+        motors at ``target_angles`` when ``target`` is None."""
+        from flexjax.plants import static
+
+        return static.rest_state(self.plant, params, target_angles, target)
+
+    def static_strain(self, params: ArmParams, target_angles: jax.Array, target: jax.Array,
+                      at: str = "pose") -> jax.Array:
+        """The reward channel's static strain [] of the arm ``params`` at rest with its tip on
+        ``target`` (``at='pose'``) or with its motors at ``target_angles`` (``at='joints'``)."""
+        validate.choice("at", at, ("pose", "joints"))
+        arm = self.rest_state(params, target_angles, target if at == "pose" else None)
+        eps = rw.strain_channel(self.config.reward, self.plant.observe(params, arm))
+        return jnp.asarray(eps, jnp.asarray(target).dtype)
+
+    def strain_target(self, params: ArmParams, target_angles: jax.Array, target: jax.Array) -> jax.Array:
+        """The strain [] r_strain is centred on for a target (``reward.strain_target``): the
+        :meth:`static_strain` at the pose (``'pose'``) or at the joints (``'joints'``) of the arm
+        ``params``, or ``reward.eps_st`` (``'constant'``)."""
+        rc = self.config.reward
+        if rc.strain_target == "constant":
+            return jnp.asarray(rc.eps_st, jnp.asarray(target).dtype)
+        return self.static_strain(params, target_angles, target, rc.strain_target)
+
     def _metrics(self, y: dict, ps: ReachPipelineState) -> tuple[jax.Array, dict]:
         eps = rw.strain_channel(self.config.reward, y)
-        r, terms = rw.reward(self.config.reward, y["tip"], ps.target, eps)
-        metrics = dict(tip_error=jnp.linalg.norm(y["tip"] - ps.target), strain_abs=jnp.abs(eps), **terms)
+        r, terms = rw.reward(self.config.reward, y["tip"], ps.target, eps, ps.strain_target)
+        metrics = dict(tip_error=jnp.linalg.norm(y["tip"] - ps.target), strain_abs=jnp.abs(eps),
+                       strain_dev=jnp.abs(eps - ps.strain_target), **terms)
         return r, metrics
 
     # --- reset / step -----------------------------------------------------------
@@ -371,7 +404,7 @@ class ReachEnv(_EnvBase):
         arm, start = self._start(params, rng, dtype)
         command = start if self.config.action_mode != "torque" else jnp.zeros_like(start)
         ps = ReachPipelineState(arm=arm, target=target, target_angles=angles, command=command,
-                                t=jnp.zeros((), jnp.int32))
+                                t=jnp.zeros((), jnp.int32), strain_target=self.strain_target(params, angles, target))
         y = self.plant.observe(params, arm)
         _, metrics = self._metrics(y, ps)
         zero = jnp.zeros((), dtype)
