@@ -285,6 +285,30 @@ def test_calibrated_flag_reaches_the_env_and_the_eval_env():
 
 
 
+def test_strain_target_flag_reaches_the_reward_and_the_eval_env():
+    # --strain-target -> TrainJobConfig -> ReachEnv's reward -> policy meta -> flexjax eval's env (nothing compiles)
+    from flexjax.cli.commands import train as train_cmd
+    from flexjax.rl.envs import rewards as rw
+    from flexjax.rl.evaluate import make_eval_env
+    from flexjax.rl.train import STRAIN_TARGETS, TrainJobConfig, make_env, policy_meta
+
+    assert STRAIN_TARGETS == rw.STRAIN_TARGETS
+    parse = cli.build_parser(load="train").parse_args
+    base = ["train", "--segments", "1", "--num-envs", "2"]
+    assert make_env(train_cmd.resolve(parse(base))).config.reward.strain_target == "pose"
+    job = train_cmd.resolve(parse(base + ["--strain-target", "constant"]))
+    env = make_env(job)
+    assert env.config.reward.strain_target == "constant"
+    meta = policy_meta(job, env, steps=0)
+    assert meta["strain_target"] == "constant" and make_eval_env(meta).config.reward.strain_target == "constant"
+    pose = policy_meta(train_cmd.resolve(parse(base)), env, steps=0)
+    assert make_eval_env(pose).config.reward.strain_target == "pose"
+    # a policy saved before the option existed was trained on the source's constant
+    assert make_eval_env({k: v for k, v in pose.items() if k != "strain_target"}).config.reward.strain_target == "constant"
+    with pytest.raises(ValueError, match="strain_target"):
+        TrainJobConfig(strain_target="straight")
+
+
 def test_dynamics_flag_reaches_the_plant_and_the_eval_env():
     # --dynamics chain -> TrainJobConfig -> ReachEnv's plant -> policy meta -> flexjax eval's env (nothing compiles)
     from flexjax.cli.commands import train as train_cmd
