@@ -298,6 +298,24 @@ class ArmPlant:
           eps = Fy * strain_lever / (Z E) (Z = pi d^3 / 32 for a round rod),
           ``force`` [nl, 3] and ``torque`` [nl, 3] raw root sensors (site frame),
           ``tip`` [3] and ``tip_vel`` [3] (world, m and m/s), ``time`` [] s.
+
+        Signs. The sensors give the force and moment that link i receives at
+        its root from the body below, in the root frame (z along the link, x the
+        axis of its last pitch joint, y = z x x). So, with "bent toward +y" for
+        the link's distal part displaced along +y (the -y face in tension, the
+        +y face in compression):
+
+          * ``strain[i, 0]`` > 0: the -y face in tension (bent toward +y);
+          * ``strain[i, 1]`` > 0: the +x face in tension (bent toward -x);
+          * ``strain_paper[i]`` > 0: the +y face in tension, for a load across
+            the link (gravity, a quasi-static swing): it has the opposite sign
+            of ``strain[i, 0]`` under such a load.
+
+        E.g. a positive shoulder pitch leans the arm toward -y, gravity bends
+        link 1 further that way: ``strain_paper[0]`` > 0, ``strain[0, 0]`` < 0.
+        (tests/test_static_strain.py checks each sign against which face the
+        first segment spring opens.) The source's strain gauge reads the
+        opposite sign of ``strain_paper`` for the same move (docs/train.md).
         """
         model = self.model(params, with_sensors=True)
         data = state.data

@@ -25,13 +25,15 @@ strain of the arm at rest. Which rest, :attr:`RewardConfig.strain_target` says:
   the strain it measured after its 20 deg moves.
 
 Why not the source's constant: the static strain depends on the pose. Across
-the env's targets (both sides of vertical, many pitches) it spans about
--1e-5 .. +1e-5, so one signed value rewards holding the link bent toward one
-side and punishes an arm settled perfectly elsewhere. Its sign also differs:
-the model's strain after the source's move (joints 2 and 3 by +20 deg, ``flexjax
-simulate --moves 0 20 20``) is +3.05e-6, the source's magnitude within 2.2 %
-with the opposite sign: the source's gauge reads tension on the other face
-(sign conventions: :meth:`flexjax.plants.mjx_arm.ArmPlant.observe`).
+the env's targets (both sides of vertical, many pitches) it spans -6.1e-6 ..
++6.1e-6 (4 fitted segments, the source's drives; docs/train.md), so one signed
+value rewards holding the link bent toward one side and punishes an arm
+settled perfectly elsewhere. Its sign also differs: the model's strain after
+the source's move (joints 2 and 3 by +20 deg, ``flexjax simulate --moves 0 20
+20``) is +3.05e-6, the source's magnitude within 2.2 % with the opposite sign:
+the model counts tension on the link's +y face (the upper face of an arm so
+leaned) positive, the source's gauge reads that bend negative (sign
+conventions: :meth:`flexjax.plants.mjx_arm.ArmPlant.observe`).
 
 The strain is the paper's force-sensor strain by default (SPEC §1: ``Fy *
 0.02 / (Z E)``, ``strain_source='paper'``): held 20 deg off vertical, our arm
