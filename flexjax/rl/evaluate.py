@@ -105,25 +105,30 @@ class EvalConfig:
 
 
 def _read_leaves(ckpt_path: pathlib.Path) -> tuple[dict[str, np.ndarray], dict]:
-    with open(ckpt_path / "paths.json") as f:
-        paths = json.load(f)
-    with np.load(ckpt_path / "state.npz", allow_pickle=False) as data:
-        leaves = {p: data[f"leaf_{i:05d}"] for i, p in enumerate(paths)}
-    with open(ckpt_path / "meta.json") as f:
-        meta = json.load(f)
-    return leaves, meta
+    from flexjax.rl.agents import checkpoint as ckpt
+
+    paths, leaves, meta = ckpt.read_leaves(ckpt_path)  # verified against its manifest
+    return dict(zip(paths, leaves)), meta
 
 
 def _resolve_checkpoint(path: pathlib.Path) -> pathlib.Path:
-    """A ``ckpt_*`` folder from a checkpoint, a folder of checkpoints or a training output folder."""
+    """A ``ckpt_*`` folder from a checkpoint, a folder of checkpoints or a training output folder
+    (the newest intact one; damaged newer ones are skipped with a warning)."""
     from flexjax.rl.agents import checkpoint as ckpt
 
-    if (path / "meta.json").is_file() and (path / "state.npz").is_file():
+    if (path / "meta.json").is_file():
         return path
+    errors = []
     for root in (path, path / "policy", path / "checkpoints"):
-        latest = ckpt.latest_checkpoint(root)
+        try:
+            latest = ckpt.latest_checkpoint(root)
+        except ckpt.CheckpointError as exc:  # all damaged here: try the next place
+            errors.append(exc)
+            continue
         if latest is not None:
             return pathlib.Path(latest)
+    if errors:
+        raise errors[0]
     raise ValueError(f"checkpoint: no checkpoint under {path} (expected ckpt_*/ with meta.json, or a "
                      "training folder with policy/ or checkpoints/)")
 
@@ -133,7 +138,10 @@ def _run_meta(ckpt_path: pathlib.Path) -> dict:
     for parent in (ckpt_path.parent.parent, ckpt_path.parent):
         cfg = parent / "config.json"
         if cfg.is_file():
-            job = json.loads(cfg.read_text()).get("job", {})
+            try:
+                job = json.loads(cfg.read_text()).get("job", {})
+            except (json.JSONDecodeError, UnicodeDecodeError, AttributeError) as exc:
+                raise ValueError(f"policy: {cfg} is not a valid config.json ({exc})") from exc
             keys = ("env", "reward", "beta", "segments", "spring_layout", "calibrated", "episode_length", "action_mode",
                     "randomize", "seed")
             return {"trainer": job.get("algo"), **{k: job[k] for k in keys if k in job and job[k] is not None}}
