@@ -71,7 +71,7 @@ def _flexjax_lines(text):
 
 def test_every_documented_command_line_parses():
     # the untested examples too: a renamed or removed flag must not survive in the docs
-    from flexjax.cli.main import main as cli
+    from flexjax.cli import main as cli
 
     pages = [*DOCS.glob("*.md"), DOCS.parent / "README.md", DOCS.parent / "BENCHMARKS.md"]
     checked = 0

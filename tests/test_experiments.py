@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import scipy.integrate
 
-from flexjax.cli.main import main as cli, experiments_registry as registry
+from flexjax.cli import main as cli, experiments_registry as registry
 from flexjax.plants import flexjoint as fj
 from flexjax.plants import modal
 

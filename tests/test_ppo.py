@@ -178,7 +178,7 @@ def test_normal_distribution_and_obs_clip_export_brax_action_and_resume(tmp_path
     from brax.training.acme import running_statistics
     from brax.training.agents.ppo import networks as ppo_networks
 
-    from flexjax.cli.main import main as cli
+    from flexjax.cli import main as cli
     from flexjax.rl import train
     from flexjax.rl.agents import checkpoint as ckpt
 

@@ -7,8 +7,8 @@ import sys
 
 import pytest
 
-from flexjax.cli.main import main as cli
-from flexjax.cli.main import experiments_registry as registry
+from flexjax.cli import main as cli
+from flexjax.cli import experiments_registry as registry
 from flexjax.cli.commands.experiment import parse_options
 
 rl = pytest.importorskip("experiments.rl_rewards")

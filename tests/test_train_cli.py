@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from flexjax.cli.main import main as cli
+from flexjax.cli import main as cli
 from flexjax.rl.agents import checkpoint as ckpt
 from flexjax.rl.agents import networks as nets
 from flexjax.rl.agents import trpo

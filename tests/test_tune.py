@@ -138,7 +138,7 @@ def test_mjx_dsfb_gradient_matches_finite_differences():
 def test_tune_cli_dsfb_writes_result_with_the_forward_gradient_by_default(tmp_path):
     import json
 
-    from flexjax.cli.main import main as cli
+    from flexjax.cli import main as cli
 
     out = tmp_path / "tune"
     assert cli.main(["tune", "dsfb", "--steps", "2", "--horizon", "100", "--out", str(out)]) == 0

@@ -3,13 +3,25 @@
 Each subcommand lives in its own module under :mod:`flexjax.cli.commands` with
 ``add_parser(subparsers)`` and ``run(args) -> int``; modules are imported only
 when their subcommand runs, so ``flexjax --help`` stays fast (no JAX import).
+
+Errors: every anticipated failure (bad input, a missing or damaged file, an
+unwritable output, a non-finite result) ends as one line
+``flexjax CMD: error: ...`` on stderr and a non-zero exit code, without a
+traceback: 2 for bad input (``ValueError``, and a damaged checkpoint or JSON
+file), 1 for file-system errors (``OSError``) and failed jobs, 3 for non-finite
+results (``FloatingPointError``, :class:`flexjax._util.errors.NonFiniteError`).
+``--debug`` (anywhere on the command line) or ``FLEXJAX_DEBUG=1`` shows the
+traceback instead.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import json
+import os
 import sys
+import zipfile
 
 # name -> (module, one-line help)
 COMMANDS = {
@@ -35,7 +47,11 @@ def _available():
 
 
 def build_parser(load: str | None = None) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="flexjax", description="Flexible-link robot arms in MuJoCo MJX.")
+    parser = argparse.ArgumentParser(prog="flexjax", description="Flexible-link robot arms in MuJoCo MJX.",
+                                     epilog="errors: one line 'flexjax CMD: error: ...' and exit code 2 (bad input), "
+                                            "1 (files, failed jobs) or 3 (non-finite results); --debug or "
+                                            "FLEXJAX_DEBUG=1 shows the traceback")
+    parser.add_argument("--debug", action="store_true", help="show the traceback of an error (also FLEXJAX_DEBUG=1)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module, help_text) in _available().items():
         if name == load:
@@ -45,8 +61,40 @@ def build_parser(load: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+def _debug_env() -> bool:
+    return os.environ.get("FLEXJAX_DEBUG", "").strip().lower() not in ("", "0", "false", "no")
+
+
+def error_message(exc: BaseException) -> tuple[str, int]:
+    """The one-line message and exit code of an anticipated failure (see the module docstring)."""
+    from flexjax._util.errors import FlexjaxError, JobsFailed
+
+    if isinstance(exc, json.JSONDecodeError):
+        return f"invalid JSON: {exc}", 2
+    if isinstance(exc, zipfile.BadZipFile):
+        return f"damaged or not a .npz/.zip file: {exc}", 2
+    if isinstance(exc, FloatingPointError):  # NonFiniteError included
+        return str(exc), 3
+    if isinstance(exc, ValueError):
+        return str(exc), 2
+    if isinstance(exc, OSError):
+        text = exc.strerror or str(exc)
+        name = " -> ".join(str(f) for f in (exc.filename, exc.filename2) if f is not None)
+        return (f"{name}: {text}" if name else str(exc)), 1
+    if isinstance(exc, (JobsFailed, FlexjaxError)):
+        return str(exc), 1
+    raise exc
+
+
+ANTICIPATED = (ValueError, OSError, zipfile.BadZipFile, json.JSONDecodeError, FloatingPointError)
+
+
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
+    from flexjax._util.errors import FlexjaxError
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv or _debug_env()
+    argv = [a for a in argv if a != "--debug"]
     name = next((a for a in argv if not a.startswith("-")), None)
     commands = _available()
     parser = build_parser(load=name if name in commands else None)
@@ -59,9 +107,12 @@ def main(argv: list[str] | None = None) -> int:
     xla_flags.apply()  # before any command starts JAX's CPU backend (flexjax/_util/xla_flags.py)
     try:
         return int(importlib.import_module(commands[args.command][0]).run(args) or 0)
-    except ValueError as exc:  # bad input: a clear message, no traceback
-        print(f"flexjax {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+    except (*ANTICIPATED, FlexjaxError) as exc:  # a clear message, no traceback
+        if debug:
+            raise
+        message, code = error_message(exc)
+        print(f"flexjax {args.command}: error: {message}", file=sys.stderr)
+        return code
 
 
 if __name__ == "__main__":

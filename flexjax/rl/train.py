@@ -53,6 +53,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import json
 import math
 import pathlib
 import platform
@@ -120,6 +121,10 @@ class TrainJobConfig:
       time_budget_s: wall-clock budget in seconds (compile included); training
         stops after the first progress row (TRPO iteration / PPO evaluation)
         past it and writes its outputs as if it had finished. None: no budget.
+      overwrite: a fresh run into a folder that already holds another run's
+        results (config.json, progress.csv, checkpoints/, policy.npz, ...)
+        deletes them first; without it such a run is refused. A resumed run
+        always continues its own files.
     """
 
     algo: str = "trpo"
@@ -152,6 +157,7 @@ class TrainJobConfig:
     process_id: int | None = None
     quiet: bool = False
     time_budget_s: float | None = None
+    overwrite: bool = False
 
     def __post_init__(self):
         validate.choice("algo", self.algo, ALGOS)
@@ -180,6 +186,8 @@ class TrainJobConfig:
         if not isinstance(self.out, str) or not self.out:
             raise ValueError(f"out: expected a folder path, got {self.out!r}")
         validate.integer("checkpoint_every", self.checkpoint_every, 1)
+        validate.boolean("resume", self.resume)
+        validate.boolean("overwrite", self.overwrite)
         validate.choice("action_mode", self.action_mode, ACTION_MODES)
         validate.choice("ppo_preset", self.ppo_preset, PPO_PRESETS)
         if self.num_devices is not None:
@@ -319,16 +327,21 @@ class ProgressLog:
     """CSV (and optional TensorBoard) log, appended and flushed row by row.
 
     The header is fixed by the first row written (or by an existing file when
-    resuming); later keys outside it are dropped, missing ones left empty.
+    resuming); later keys outside it are dropped, missing ones left empty. A
+    fresh run (``resume_iteration=None``) starts a new file; a resumed one
+    first drops the rows after ``resume_iteration`` (:meth:`truncate`), so the
+    log matches the checkpoint it continues from.
     """
 
-    def __init__(self, path: pathlib.Path, tensorboard_dir: pathlib.Path | None = None):
+    def __init__(self, path: pathlib.Path, tensorboard_dir: pathlib.Path | None = None,
+                 resume_iteration: int | None = None):
         self.path = pathlib.Path(path)
         self.columns: list[str] | None = None
-        if self.path.exists() and self.path.stat().st_size > 0:
-            with open(self.path, newline="") as f:
-                self.columns = next(csv.reader(f), None)
-        self._file = open(self.path, "a", newline="")
+        if resume_iteration is None:  # a fresh run: a log of its own
+            self._file = open(self.path, "w", newline="")
+        else:
+            self.truncate(resume_iteration)
+            self._file = open(self.path, "a", newline="")
         self._writer = None if self.columns is None else csv.DictWriter(self._file, self.columns, extrasaction="ignore")
         self._tb = None
         if tensorboard_dir is not None:
@@ -338,6 +351,33 @@ class ProgressLog:
                 print("tensorboardX is not installed: logging to progress.csv only", file=sys.stderr)
             else:
                 self._tb = SummaryWriter(str(tensorboard_dir))
+
+    def truncate(self, iteration: int) -> None:
+        """Keep the rows up to ``iteration`` (those of the checkpoint a run resumes from): rows
+        written after that checkpoint belong to iterations the resumed run repeats."""
+        from flexjax._util import io
+
+        if not (self.path.exists() and self.path.stat().st_size > 0):
+            return
+        with open(self.path, newline="") as f:
+            reader = csv.reader(f)
+            self.columns = next(reader, None)
+            rows = list(reader)
+        if not self.columns:
+            self.columns = None
+            return
+        if "iteration" in self.columns:
+            i = self.columns.index("iteration")
+
+            def keep(r):
+                try:
+                    return float(r[i]) <= iteration
+                except (IndexError, ValueError):
+                    return False
+
+            rows = [r for r in rows if keep(r)]
+        lines = [",".join(self.columns)] + [",".join(r) for r in rows]
+        io.write_text(self.path, "\n".join(lines) + "\n")
 
     def write(self, row: Mapping[str, Any]):
         row = {k: v for k, v in row.items() if isinstance(v, (int, float))}
@@ -506,9 +546,7 @@ def _run_training(config: TrainJobConfig, progress_fn: Callable[[dict], None] | 
     out = pathlib.Path(config.out)
     ckpt_dir = out / "checkpoints"
     writer = jax.process_index() == 0
-    if not config.resume and ckpt.latest_checkpoint(ckpt_dir) is not None:
-        raise ValueError(f"out: {out} already holds checkpoints; pass resume to continue that run or choose "
-                         "another output folder")
+    resume_from = _prepare_out(config, out, ckpt_dir, writer)
     env = make_env(config)
     agent_cfg = make_agent_config(config, env)
     resolved = {"job": config.to_dict(), "agent": _asdict(agent_cfg),
@@ -517,7 +555,9 @@ def _run_training(config: TrainJobConfig, progress_fn: Callable[[dict], None] | 
     if writer:
         out.mkdir(parents=True, exist_ok=True)
         io.write_json(out / "config.json", resolved)
-    log = ProgressLog(out / "progress.csv", out / "tb" if config.tensorboard else None) if writer else None
+    resume_iteration = int(ckpt.read_metadata(resume_from).get("iteration", 0)) if resume_from else None
+    log = (ProgressLog(out / "progress.csv", out / "tb" if config.tensorboard else None,
+                       resume_iteration=resume_iteration) if writer else None)
     if not config.quiet and writer:
         print(_start_line(config, env, agent_cfg), flush=True)
         note = _value_fit_note(agent_cfg) if config.algo == "trpo" else None
@@ -541,9 +581,10 @@ def _run_training(config: TrainJobConfig, progress_fn: Callable[[dict], None] | 
 
     try:
         if config.algo == "trpo":
-            snapshot, metrics, steps = _run_trpo(config, env, agent_cfg, ckpt_dir, report, over_budget)
+            snapshot, metrics, steps = _run_trpo(config, env, agent_cfg, ckpt_dir, report, over_budget, resume_from)
         else:
-            snapshot, metrics, steps = _run_ppo(config, env, agent_cfg, ckpt_dir, report, writer, over_budget)
+            snapshot, metrics, steps = _run_ppo(config, env, agent_cfg, ckpt_dir, report, writer, over_budget,
+                                                resume_from)
     finally:
         if log is not None:
             log.close()
@@ -562,6 +603,73 @@ def _run_training(config: TrainJobConfig, progress_fn: Callable[[dict], None] | 
                   f"checkpoints/, policy.npz, policy/, summary.json, progress.png", flush=True)
     summary["snapshot"] = snapshot
     return summary
+
+
+# what a training run writes into its folder (TrainJobConfig.overwrite)
+RESULTS = ("config.json", "progress.csv", "checkpoints", "policy.npz", "policy", "summary.json", "progress.png", "tb")
+# settings a resumed run must share with the run it continues (the run's provenance)
+RESUME_FIXED = ("algo", "env", "seed", "reward", "beta", "strain_source", "segments", "spring_layout", "dynamics",
+                "calibrated", "margin", "action_mode", "randomize", "episode_length")
+_TOY_FIXED = ("algo", "env", "seed", "episode_length")
+
+
+def _prepare_out(config: TrainJobConfig, out: pathlib.Path, ckpt_dir: pathlib.Path, writer: bool):
+    """Check the output folder before anything is built or compiled; returns the checkpoint to resume
+    (None for a fresh run). Fresh: refused when ``out`` holds another run's results unless
+    ``overwrite`` (which deletes them). Resume: refused without an intact checkpoint, or with settings
+    that contradict the run's (:data:`RESUME_FIXED`). Removes orphan checkpoint temp folders."""
+    import shutil
+
+    from flexjax._util import io
+    from flexjax.rl.agents import checkpoint as ckpt
+
+    if writer:
+        io.check_writable_dir(out, "out")
+    if config.resume:
+        if not ckpt.list_checkpoints(ckpt_dir):
+            raise ValueError(f"resume: no checkpoint in {ckpt_dir} to resume; start a fresh run without resume")
+        if writer:
+            ckpt.remove_orphans(ckpt_dir)
+        latest = ckpt.latest_checkpoint(ckpt_dir)  # the newest intact one; CheckpointError if none is
+        _check_resume_settings(config, out, latest)
+        return latest
+    if ckpt.list_checkpoints(ckpt_dir) and not config.overwrite:
+        raise ValueError(f"out: {out} already holds checkpoints; pass resume to continue that run, overwrite to "
+                         "replace it, or choose another output folder")
+    present = [n for n in RESULTS if (out / n).exists()]
+    if present and not config.overwrite:
+        raise ValueError(f"out: {out} already holds {', '.join(present)} of another run; pass overwrite to replace "
+                         "them, or choose another output folder")
+    if present and writer:
+        for n in present:
+            path = out / n
+            shutil.rmtree(path) if path.is_dir() else path.unlink()
+    return None
+
+
+def _check_resume_settings(config: TrainJobConfig, out: pathlib.Path, latest: str) -> None:
+    from flexjax.rl.agents import checkpoint as ckpt
+
+    fixed = RESUME_FIXED if config.env == "reach" else _TOY_FIXED
+    saved: dict = {}
+    source = None
+    cfg_path = out / "config.json"
+    if cfg_path.is_file():
+        try:
+            saved = json.loads(cfg_path.read_text()).get("job", {})
+        except (json.JSONDecodeError, UnicodeDecodeError, AttributeError) as exc:
+            raise ValueError(f"resume: {cfg_path} is not a valid config.json ({exc})") from exc
+        source = str(cfg_path)
+    if not saved:  # older runs: the checkpoint's own record
+        meta = ckpt.read_metadata(latest)
+        saved = {"algo": meta.get("trainer", meta.get("kind") if meta.get("kind") in ALGOS else None),
+                 **{k: meta[k] for k in fixed if k in meta and k not in ("algo", "dynamics")}}
+        source = latest
+    for k in fixed:
+        if saved.get(k) is not None and saved[k] != getattr(config, k):
+            raise ValueError(f"{k}: the run in {out} has {k}={saved[k]!r} ({source}), got {k}={getattr(config, k)!r}; "
+                             "a resumed run keeps its settings (drop the setting, or start a fresh run in another "
+                             "folder)")
 
 
 def _plot_progress(out: pathlib.Path, config: TrainJobConfig):
@@ -618,7 +726,7 @@ def _start_line(config, env, agent_cfg) -> str:
             f"compiling - the first progress line follows the first {first}")
 
 
-def _run_trpo(config, env, agent_cfg, ckpt_dir, report, stop_fn):
+def _run_trpo(config, env, agent_cfg, ckpt_dir, report, stop_fn, resume_from=None):
     from flexjax.rl.agents import trpo
 
     def progress(m):
@@ -626,7 +734,7 @@ def _run_trpo(config, env, agent_cfg, ckpt_dir, report, stop_fn):
 
     snapshot, metrics = trpo.train(env, agent_cfg, num_timesteps=config.timesteps, seed=config.seed,
                                    progress_fn=progress, stop_fn=stop_fn, checkpoint_dir=ckpt_dir,
-                                   resume=config.resume)
+                                   resume=config.resume, resume_from=resume_from)
     iterations = -(-config.timesteps // agent_cfg.batch_size)
     return snapshot, metrics, int(metrics.get("steps", iterations * agent_cfg.batch_size))
 
@@ -648,24 +756,25 @@ def _ppo_template(env, agent_cfg):
     return (norm, net.policy_network.init(key), net.value_network.init(key))
 
 
-def _run_ppo(config, env, agent_cfg, ckpt_dir, report, writer, stop_fn):
+def _run_ppo(config, env, agent_cfg, ckpt_dir, report, writer, stop_fn, resume_from=None):
     from flexjax.rl.agents import checkpoint as ckpt
     from flexjax.rl.agents import ppo
 
     steps_done = epoch_offset = 0
     restore = None
     if config.resume:
-        latest = ckpt.latest_checkpoint(ckpt_dir)
-        if latest is not None:
-            with warnings.catch_warnings():  # brax's float64 normaliser count under float32 JAX: harmless
-                warnings.simplefilter("ignore", UserWarning)
-                template, _ = _ppo_checkpoint_tree(env, agent_cfg, _ppo_template(env, agent_cfg))
-                tree, meta = ckpt.load_checkpoint(latest, template)
-            restore = tree["brax"]
-            steps_done = int(meta["env_steps"])
-            epoch_offset = int(meta.get("iteration", 0))
-            print(f"resuming PPO from {latest} at {steps_done} steps (warm start: brax restores the "
-                  "networks and normaliser, not the optimizer state)", flush=True)
+        latest = resume_from if resume_from is not None else ckpt.latest_checkpoint(ckpt_dir)
+        if latest is None:
+            raise ValueError(f"resume: no checkpoint in {ckpt_dir} to resume")
+        with warnings.catch_warnings():  # brax's float64 normaliser count under float32 JAX: harmless
+            warnings.simplefilter("ignore", UserWarning)
+            template, _ = _ppo_checkpoint_tree(env, agent_cfg, _ppo_template(env, agent_cfg))
+            tree, meta = ckpt.load_checkpoint(latest, template)
+        restore = tree["brax"]
+        steps_done = int(meta["env_steps"])
+        epoch_offset = int(meta.get("iteration", 0))
+        print(f"resuming PPO from {latest} at {steps_done} steps (warm start: brax restores the "
+              "networks and normaliser, not the optimizer state)", flush=True)
     remaining = config.timesteps - steps_done
     if remaining <= 0:
         raise ValueError(f"timesteps: the checkpoint already has {steps_done} steps >= timesteps={config.timesteps}")
@@ -680,6 +789,7 @@ def _run_ppo(config, env, agent_cfg, ckpt_dir, report, writer, stop_fn):
     def policy_params_fn(step, make_policy, params):
         if step == 0 or not writer:
             return
+        _check_ppo_params(params, epochs[0] + 1, ckpt_dir)  # before this epoch's checkpoint
         epochs[0] += 1
         if epochs[0] % config.checkpoint_every == 0:
             _save_ppo(ckpt_dir, env, agent_cfg, config, params, steps_done + int(step), epochs[0])
@@ -687,6 +797,7 @@ def _run_ppo(config, env, agent_cfg, ckpt_dir, report, writer, stop_fn):
     def progress(m):
         if int(m.get("steps", 0)) == 0 and steps_done:
             return  # brax's initial eval of a resumed run repeats the checkpoint's last row
+        _check_ppo_losses(m, epochs[0], ckpt_dir)
         row = _standard_row(m, "ppo", steps_done, env_episode_length(env), agent_cfg.action_repeat)
         # brax reports after its policy_params_fn hook, so epochs[0] is this epoch's number
         row["iteration"] = epochs[0] if int(m.get("steps", 0)) else 0
@@ -700,6 +811,42 @@ def _run_ppo(config, env, agent_cfg, ckpt_dir, report, writer, stop_fn):
     if writer:
         _save_ppo(ckpt_dir, env, agent_cfg, config, params, steps, epochs[0])
     return snapshot, metrics, steps
+
+
+def _kept(ckpt_dir) -> str:
+    from flexjax.rl.agents import checkpoint as ckpt
+
+    try:
+        last = ckpt.latest_checkpoint(ckpt_dir)
+    except ValueError:
+        last = None
+    return f"; kept the last finite checkpoint {last}" if last else "; no checkpoint was written"
+
+
+def _check_ppo_params(params, epoch: int, ckpt_dir) -> None:
+    """PPO: every (normaliser, policy, value) parameter finite after an epoch, else NonFiniteError."""
+    import jax
+    import numpy as np
+
+    from flexjax._util.errors import NonFiniteError
+
+    for name, part in zip(("normaliser", "policy parameters", "value parameters"), params):
+        leaves = [np.asarray(x) for x in jax.device_get(jax.tree_util.tree_leaves(part))]
+        if not all(np.all(np.isfinite(x)) for x in leaves if x.dtype.kind == "f"):
+            raise NonFiniteError(f"training diverged at epoch {epoch}: PPO {name} hold NaN or inf{_kept(ckpt_dir)}. "
+                                 "Lower learning_rate / reward_scaling (--agent) and start again",
+                                 what=name, iteration=epoch)
+
+
+def _check_ppo_losses(m: Mapping[str, Any], epoch: int, ckpt_dir) -> None:
+    """PPO: brax's training losses and gradient metrics of an epoch finite, else NonFiniteError."""
+    from flexjax._util.errors import NonFiniteError
+
+    for k, v in m.items():
+        if k.startswith("training/") and ("loss" in k or "grad" in k) and isinstance(v, float) and not math.isfinite(v):
+            raise NonFiniteError(f"training diverged at epoch {epoch}: {k} is {v!r}{_kept(ckpt_dir)}. "
+                                 "Lower learning_rate / reward_scaling (--agent) and start again",
+                                 what=k, iteration=epoch)
 
 
 def _ppo_checkpoint_tree(env, agent_cfg, params):

@@ -15,7 +15,10 @@ Examples::
 Settings resolve as: built-in defaults < (with ``--resume``) the run's saved
 ``config.json`` < ``--config FILE.json`` (keys = flag names, ``-`` or ``_``;
 ``"agent": {...}`` overrides TRPOConfig / PPOConfig fields) < flags given on
-the command line. Outputs (``--out``): config.json, progress.csv (appended
+the command line. ``--resume`` refuses flags that contradict the run (seed,
+algorithm, env, reward, arm) and refuses to start when there is no checkpoint;
+a fresh run into a folder holding another run's results is refused unless
+``--overwrite`` (which deletes them). Outputs (``--out``): config.json, progress.csv (appended
 live), checkpoints/, policy.npz, policy/, summary.json, progress.png; see
 :mod:`flexjax.rl.train`.
 
@@ -45,7 +48,7 @@ from flexjax.rl.train import ACTION_MODES, PPO_PRESETS, STRAIN_SOURCES  # jax-fr
 _FIELDS = ("algo", "env", "reward", "beta", "strain_source", "num_envs", "timesteps", "segments", "spring_layout", "dynamics", "margin", "calibrated",
            "episode_length", "unroll_length", "seed", "out", "resume", "checkpoint_every", "randomize", "action_mode",
            "num_devices", "ppo_preset", "agent", "float64", "tensorboard", "coordinator", "num_processes", "process_id",
-           "quiet", "time_budget_s")
+           "quiet", "time_budget_s", "overwrite")
 
 
 def _flag(field: str) -> str:
@@ -88,7 +91,11 @@ def add_parser(p: argparse.ArgumentParser):
     a("--seed", type=int, default=None, help="PRNG seed (default 0)")
     a("--config", default=None, metavar="FILE.json", help="settings file (keys = flag names)")
     a("--out", default=None, help="output folder (default out/train)")
-    a("--resume", action="store_true", default=None, help="continue from OUT/checkpoints")
+    a("--resume", action="store_true", default=None,
+      help="continue from the newest intact checkpoint in OUT/checkpoints (refused when there is none, or "
+           "with a --seed / --algo / --env / --reward / --beta / arm setting other than the run's)")
+    a("--overwrite", action="store_true", default=None,
+      help="a fresh run into an OUT that holds another run's results deletes them first (without it: refused)")
     a("--checkpoint-every", type=int, default=None, help="iterations (TRPO) / eval epochs (PPO) per checkpoint")
     a("--randomize", action="store_true", default=None, help="domain randomisation of the arm and sensors")
     a("--action-mode", choices=ACTION_MODES, default=None, help="reach env action mode")
@@ -135,10 +142,13 @@ def resolve(args) -> "TrainJobConfig":  # noqa: F821
     saved = pathlib.Path(out) / "config.json"
     if resume and saved.is_file():
         # a resumed run keeps its settings unless overridden (e.g. a larger --timesteps)
-        job = json.loads(saved.read_text()).get("job", {})
+        try:
+            job = json.loads(saved.read_text()).get("job", {})
+        except (json.JSONDecodeError, UnicodeDecodeError, AttributeError) as exc:
+            raise ValueError(f"--resume: {saved} is not a valid config.json ({exc})") from exc
         settings.update({k: v for k, v in job.items() if k not in ("resume", "coordinator", "num_processes",
                                                                     "process_id", "quiet",
-                                                                    "time_budget_s")})
+                                                                    "time_budget_s", "overwrite")})
     settings.update(file_settings)
     settings.update(given)
     try:

@@ -28,6 +28,8 @@ from flexjax.rl.agents import networks as nets
 
 
 DISTRIBUTIONS = ("tanh_normal", "normal")
+MAX_LEARNING_RATE = 1.0  # as TRPO's value_lr (flexjax.rl.agents.trpo)
+MAX_REWARD_SCALING = 1e3
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,12 +71,12 @@ class PPOConfig:
         for f in ("num_envs", "episode_length", "unroll_length", "batch_size", "num_minibatches",
                   "num_updates_per_batch", "action_repeat", "num_evals", "num_eval_envs"):
             validate.integer(f, getattr(self, f), 1)
-        validate.positive("learning_rate", self.learning_rate)
+        validate.in_range("learning_rate", self.learning_rate, 0.0, MAX_LEARNING_RATE, lo_open=True)
         validate.nonnegative("entropy_cost", self.entropy_cost)
         validate.in_range("discounting", self.discounting, 0.0, 1.0)
         validate.in_range("gae_lambda", self.gae_lambda, 0.0, 1.0)
         validate.positive("clipping_epsilon", self.clipping_epsilon)
-        validate.positive("reward_scaling", self.reward_scaling)
+        validate.in_range("reward_scaling", self.reward_scaling, 0.0, MAX_REWARD_SCALING, lo_open=True)
         if self.max_grad_norm is not None:
             validate.positive("max_grad_norm", self.max_grad_norm)
         nets.NetworkConfig(self.policy_hidden, self.value_hidden, self.activation)

@@ -52,6 +52,14 @@ from flexjax.rl.agents import checkpoint as ckpt
 from flexjax.rl.agents import networks as nets
 
 _AXIS = "devices"
+# sensible upper limits of the step sizes (Adam's learning rate is a step in parameter space; rewards of
+# O(1) per step scaled beyond 1e3 overflow the value targets of a 500-step episode in float32)
+MAX_LEARNING_RATE = 1.0
+MAX_REWARD_SCALING = 1e3
+# what each update checks for NaN / inf, in this order (metric keys of the iteration)
+FINITE_CHECKS = (("value_loss", "value loss"), ("grad_norm", "policy gradient norm"),
+                 ("surrogate_improvement", "surrogate objective"), ("kl", "KL divergence"),
+                 ("policy_params_finite", "policy parameters"), ("value_params_finite", "value parameters"))
 
 
 # ---------------------------------------------------------------- config
@@ -102,11 +110,11 @@ class TRPOConfig:
         validate.nonnegative("entropy_coef", self.entropy_coef)
         validate.integer("value_epochs", self.value_epochs, 0)
         validate.integer("value_batch_size", self.value_batch_size, 1)
-        validate.positive("value_lr", self.value_lr)
+        validate.in_range("value_lr", self.value_lr, 0.0, MAX_LEARNING_RATE, lo_open=True)
         nets.NetworkConfig(self.policy_hidden, self.value_hidden, self.activation, self.init_log_std)
         if not (self.obs_clip == math.inf):
             validate.positive("obs_clip", self.obs_clip)
-        validate.positive("reward_scaling", self.reward_scaling)
+        validate.in_range("reward_scaling", self.reward_scaling, 0.0, MAX_REWARD_SCALING, lo_open=True)
         validate.integer("checkpoint_every", self.checkpoint_every, 1)
         validate.integer("keep_checkpoints", self.keep_checkpoints, 1)
         if self.num_devices is not None:
@@ -466,6 +474,9 @@ def make_iteration(env, config: TRPOConfig, axis_name: str | None = None) -> Cal
             "line_search_accepted": ls.accepted.astype(sum_ret.dtype),
             "step_fraction": ls.step_fraction,
             "grad_norm": grad_norm,
+            # 1.0 when every parameter is finite (checked each iteration by train())
+            "policy_params_finite": jnp.all(jnp.isfinite(ravel_pytree(new_policy)[0])).astype(sum_ret.dtype),
+            "value_params_finite": jnp.all(jnp.isfinite(ravel_pytree(value_params)[0])).astype(sum_ret.dtype),
         }
         # the env's own metrics (e.g. tip_error, strain_abs): mean over the rollout
         # ("env/<name>") and at the last step of the episodes that ended ("env_final/<name>"),
@@ -495,6 +506,27 @@ def make_iteration(env, config: TRPOConfig, axis_name: str | None = None) -> Cal
 # ------------------------------------------------------------- train
 
 
+def _check_finite(m: dict, iteration: int, checkpoint_dir=None) -> None:
+    """Raise :class:`NonFiniteError` for the first of :data:`FINITE_CHECKS` that is not finite in ``m``."""
+    from flexjax._util.errors import NonFiniteError
+
+    for key, label in FINITE_CHECKS:
+        v = m.get(key)
+        bad = v is not None and (not math.isfinite(v) or (key.endswith("_finite") and v != 1.0))
+        if bad:
+            value = "NaN or inf" if key.endswith("_finite") else repr(v)
+            kept = ""
+            if checkpoint_dir is not None:
+                try:
+                    last = ckpt.latest_checkpoint(checkpoint_dir)
+                except ValueError:
+                    last = None
+                kept = f"; kept the last finite checkpoint {last}" if last else "; no checkpoint was written"
+            raise NonFiniteError(f"training diverged at iteration {iteration}: {label} ({key}) is {value}{kept}. "
+                                 "Lower value_lr / reward_scaling / max_kl (--agent) and start again",
+                                 what=key, iteration=iteration)
+
+
 def _config_meta(config: TRPOConfig) -> dict:
     d = dataclasses.asdict(config)
     d["obs_clip"] = float(d["obs_clip"]) if math.isfinite(d["obs_clip"]) else "inf"
@@ -514,6 +546,7 @@ def train(
     stop_fn: Callable[[dict], bool] | None = None,
     checkpoint_dir: str | os.PathLike | None = None,
     resume: bool = False,
+    resume_from: str | os.PathLike | None = None,
 ):
     """Train a Gaussian policy on ``env`` with TRPO.
 
@@ -531,8 +564,16 @@ def train(
     With ``checkpoint_dir`` the full training state (params, Adam state,
     normaliser, env states, PRNG key, counters; config in the metadata) is
     saved every ``config.checkpoint_every`` iterations and at the end.
-    ``resume=True`` continues from the newest checkpoint there and gives the
-    same parameters as an uninterrupted run.
+    ``resume=True`` continues from the newest intact checkpoint there (or from
+    ``resume_from``, a checkpoint folder) and gives the same parameters as an
+    uninterrupted run; with no checkpoint to resume it raises ``ValueError``.
+
+    Divergence: after every iteration the value loss, the policy gradient
+    norm, the surrogate, the KL and every policy and value parameter are
+    checked (:data:`FINITE_CHECKS`); the first non-finite one raises
+    :class:`flexjax._util.errors.NonFiniteError` naming it and the iteration,
+    before that iteration is checkpointed, so the checkpoints on disk are the
+    last finite ones.
 
     Returns ``(snapshot, metrics)``: a :class:`flexjax.rl.agents.networks.PolicySnapshot`
     (policy params + normaliser; ``action_transform='clip'``) and a dict of the
@@ -576,15 +617,19 @@ def train(
 
     start = 0
     if resume:
-        latest = ckpt.latest_checkpoint(checkpoint_dir)
-        if latest is not None:
-            saved = ckpt.read_metadata(latest).get("config", {})
-            for f in _STRUCTURAL:
-                want = _config_meta(config)[f]
-                if f in saved and saved[f] != (list(want) if isinstance(want, tuple) else want):
-                    raise ValueError(f"resume: checkpoint {latest} has {f}={saved[f]!r}, config has {want!r}")
-            ts, m = ckpt.load_checkpoint(latest, ts)
-            start = int(m["iteration"])
+        latest = os.fspath(resume_from) if resume_from is not None else ckpt.latest_checkpoint(checkpoint_dir)
+        if latest is None:
+            raise ValueError(f"resume: no checkpoint in {os.fspath(checkpoint_dir)} to resume")
+        saved = ckpt.read_metadata(latest).get("config", {})
+        for f in _STRUCTURAL:
+            want = _config_meta(config)[f]
+            if f in saved and saved[f] != (list(want) if isinstance(want, tuple) else want):
+                raise ValueError(f"resume: checkpoint {latest} has {f}={saved[f]!r}, config has {want!r}")
+        saved_seed = ckpt.read_metadata(latest).get("seed")
+        if saved_seed is not None and saved_seed != seed:
+            raise ValueError(f"seed: checkpoint {latest} was trained with seed={saved_seed}, got seed={seed}")
+        ts, m = ckpt.load_checkpoint(latest, ts)
+        start = int(m["iteration"])
 
     if n_dev == 1:
         # Commit the state to the device: the iteration's outputs are committed, so an uncommitted
@@ -601,6 +646,7 @@ def train(
         m = {k: float(np.asarray(v).reshape(-1)[0]) for k, v in m.items()}
         m.update(iteration=it, steps=it * config.batch_size, steps_per_sec=config.batch_size / dt,
                  wall_time=time.time() - wall0)
+        _check_finite(m, it, checkpoint_dir)
         history.append(m)
         if progress_fn is not None:
             progress_fn(m)
