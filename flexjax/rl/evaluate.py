@@ -501,6 +501,10 @@ def plot_tip_error(out: pathlib.Path, results: dict) -> pathlib.Path:
     return save_figure(fig, out / "tip_error.png")
 
 
+# what write_report writes (flexjax eval refuses to replace them without --overwrite)
+RESULTS = ("eval.json", "trajectories.npz", "tip_error.png")
+
+
 def write_report(results: dict, out, meta: dict | None = None) -> list:
     """``eval.json``, ``trajectories.npz`` and the figures of :func:`plot_episode` into ``out``."""
     from flexjax._util import io

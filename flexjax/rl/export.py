@@ -20,6 +20,20 @@ File layout (``np.load(path)`` keys, no pickles)::
     meta_json             str: user metadata as JSON
     format_version        [] int
 
+Checks: :func:`export_policy` refuses non-finite weights, biases, log-std or
+normaliser values, an unknown activation or action transform, ``obs_std <= 0``
+and ``action_low > action_high``; :class:`NumpyPolicy` checks the same when it
+loads a file (and names the file), so a damaged or hand-edited policy is never
+run.
+
+Non-finite observations: by default ``policy(obs)`` raises
+:class:`flexjax._util.errors.NonFiniteError` (a ``FloatingPointError``) when an
+observation holds NaN or inf, so that a broken sensor stops the caller.
+``NumpyPolicy(path, nonfinite_obs="safe_action")`` instead returns
+``safe_action`` for each such row (default: the middle of the action box,
+i.e. 0 for [-1, 1]; pass your own, within the box), for a real-time loop that
+must always send a command; ``policy.nonfinite_count`` counts those rows.
+
 The deterministic action is::
 
     x = clip((obs - obs_mean) / obs_std, -obs_clip, obs_clip)
@@ -32,11 +46,15 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from typing import Any
+
+import zipfile
 
 import numpy as np
 
+from flexjax._util.errors import NonFiniteError
+
+NONFINITE_OBS = ("raise", "safe_action")
 FORMAT_VERSION = 2  # 2: action_transform expected_clip (files without it are still written as 1)
 _ACTIVATIONS = {
     "relu": lambda x: np.maximum(x, 0.0),
@@ -121,6 +139,14 @@ def export_policy(path: str | os.PathLike, policy_params: Any, normaliser: Any =
     std = np.asarray(std, np.float64)
     if mean.shape != (obs_size,) or std.shape != (obs_size,):
         raise ValueError(f"normaliser: mean/std must have shape ({obs_size},), got {mean.shape} / {std.shape}")
+    for i, (w, b) in enumerate(layers):
+        _require_finite(f"policy_params: layer {i} weights (w{i})", w)
+        _require_finite(f"policy_params: layer {i} bias (b{i})", b)
+    if log_std is not None:
+        _require_finite("policy_params: log_std", log_std)
+    _require_finite("normaliser: mean", mean)
+    _require_finite("normaliser: std", std)
+    _require_finite("action_low/action_high", np.concatenate([low, high]))
     if np.any(std <= 0):
         raise ValueError("normaliser: std must be > 0")
     arrays = {f"w{i}": w for i, (w, _) in enumerate(layers)}
@@ -131,22 +157,27 @@ def export_policy(path: str | os.PathLike, policy_params: Any, normaliser: Any =
         obs_mean=mean, obs_std=std, obs_clip=np.asarray(obs_clip),
         obs_size=np.asarray(obs_size), action_size=np.asarray(action_size), num_layers=np.asarray(len(layers)),
         activation=np.asarray(activation), action_transform=np.asarray(transform),
-        action_low=low, action_high=high, meta_json=np.asarray(json.dumps(meta, default=_jsonable)),
+        action_low=low, action_high=high, meta_json=np.asarray(json.dumps(_strict(meta), default=_jsonable, allow_nan=False)),
         format_version=np.asarray(2 if transform == "expected_clip" else 1),  # older readers refuse only what they would misread
     )
+    from flexjax._util import io
+
     path = os.fspath(path)
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp_policy_", suffix=".npz", dir=directory)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
+    io.atomic_write(path, lambda f: np.savez(f, **arrays))  # ordinary permissions, fsynced
     return path
+
+
+def _require_finite(name: str, x) -> None:
+    x = np.asarray(x)
+    if not np.all(np.isfinite(x)):
+        bad = int(np.size(x) - np.count_nonzero(np.isfinite(x)))
+        raise ValueError(f"{name}: {bad} of {np.size(x)} values are NaN or inf")
+
+
+def _strict(meta):
+    from flexjax._util import io
+
+    return io.jsonable(meta)
 
 
 def _jsonable(x):
@@ -164,10 +195,37 @@ class NumpyPolicy:
 
     ``policy(obs)`` takes [obs_size] or [B, obs_size] and returns the action
     [action_size] or [B, action_size] (float64).
+
+    ``nonfinite_obs``: ``"raise"`` (default; :class:`~flexjax._util.errors.NonFiniteError`
+    for an observation with NaN / inf) or ``"safe_action"`` (return ``safe_action`` for
+    such rows; default the middle of the action box). See the module docstring.
     """
 
-    def __init__(self, path: str | os.PathLike):
-        with np.load(os.fspath(path), allow_pickle=False) as data:
+    def __init__(self, path: str | os.PathLike, nonfinite_obs: str = "raise", safe_action=None):
+        if nonfinite_obs not in NONFINITE_OBS:
+            raise ValueError(f"nonfinite_obs: must be one of {NONFINITE_OBS}, got {nonfinite_obs!r}")
+        path = os.fspath(path)
+        try:
+            self._load(path)
+        except (zipfile.BadZipFile, EOFError) as exc:
+            raise ValueError(f"{path}: not a readable policy .npz ({exc})") from exc
+        except KeyError as exc:
+            raise ValueError(f"{path}: not a flexjax policy file (missing {exc})") from exc
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise ValueError(f"{path}: meta_json is not valid JSON ({exc})") from exc
+        self._validate(path)
+        self._act = _ACTIVATIONS[self.activation]
+        self.nonfinite_obs = nonfinite_obs
+        self.nonfinite_count = 0
+        mid = 0.5 * (self.action_low + self.action_high)
+        safe = mid if safe_action is None else np.broadcast_to(np.asarray(safe_action, np.float64),
+                                                                (self.action_size,)).copy()
+        if not np.all(np.isfinite(safe)) or np.any(safe < self.action_low) or np.any(safe > self.action_high):
+            raise ValueError(f"safe_action: must be finite and within [action_low, action_high], got {safe}")
+        self.safe_action = safe
+
+    def _load(self, path: str) -> None:
+        with np.load(path, allow_pickle=False) as data:
             version = int(data["format_version"])
             if version > FORMAT_VERSION:
                 raise ValueError(f"{path}: format_version {version} is newer than supported {FORMAT_VERSION}")
@@ -181,17 +239,66 @@ class NumpyPolicy:
             self.action_size = int(data["action_size"])
             self.activation = str(data["activation"])
             self.action_transform = str(data["action_transform"])
-            if self.action_transform not in _TRANSFORMS:
-                raise ValueError(f"{path}: action_transform {self.action_transform!r} is not one of {_TRANSFORMS}")
             self.action_low = data["action_low"].astype(np.float64)
             self.action_high = data["action_high"].astype(np.float64)
             self.meta = json.loads(str(data["meta_json"]))
-        self._act = _ACTIVATIONS[self.activation]
+
+    def _validate(self, path: str) -> None:
+        def fail(msg):
+            raise ValueError(f"{path}: {msg}")
+
+        if self.activation not in _ACTIVATIONS:
+            fail(f"activation {self.activation!r} is not one of {tuple(_ACTIVATIONS)}")
+        if self.action_transform not in _TRANSFORMS:
+            fail(f"action_transform {self.action_transform!r} is not one of {_TRANSFORMS}")
+        if self.action_transform == "expected_clip" and self.log_std is None:
+            fail("action_transform 'expected_clip' needs log_std, which the file lacks")
+        if not self.layers:
+            fail("no layers (num_layers 0)")
+        try:
+            for i, (w, b) in enumerate(self.layers):
+                _require_finite(f"layer {i} weights (w{i})", w)
+                _require_finite(f"layer {i} bias (b{i})", b)
+            for name in ("log_std", "obs_mean", "obs_std", "action_low", "action_high"):
+                if getattr(self, name) is not None:
+                    _require_finite(name, getattr(self, name))
+        except ValueError as exc:
+            fail(str(exc))
+        if not self.obs_clip > 0:
+            fail(f"obs_clip must be > 0 (inf for none), got {self.obs_clip}")
+        w0 = self.layers[0][0]
+        if w0.ndim != 2 or w0.shape[0] != self.obs_size:
+            fail(f"w0 has shape {w0.shape}, expected ({self.obs_size}, n)")
+        for i, (w, b) in enumerate(self.layers):
+            if w.ndim != 2 or b.shape != (w.shape[1],) or (i and w.shape[0] != self.layers[i - 1][0].shape[1]):
+                fail(f"layer {i} weights {w.shape} / bias {b.shape} do not chain")
+        if not 1 <= self.action_size <= self.layers[-1][0].shape[1]:
+            fail(f"action_size {self.action_size} exceeds the output width {self.layers[-1][0].shape[1]}")
+        for name in ("obs_mean", "obs_std"):
+            if getattr(self, name).shape != (self.obs_size,):
+                fail(f"{name} has shape {getattr(self, name).shape}, expected ({self.obs_size},)")
+        if np.any(self.obs_std <= 0):
+            fail(f"obs_std must be > 0, got {self.obs_std}")
+        for name in ("action_low", "action_high"):
+            if getattr(self, name).shape != (self.action_size,):
+                fail(f"{name} has shape {getattr(self, name).shape}, expected ({self.action_size},)")
+        if np.any(self.action_low > self.action_high):
+            fail(f"action_low must be <= action_high, got {self.action_low} / {self.action_high}")
+        if self.log_std is not None and self.log_std.shape != (self.action_size,):
+            fail(f"log_std has shape {self.log_std.shape}, expected ({self.action_size},)")
 
     def __call__(self, obs) -> np.ndarray:
         x = np.asarray(obs, dtype=np.float64)
         if x.ndim not in (1, 2) or x.shape[-1] != self.obs_size:
             raise ValueError(f"obs: expected shape [{self.obs_size}] or [B, {self.obs_size}], got {x.shape}")
+        bad = ~np.all(np.isfinite(x), axis=-1)
+        if np.any(bad):
+            if self.nonfinite_obs == "raise":
+                idx = np.argwhere(~np.isfinite(x))[0].tolist()
+                raise NonFiniteError(f"obs: non-finite value {x[tuple(idx)]} at index {idx} (NumpyPolicy("
+                                     "nonfinite_obs='safe_action') returns a safe action instead)", what="obs")
+            self.nonfinite_count += int(np.sum(bad))
+            x = np.where(bad[..., None], self.obs_mean, x)
         x = (x - self.obs_mean) / self.obs_std
         if math.isfinite(self.obs_clip):
             x = np.clip(x, -self.obs_clip, self.obs_clip)
@@ -204,4 +311,7 @@ class NumpyPolicy:
             x = np.tanh(x)
         elif self.action_transform == "expected_clip":
             x = expected_clip(x, np.exp(self.log_std))
-        return np.clip(x, self.action_low, self.action_high)
+        out = np.clip(x, self.action_low, self.action_high)
+        if np.any(bad):
+            out = np.where(bad[..., None], self.safe_action, out)
+        return out

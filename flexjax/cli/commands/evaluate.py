@@ -36,7 +36,9 @@ def add_parser(p):
            "E[clip(mean + std noise)] (flexjax export --action-rule expected deploys it), or sampled, the "
            "training-time clip(mean + std noise) with noise seeded by --seed")
     a("--float64", action="store_true", help="evaluate in float64")
-    a("--out", default=None, help="output folder (default: <policy folder>/eval)")
+    a("--out", default=None, help="output folder (default: <policy folder>/eval; checked writable before anything "
+                                 "compiles)")
+    a("--overwrite", action="store_true", help="replace an earlier evaluation in --out (without it: refused)")
 
 
 def run(args) -> int:
@@ -48,7 +50,12 @@ def run(args) -> int:
         jax.config.update("jax_enable_x64", True)
     from flexjax.rl import evaluate as ev
 
+    from flexjax._util import io
+
     snap, meta = ev.load_policy(args.policy)
+    src = pathlib.Path(args.policy)
+    out = pathlib.Path(args.out) if args.out else (src.parent if src.is_file() else src) / "eval"
+    io.check_output_dir(out, ev.RESULTS, args.overwrite)  # before any compile
     env_name = args.env or meta.get("env", "reach")
     held_out = args.held_out if args.held_out is not None else (8 if env_name == "reach" else 0)
     try:
@@ -62,8 +69,6 @@ def run(args) -> int:
         raise ValueError(f"--held-out: perturbed arms need --env reach, got {held_out} with --env {env_name}")
     env = ev.make_eval_env(meta, env_name, args.segments)
     results = ev.evaluate_policy(snap, env, cfg)
-    src = pathlib.Path(args.policy)
-    out = pathlib.Path(args.out) if args.out else (src.parent if src.is_file() else src) / "eval"
     files = ev.write_report(results, out, meta)
     print(ev.format_summary("nominal", results["nominal"]))
     if results["held_out"] is not None:

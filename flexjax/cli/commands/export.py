@@ -20,6 +20,7 @@ import pathlib
 def add_parser(p):
     p.add_argument("--checkpoint", required=True, help="checkpoint folder, folder of checkpoints or training folder")
     p.add_argument("--out", default="policy.npz", help="output .npz (default policy.npz)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out file (without it: refused)")
     p.add_argument("--action-rule", choices=["mean", "expected"], default="mean",
                    help="mean (default): the policy's deterministic action as trained; expected (TRPO policies): "
                         "E[clip(mean + std noise)], as flexjax eval --action-rule expected (docs/train.md)")
@@ -32,6 +33,9 @@ def run(args) -> int:
     out = pathlib.Path(args.out)
     if out.suffix != ".npz":
         raise ValueError(f"--out: must end in .npz, got {out}")
+    from flexjax._util import io
+
+    io.check_output_file(out, args.overwrite)
     src = pathlib.Path(args.checkpoint)
     if not src.is_dir():
         raise ValueError(f"--checkpoint: {src} is not a folder")

@@ -14,6 +14,9 @@ from flexjax.plants import DYNAMICS
 from flexjax.model.spring_layout import SPRING_LAYOUTS
 
 
+RESULTS = ("timeseries.npz", "timeseries.csv", "angles.png", "strains.png", "spectrum.png", "summary.json")
+
+
 def add_parser(p):
     p.add_argument("--preset", default="sasaki_two_link", help="arm preset (default: sasaki_two_link)")
     p.add_argument("--segments", type=int, default=None, help="segments per link (default: the preset's)")
@@ -31,7 +34,9 @@ def add_parser(p):
     p.add_argument("--dynamics", default="auto", choices=DYNAMICS,
                    help="how the arm is stepped: auto (default: flexjax's articulated-body chain step for hinge "
                         "arms, else mjx.step), mjx (mjx.step) or chain (same physics, checked against C MuJoCo)")
-    p.add_argument("--out", default="out/simulate", help="output folder")
+    p.add_argument("--out", default="out/simulate", help="output folder (checked writable before anything compiles)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the results of an earlier simulate in --out (without it: refused)")
     p.add_argument("--float64", action="store_true", help="simulate in float64")
 
 
@@ -56,6 +61,7 @@ def run(args) -> int:
     from flexjax.viz import plots
     from flexjax.plants.simulate import StepExperiment, run_step_experiment, summarize
 
+    out = io.check_output_dir(args.out, RESULTS, args.overwrite)  # before any compile
     kwargs = calibration_kwargs(args.preset, args.calibrated)
     if args.segments is not None:
         kwargs["segments"] = args.segments
@@ -74,7 +80,6 @@ def run(args) -> int:
         print("drives: " + ("calibrated to the published modes (--no-calibrated: the source's)" if kwargs["calibrated"]
                             else "the source's 23 N m/rad, uncalibrated"), flush=True)
     result = run_step_experiment(spec, prm, experiment, dynamics=args.dynamics)
-    out = pathlib.Path(args.out)
     series = {k: v for k, v in result.items() if k != "timing"}
     io.write_npz(out / "timeseries.npz", **series)
     cols = ["t"] + [f"q{j}" for j in range(spec.n_joints)] + [
