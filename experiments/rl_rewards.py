@@ -40,7 +40,8 @@ Re-running into the same folder continues: a job with a ``summary.json`` is not
 retrained (nor re-evaluated if its ``eval/eval.json`` is there), one with
 checkpoints only (killed) resumes for another budget. A job
 whose training fails (the paper saw R14 training diverge above β ≈ 2.5e5–3e5)
-shows as NaN with its exit code. PPO's logged return is brax's deterministic
+shows as empty (null) with its exit code, and the experiment then ends with an
+error naming every failed job and its log (``flexjax experiment`` exits 1). PPO's logged return is brax's deterministic
 evaluation, TRPO's the mean return of its stochastic training episodes; the
 ``flexjax eval`` scores compare the two on equal terms.
 """
@@ -272,7 +273,8 @@ def run(out_dir: pathlib.Path, quick: bool = False, **options) -> dict:
     unknown = set(options) - set(s)
     if unknown:
         raise ValueError(f"options: unknown {sorted(unknown)}; rl_rewards takes {sorted(s)}")
-    s.update(options)
+    for k, v in options.items():
+        s[k] = _option(k, v, s[k])
     if not (float(s["budget_s"]) > 0):
         raise ValueError(f"budget_s: must be > 0 seconds, got {s['budget_s']!r}")
     if int(s["parallel"]) < 1:
@@ -288,7 +290,7 @@ def run(out_dir: pathlib.Path, quick: bool = False, **options) -> dict:
     t0 = time.time()
     if done:
         print(f"  already trained (kept): {', '.join(done)}", flush=True)
-    todo = {n: train_command(j, outs[n], s, quick) + (["--resume"] if (outs[n] / "checkpoints").is_dir() else [])
+    todo = {n: train_command(j, outs[n], s, quick) + _continue_flag(outs[n])
             for n, j in jobs.items() if n in selected and n not in done}
     train = {n: 0 for n in done}
     train.update(run_parallel(todo, {n: out_dir / f"{n}.train.log" for n in todo}, int(s["parallel"])))
@@ -310,4 +312,54 @@ def run(out_dir: pathlib.Path, quick: bool = False, **options) -> dict:
     io.write_json(out_dir / "metrics.json", metrics)
     print(format_table(rows), flush=True)
     print(f"wrote {out_dir}/: metrics.json, " + ", ".join(p.name for p in files), flush=True)
+    failed = failed_jobs(selected, train, evals, out_dir)
+    if failed:
+        from flexjax._util.errors import JobsFailed
+
+        raise JobsFailed(f"rl_rewards: {len(failed)} of {len(selected)} jobs failed: "
+                         + "; ".join(f"{n} ({why})" for n, why in failed.items()), failed)
     return metrics
+
+
+def failed_jobs(selected, train: dict, evals: dict, out_dir: pathlib.Path) -> dict[str, str]:
+    """Job name -> what failed (training or evaluation, its exit code and log) for the selected jobs."""
+    failed = {}
+    for n in selected:
+        if train.get(n) not in (0, None):
+            failed[n] = f"training exit code {train[n]}, log {out_dir / f'{n}.train.log'}"
+        elif train.get(n) is None:
+            failed[n] = "not trained"
+        elif evals.get(n) not in (0, None):
+            failed[n] = f"evaluation exit code {evals[n]}, log {out_dir / f'{n}.eval.log'}"
+        elif evals.get(n) is None:
+            failed[n] = "not evaluated"
+    return failed
+
+
+def _option(key: str, value, default):
+    """``value`` as the type of ``default`` (a number where the default is one), naming ``key`` if not."""
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ValueError(f"{key}: expected true or false, got {value!r}")
+        return value
+    if isinstance(default, (int, float)):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ValueError(f"{key}: expected a finite number, got {value!r}")
+        if isinstance(default, int) and int(value) != value:
+            raise ValueError(f"{key}: expected an integer, got {value!r}")
+        return type(default)(value)
+    if key == "jobs" and isinstance(value, list):
+        return value
+    if not isinstance(value, str):
+        raise ValueError(f"{key}: expected a string, got {value!r}")
+    return value
+
+
+def _continue_flag(out: pathlib.Path) -> list[str]:
+    """``--resume`` for a killed job with checkpoints; ``--overwrite`` for one killed before its first
+    checkpoint (nothing of it to keep)."""
+    from flexjax.rl.agents import checkpoint as ckpt
+
+    if ckpt.list_checkpoints(out / "checkpoints"):
+        return ["--resume"]
+    return ["--overwrite"] if out.exists() else []

@@ -73,8 +73,9 @@ def load(name: str) -> Callable[..., dict]:
 def run(name: str, out_dir, quick: bool = False, **options) -> dict:
     """Run experiment ``name`` into ``out_dir`` and return its metrics.
 
-    ``options`` go to the experiment's ``run`` as keyword arguments (only
-    experiments that take ``**options`` accept them; see their docstrings).
+    ``options`` go to the experiment's ``run`` as keyword arguments: the
+    parameters its ``run`` names (beyond ``out_dir`` and ``quick``), or any for
+    one that takes ``**options`` (see :func:`check_options`).
     float64 is switched on first (``jax_enable_x64``): the Riccati, observer
     and modal computations of the experiments need it, and the MJX arm's
     strains (~1e-6) are compared across runs.
@@ -85,11 +86,34 @@ def run(name: str, out_dir, quick: bool = False, **options) -> dict:
     import jax
 
     fn = load(name)
-    takes = inspect.signature(fn).parameters.values()
-    if options and not any(p.kind is p.VAR_KEYWORD for p in takes):
-        raise ValueError(f"options: experiment {name!r} takes no options, got {sorted(options)}")
+    check_options(name, fn, options)
     jax.config.update("jax_enable_x64", True)
     return fn(pathlib.Path(out_dir), quick=bool(quick), **options)
+
+
+def check_options(name: str, fn, options: dict) -> None:
+    """Refuse options ``fn`` (an experiment's ``run``) does not take, naming those it does; and values
+    of the wrong kind for a parameter annotated ``int`` / ``float`` / ``bool``, naming the key."""
+    import inspect
+
+    params = {p.name: p for p in inspect.signature(fn).parameters.values()
+              if p.name not in ("out_dir", "quick") and p.kind is not p.VAR_POSITIONAL}
+    var_kw = any(p.kind is p.VAR_KEYWORD for p in params.values())
+    named = {n: p for n, p in params.items() if p.kind is not p.VAR_KEYWORD}
+    unknown = sorted(k for k in options if k not in named)
+    if unknown and not var_kw:
+        takes = f"takes {', '.join(sorted(named))}" if named else "takes no options"
+        raise ValueError(f"options: experiment {name!r} {takes}, got {unknown}")
+    for k, v in options.items():
+        if k not in named:
+            continue
+        ann = str(named[k].annotation)
+        if "bool" in ann and not isinstance(v, bool) and v is not None:
+            raise ValueError(f"{k}: expected true or false, got {v!r}")
+        if "int" in ann and (isinstance(v, bool) or not isinstance(v, int)) and not (v is None and "None" in ann):
+            raise ValueError(f"{k}: expected an integer, got {v!r}")
+        if "float" in ann and (isinstance(v, bool) or not isinstance(v, (int, float))) and not (v is None and "None" in ann):
+            raise ValueError(f"{k}: expected a number, got {v!r}")
 
 
 def format_table(headers: list[str], rows: list[list], floatfmt: str = ".4g") -> str:

@@ -129,7 +129,7 @@ def make_optimizer(name: str = "adam", learning_rate: float = 0.05):
     import optax
 
     validate.choice("optimizer", name, ("adam", "lbfgs"))
-    validate.positive("learning_rate", learning_rate)
+    validate.in_range("learning_rate", learning_rate, 0.0, 10.0, lo_open=True)
     return optax.adam(learning_rate) if name == "adam" else optax.lbfgs()
 
 
@@ -435,6 +435,8 @@ class DSFBTuneConfig:
         validate.positive("u_max", self.u_max)
         validate.choice("aggregate", self.aggregate, ("mean", "worst"))
         validate.choice("gradient", self.gradient, GRADIENTS)
+        if self.window is not None:
+            validate.integer("window", self.window, 1, self.T)
         if self.gradient == "truncated" and (self.window is None or self.T % self.window):
             raise ValueError(f"window: gradient='truncated' needs a window dividing T = {self.T}, got {self.window!r}")
         validate.integer("segments", self.segments, 1, 16)
@@ -513,6 +515,8 @@ def tune_dsfb(cfg: DSFBTuneConfig, init=None, steps: int = 40, learning_rate: fl
 
     Returns :class:`TuneResult` (params: dict of the tuned keys).
     """
+    validate.integer("steps", steps, 1)
+    validate.in_range("learning_rate", learning_rate, 0.0, 10.0, lo_open=True)  # a step in log space
     init = dict(alpha=1e6, beta=1.0, k0=5.0) if init is None else dict(init)
     loss, _ = make_dsfb_problem(cfg)
     m, mv = cfg.scenarios()

@@ -52,5 +52,8 @@ def run(args) -> int:
     registry.load(args.name)  # unknown name -> ValueError before JAX work starts
     options = parse_options(args.set)
     out = pathlib.Path(args.out) if args.out else pathlib.Path("out") / "experiments" / args.name
+    from flexjax._util import io
+
+    io.check_writable_dir(out)  # before any compile
     registry.run(args.name, out, quick=args.quick, **options)
     return 0

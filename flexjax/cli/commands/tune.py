@@ -18,8 +18,22 @@ def add_parser(p):
                         "through the horizon (full), with jax.checkpoint per control step (remat), or in windows "
                         "(truncated, biased)")
     p.add_argument("--window", type=int, default=None, help="window for --gradient truncated")
-    p.add_argument("--lr", type=float, default=0.2, help="Adam learning rate in log space (dsfb)")
+    p.add_argument("--lr", type=float, default=0.2, help="Adam learning rate in log space (dsfb), in (0, 10] (default 0.2)")
     p.add_argument("--out", default="out/tune", help="output folder")
+
+
+def check_flags(args) -> None:
+    """Refuse out-of-range flags before anything is built (each error names its flag)."""
+    import math
+
+    if args.steps is not None and args.steps < 1:
+        raise ValueError(f"--steps: must be >= 1, got {args.steps}")
+    if args.horizon is not None and args.horizon < 1:
+        raise ValueError(f"--horizon: must be >= 1 control step, got {args.horizon}")
+    if args.window is not None and args.window < 1:
+        raise ValueError(f"--window: must be >= 1, got {args.window}")
+    if not (math.isfinite(args.lr) and 0 < args.lr <= 10):
+        raise ValueError(f"--lr: must be a finite learning rate in (0, 10], got {args.lr}")
 
 
 def run(args) -> int:
@@ -30,9 +44,10 @@ def run(args) -> int:
 
     from flexjax.fit import tune as tn
 
-    out = pathlib.Path(args.out)
-    if args.steps is not None and args.steps < 1:
-        raise ValueError(f"--steps: must be >= 1, got {args.steps}")
+    from flexjax._util import io
+
+    check_flags(args)
+    out = io.check_writable_dir(args.out)  # before any compile
     if args.problem == "lqr":
         cfg = tn.LQRTuneConfig()
         res = tn.tune_lqr(cfg, steps=args.steps or 40)
@@ -45,7 +60,7 @@ def run(args) -> int:
         print(f"Nelder-Mead a = {nm['a']:.5g}, p = {nm['p']:.5g}, cost {nm['cost']:.6g}; reference (0.01, 0.1): {ref:.6g}")
         print(f"wrote {out}/lqr.json, lqr_cost.png")
         return 0
-    horizon = args.horizon or (1000 if args.plant == "modal" else 10)
+    horizon = args.horizon if args.horizon is not None else (1000 if args.plant == "modal" else 10)
     kw = dict(plant=args.plant, T=horizon, gradient=args.gradient, window=args.window)
     if args.plant == "mjx":
         kw.update(tip_masses=(0.02453, 0.06), moves=(0.2,))
