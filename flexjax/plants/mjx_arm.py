@@ -175,6 +175,29 @@ class ArmPlant:
     def default_params(self) -> ArmParams:
         return self.params
 
+    def check_params(self, params: ArmParams, what: str = "params") -> None:
+        """Refuse params this plant cannot simulate faithfully; raise ``ValueError`` naming the field.
+
+        Every field in range (:func:`flexjax.model.params.validate_params`: finite, masses >= 0,
+        lengths > 0, ...), and the physics step, chosen from the plant's own params, still stable
+        for these: their highest mode (servo feedback included) must not need more substeps than
+        the plant takes. Skipped for traced params (under ``jit`` / ``grad``: call it on the
+        concrete params first, as :func:`flexjax.plants.rollout.rollout` and the reach env do).
+        """
+        if not validate.is_concrete(params):
+            return
+        validate_params(self.spec, params)
+        if self.spec.physics_dt is not None:  # a forced step: choose_timestep refuses an unstable one
+            choose_timestep(self.spec, params, self.margin, include_servo=self.action_mode == "target")
+            return
+        need = choose_timestep(self.spec, params, self.margin, include_servo=self.action_mode == "target")
+        if need.substeps > self.substeps:
+            raise ValueError(
+                f"{what}: their highest mode ({need.omega_max / (2 * np.pi):.1f} Hz, servo feedback included) "
+                f"needs {need.substeps} physics substeps per control step at margin {self.margin}, but this plant "
+                f"takes {self.substeps} (chosen for the params it was built with); build the plant with these "
+                "params (ArmPlant(spec, params)) or with the stiffest params it will simulate")
+
     # --- params -> model ---------------------------------------------------------
     def model(self, params: ArmParams, with_sensors: bool = False):
         """``mjx.Model`` with every params-dependent array replaced (traceable)."""

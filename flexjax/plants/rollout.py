@@ -14,6 +14,13 @@ pass stores only the state between control steps and recomputes the rest. A
 plant may say which part of its state that is (``minimal_state`` /
 ``restore_state``, see :func:`checkpoint_body`): the MJX arm with 4 segments per
 link keeps about 50 numbers per control step (PERF_NOTES.md entry 12).
+
+Params are checked where they enter a rollout, when they are concrete
+(:func:`check_rollout_params`): every float leaf finite, and the plant's own
+``check_params`` (the MJX arm: ranges of every field and a physics step stable
+for these params). Under ``jit`` / ``grad`` the params are traced and the check
+is skipped: call :func:`check_rollout_params` on the concrete params before
+tracing (``flexjax tune`` and the envs do).
 """
 
 from __future__ import annotations
@@ -57,6 +64,28 @@ def checkpoint_body(plant, params, body: Callable, state_index: int | None = Non
     return lambda carry, x: from_minimal(join(carry, plant.minimal_state(split(carry))), x)
 
 
+def check_rollout_params(plant, params: Any, batched: bool = False) -> None:
+    """Refuse non-finite params and (via ``plant.check_params``, where the plant has one) params out
+    of range or needing a smaller physics step; ``ValueError`` naming the field. No-op when traced."""
+    if not validate.is_concrete(params):
+        return
+    flat, _ = jax.tree_util.tree_flatten_with_path(params)
+    for path, leaf in flat:
+        x = np.asarray(leaf)
+        if x.dtype.kind in "fc" and not np.all(np.isfinite(x)):
+            name = jax.tree_util.keystr(path).lstrip(".")
+            raise ValueError(f"params.{name}: must be finite, got {x.tolist()}")
+    check = getattr(plant, "check_params", None)
+    if check is None:
+        return
+    if not batched:
+        check(params)
+        return
+    n = len(np.asarray(jax.tree_util.tree_leaves(params)[0]))
+    for i in range(n):
+        check(jax.tree_util.tree_map(lambda x: np.asarray(x)[i], params), what=f"params[{i}]")
+
+
 def rollout(
     plant,
     params: Any,
@@ -83,6 +112,7 @@ def rollout(
       ``(final_state, ys)`` with ``ys`` a dict of arrays ``[T, ...]``.
     """
     validate.choice("remat", remat, REMAT_MODES)
+    check_rollout_params(plant, params)
     if callable(actions_or_policy):
         if T is None:
             raise ValueError("T: required when a policy is given")
@@ -126,6 +156,7 @@ def rollout_batch(plant, params, states, actions, remat: str = "none", params_ba
     than the unbatched step (measured: batch 4 took 30-50x one env's time).
     """
     validate.choice("method", method, BATCH_METHODS)
+    check_rollout_params(plant, params, batched=params_batched)
     fn = lambda p, s, a: rollout(plant, p, s, a, remat=remat)  # noqa: E731
     if method == "vmap":
         return jax.vmap(fn, in_axes=(0 if params_batched else None, 0, 0))(params, states, actions)

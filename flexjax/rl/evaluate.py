@@ -392,6 +392,32 @@ def _nanmean(x) -> float:
     return float(np.nanmean(x)) if np.any(np.isfinite(x)) else math.nan
 
 
+def _check_held_out_step(env, arms) -> None:
+    """Warn (naming the arms) when held-out arms, which lie beyond the training ranges, need a smaller
+    physics step than the eval env takes: their results then carry the step's error."""
+    import warnings
+
+    check = getattr(getattr(env, "plant", None), "check_params", None)
+    if check is None:
+        return
+    bad = []
+    n = len(np.asarray(arms.tip_mass))
+    for i in range(n):
+        try:
+            check(jax_tree_index(arms, i), what=f"held-out arm {i}")
+        except ValueError as exc:
+            bad.append(str(exc))
+    if bad:
+        warnings.warn(f"{len(bad)} of {n} held-out arms need a smaller physics step than the eval env takes; their "
+                      f"scores carry that error ({bad[0]})", RuntimeWarning, stacklevel=3)
+
+
+def jax_tree_index(tree, i):
+    import jax
+
+    return jax.tree_util.tree_map(lambda x: np.asarray(x)[i], tree)
+
+
 def evaluate_policy(snapshot, env, config: EvalConfig | None = None) -> dict:
     """Nominal and held-out evaluation. Returns ``{'nominal': summary, 'held_out': summary | None,
     'baseline': summary | None, 'trajectories': {'nominal': traj, 'held_out': traj | None}, 'dt': s,
@@ -430,6 +456,7 @@ def evaluate_policy(snapshot, env, config: EvalConfig | None = None) -> dict:
         rcfg = env.config.randomization
         arms = rnd.held_out_set(env.params, rcfg, config.held_out, seed=config.seed)
         noise = rnd.held_out_noise(rcfg) if config.held_out_noise else None
+        _check_held_out_step(env, arms)
         traj_h = rollout(env, snapshot, jax.random.split(k_held, config.held_out), params=arms, noise=noise,
                          action_repeat=config.action_repeat, sample=sample)
         results["held_out"] = summarize(traj_h, config, eps_st)

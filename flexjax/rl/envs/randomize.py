@@ -134,6 +134,19 @@ def randomize(params: ArmParams, key: jax.Array, config: RandomizationConfig) ->
     return params
 
 
+def stiffest_params(params: ArmParams, config: RandomizationConfig, bands: bool = False) -> ArmParams:
+    """The arm of ``config``'s ranges with the highest modes: the lightest tip and the stiffest drives
+    (``bands=True``: of the held-out bands, which reach beyond the ranges). What the physics step of
+    a randomised env must be stable for (:meth:`flexjax.plants.mjx_arm.ArmPlant.check_params`)."""
+    if bands:
+        b = held_out_bands(config)
+        tip_lo, stiff_hi = b["tip_mass"][0][0], b["drive_stiffness_scale"][1][1]
+    else:
+        tip_lo, stiff_hi = config.tip_mass[0], config.drive_stiffness_scale[1]
+    return params.replace(tip_mass=np.asarray(tip_lo, float),
+                          drive_stiffness=np.asarray(params.drive_stiffness, float) * stiff_hi)
+
+
 def held_out_bands(config: RandomizationConfig) -> dict[str, tuple[tuple[float, float], tuple[float, float]]]:
     """For each factor, its ``(low band, high band)`` of the held-out split."""
     out = {}
@@ -183,6 +196,6 @@ def held_out_noise(config: RandomizationConfig) -> jax.Array:
 
 
 __all__ = [
-    "RandomizationConfig", "default_config", "randomize", "held_out_set", "held_out_bands",
+    "RandomizationConfig", "default_config", "randomize", "held_out_set", "held_out_bands", "stiffest_params",
     "noise_std", "held_out_noise", "FACTORS", "NOISE_FIELDS",
 ]

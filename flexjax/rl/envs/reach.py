@@ -292,6 +292,12 @@ class ReachEnv(_EnvBase):
         self.params = params
         self.plant = ArmPlant(spec, params, action_mode="torque" if c.action_mode == "torque" else "target",
                               dynamics=c.dynamics, margin=c.margin)
+        if c.randomize:  # the physics step must hold for every arm the ranges draw, not only the nominal one
+            from flexjax.rl.envs.randomize import stiffest_params
+
+            self.plant.check_params(stiffest_params(params, c.randomization),
+                                    what="randomization: the stiffest arm of its ranges (lightest tip_mass, "
+                                         "highest drive_stiffness_scale)")
         self._use_command = c.include_command and c.action_mode != "torque"
 
     # --- Brax Env interface -----------------------------------------------------
