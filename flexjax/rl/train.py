@@ -816,6 +816,8 @@ def _run_ppo(config, env, agent_cfg, ckpt_dir, report, writer, stop_fn, resume_f
 def _kept(ckpt_dir) -> str:
     from flexjax.rl.agents import checkpoint as ckpt
 
+    if ckpt_dir is None:
+        return ""
     try:
         last = ckpt.latest_checkpoint(ckpt_dir)
     except ValueError:
