@@ -55,7 +55,9 @@ def build_parser(load: str | None = None) -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module, help_text) in _available().items():
         if name == load:
-            importlib.import_module(module).add_parser(sub.add_parser(name, help=help_text, description=help_text))
+            cmd = sub.add_parser(name, help=help_text, description=help_text)
+            importlib.import_module(module).add_parser(cmd)
+            cmd.add_argument("--debug", action="store_true", help="show the traceback of an error (also FLEXJAX_DEBUG=1)")
         else:
             sub.add_parser(name, help=help_text, add_help=False)
     return parser

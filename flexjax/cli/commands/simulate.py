@@ -9,6 +9,7 @@ import argparse
 import dataclasses
 import math
 import pathlib
+import sys
 
 from flexjax.plants import DYNAMICS
 from flexjax.model.spring_layout import SPRING_LAYOUTS
@@ -38,6 +39,20 @@ def add_parser(p):
     p.add_argument("--overwrite", action="store_true",
                    help="replace the results of an earlier simulate in --out (without it: refused)")
     p.add_argument("--float64", action="store_true", help="simulate in float64")
+
+
+HOLD_WARN_DEG = 10.0  # simulate warns when a joint ends the hold further than this from its target
+
+
+def hold_error_deg(result: dict, experiment) -> "np.ndarray":
+    """Per joint, |angle - target| in degrees over the last quarter of the hold (the largest)."""
+    import numpy as np
+
+    t = result["t"]
+    late = (t >= experiment.t_move + 0.75 * experiment.hold) & (t < experiment.t_move + experiment.hold)
+    if not np.any(late):
+        return np.zeros(np.shape(result["q"])[-1])
+    return np.rad2deg(np.max(np.abs(result["q"][late] - result["target"][late]), axis=0))
 
 
 def calibration_kwargs(preset: str, calibrated: bool | None) -> dict:
@@ -90,12 +105,18 @@ def run(args) -> int:
     plots.joint_angles(out / "angles.png", result["t"], result["q"], result["target"])
     plots.strains(out / "strains.png", result["t"], result["strain"], result["strain_paper"])
     hold = (result["t"] >= experiment.t_move) & (result["t"] < experiment.t_move + experiment.hold)
+    hold_error = hold_error_deg(result, experiment)
     plots.spectrum(out / "spectrum.png", result["strain"][hold, 0, 0], spec.control_dt)
     summary = dict(preset=args.preset, calibrated=kwargs.get("calibrated"), segments=spec.segments,
                    joint_type=spec.joint_type, spring_layout=spec.spring_layout,
                    moves_deg=moves, hold_s=args.hold, back_s=args.back, **summarize(result, experiment, spec.control_dt),
-                   timing=result["timing"])
+                   timing=result["timing"], hold_error_deg=hold_error.tolist())
     io.write_json(out / "summary.json", summary)
+    if np.max(hold_error) > HOLD_WARN_DEG:
+        j = int(np.argmax(hold_error))
+        print(f"warning: the arm does not hold the move: joint {j} ends the hold {hold_error[j]:.0f} deg from its "
+              f"target (tip mass {float(np.asarray(prm.tip_mass)):g} kg; the drives' torque limits "
+              f"{np.asarray(prm.torque_limit).tolist()} N m may not carry it)", file=sys.stderr, flush=True)
     print(f"strain spectrum peaks (Hz): {', '.join(f'{f:.2f}' for f in summary['strain_peaks_hz'])}")
     decay = summary["decay_time_s"]
     decay_text = (f"{decay:.2f} s" if math.isfinite(decay)
