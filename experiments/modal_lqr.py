@@ -13,9 +13,11 @@ Parts:
   2. LQ tracking of the tip path r1(t) with R = p = 0.01, output weight 1,
      x(0) = 0, horizon tf (Riccati DE and s(t) integrated backwards);
   3. LQR (a = 0.01, p = 0.1) fed by a reduced-order Luenberger observer that
-     measures tip position, hub rate and root strain (observer poles 5x the
-     fastest plant mode; initial estimate 0, i.e. the observer does not know
-     the initial modal excitation) vs the same LQR with the full state.
+     measures tip position, hub rate and the strain near the root (at the
+     gauge 0.02 m from the pin, where the pinned modes have curvature; observer
+     poles 5x the fastest plant mode; initial estimate 0, i.e. the observer
+     does not know the initial modal excitation) vs the same LQR with the full
+     state.
 
 Writes ``regulation.png``, ``tracking.png``, ``observer.png``,
 ``timeseries.npz`` and ``metrics.json`` into the output folder.
@@ -33,7 +35,7 @@ import numpy as np
 
 from flexjax._util import io
 from flexjax.viz import plots
-from flexjax.control.base import closed_loop_step
+from flexjax.control.closed_loop import closed_loop
 from flexjax.control.lqr import StateFeedbackParams, lqr, output_weights, state_feedback
 from flexjax.control.observer import design_reduced_order, observer_based, reduced_order_observer, zoh
 from flexjax.control.tracking import lq_tracking, reference_r1, tracking_controller
@@ -63,13 +65,9 @@ class _ZeroController:
 
 def simulate(plant, prm, controller, cparams, x0, T):
     """Closed loop for T control steps; returns (ys dict [T, ...], u [T, 1]) as numpy."""
-    step = closed_loop_step(plant, controller)
-
     @functools.partial(jax.jit, compiler_options=compiler_options(plant))
     def go(cparams, x0):
-        carry = (plant.init(prm, None, x0), controller.init(cparams))
-        _, (ys, us) = jax.lax.scan(lambda c, _: step(prm, cparams, c, None), carry, None, length=T)
-        return ys, us
+        return closed_loop(plant, prm, controller, cparams, plant.init(prm, None, x0), None, T=T)
 
     ys, us = go(cparams, x0)
     return jax.tree_util.tree_map(np.asarray, ys), np.asarray(us)
@@ -287,7 +285,7 @@ def _observer_plot(path, t, ys_fs, us_fs, ys_ob, us_ob, est_err):
     axes[0, 0].plot(t, ys_ob["tip"], "--", label="observer-based LQR")
     axes[0, 0].set_ylabel("tip [m]")
     axes[0, 0].legend(fontsize=8)
-    axes[0, 0].set_title("reduced-order observer (tip, hub rate, root strain) vs full state")
+    axes[0, 0].set_title("reduced-order observer (tip, hub rate, strain at the gauge) vs full state")
     axes[1, 0].plot(t, us_fs[:, 0], label="full state")
     axes[1, 0].plot(t, us_ob[:, 0], "--", label="observer")
     axes[1, 0].set_ylabel("torque [N m]")

@@ -523,16 +523,16 @@ def test_experiment_options_name_the_key(tmp_path, capsys):
                                          (["--horizon", "0"], "--horizon"), (["--steps", "0"], "--steps"),
                                          (["--gradient", "truncated", "--window", "0"], "--window")])
 def test_bad_tuning_flags_are_refused_before_tuning(flags, flag, tmp_path, capsys, monkeypatch):
-    from flexjax.fit import tune as tn
+    import flexjax.fit as fit
 
-    monkeypatch.setattr(tn, "tune_dsfb", lambda *a, **k: pytest.fail("tuned with a bad flag"))
+    monkeypatch.setattr(fit, "tune_dsfb", lambda *a, **k: pytest.fail("tuned with a bad flag"))
     assert cli.main(["tune", "dsfb", "--out", str(tmp_path)] + flags) == 2
     err = capsys.readouterr().err
     assert err.startswith(f"flexjax tune: error: {flag}:"), err
 
 
 def test_tune_library_checks_its_learning_rate():
-    from flexjax.fit import tune as tn
+    from flexjax.fit import dsfb as tn
 
     with pytest.raises(ValueError, match="learning_rate"):
         tn.tune_dsfb(tn.DSFBTuneConfig(T=10), learning_rate=-1.0)
