@@ -131,7 +131,7 @@ def train_command(job: Job, out: pathlib.Path, s: dict, quick: bool) -> list[str
 
 def eval_command(out: pathlib.Path, s: dict) -> list[str]:
     return [sys.executable, "-m", "flexjax.cli.main", "eval", "--policy", str(out), "--episodes", str(s["episodes"]),
-            "--held-out", str(s["held_out"]), "--out", str(out / "eval")]
+            "--held-out", str(s["held_out"]), "--out", str(out / "eval"), "--overwrite"]  # a retrained job's is redone
 
 
 def run_parallel(commands: dict[str, list[str]], logs: dict[str, pathlib.Path], parallel: int) -> dict[str, int]:

@@ -586,3 +586,20 @@ def test_randomisation_ranges_are_checked_against_the_physics_step():
     stiff = RandomizationConfig(drive_stiffness_scale=(1.0, 10.0), tip_mass=(0.0, 0.2))
     with pytest.raises(ValueError, match="randomization: the stiffest arm.*substeps"):
         ReachEnv(ReachConfig(segments=1, randomize=True, randomization=stiff))
+
+
+def test_simulate_measures_whether_the_arm_holds_the_move():
+    """``simulate --tip-mass 1000`` (the allowed maximum) swung link 2 to 90-128 deg without a word:
+    the hold error is in summary.json and above 10 deg simulate warns."""
+    from flexjax.cli.commands import simulate as sim_cmd
+    from flexjax.plants.simulate import StepExperiment
+
+    exp = StepExperiment(moves=(0.0, 0.2, 0.3), t_move=0.1, hold=1.0, back=0.2)
+    t = np.arange(0, 1.3, 0.002)
+    target = exp.targets(0.002)
+    wobble = 0.1 * np.sin(40 * t)[:, None] * (target != 0)  # vibration about the target: not an error
+    held = {"t": t, "target": target, "q": target + wobble}
+    assert np.max(sim_cmd.hold_error_deg(held, exp)) < 2.0
+    sagged = {"t": t, "target": target, "q": target + np.deg2rad([0.0, 90.0, 10.0]) * (target != 0)}
+    np.testing.assert_allclose(sim_cmd.hold_error_deg(sagged, exp), [0.0, 90.0, 10.0], atol=1e-9)
+    assert sim_cmd.HOLD_WARN_DEG == 10.0

@@ -45,14 +45,16 @@ HOLD_WARN_DEG = 10.0  # simulate warns when a joint ends the hold further than t
 
 
 def hold_error_deg(result: dict, experiment) -> "np.ndarray":
-    """Per joint, |angle - target| in degrees over the last quarter of the hold (the largest)."""
+    """Per joint, |mean angle - target| in degrees over the last quarter of the hold (the mean, so
+    that the arm's own vibration about the target does not count)."""
     import numpy as np
 
-    t = result["t"]
-    late = (t >= experiment.t_move + 0.75 * experiment.hold) & (t < experiment.t_move + experiment.hold)
+    t, target = result["t"], result["target"]
+    moved = np.all(np.isclose(target, np.asarray(experiment.moves)[None, :]), axis=1)
+    late = (t >= experiment.t_move + 0.75 * experiment.hold) & moved
     if not np.any(late):
         return np.zeros(np.shape(result["q"])[-1])
-    return np.rad2deg(np.max(np.abs(result["q"][late] - result["target"][late]), axis=0))
+    return np.rad2deg(np.abs(np.mean(result["q"][late], axis=0) - np.asarray(experiment.moves)))
 
 
 def calibration_kwargs(preset: str, calibrated: bool | None) -> dict:
