@@ -88,6 +88,21 @@ def error_message(exc: BaseException) -> tuple[str, int]:
     raise exc
 
 
+def _format_warnings(command: str) -> None:
+    """flexjax's own warnings (a skipped damaged checkpoint, held-out arms beyond the physics step)
+    as one line ``flexjax CMD: warning: ...``; others as Python prints them."""
+    import warnings
+
+    original = warnings.formatwarning
+
+    def fmt(message, category, filename, lineno, line=None):
+        if category.__module__.startswith("flexjax") or str(message).startswith(("skipping damaged checkpoint",)):
+            return f"flexjax {command}: warning: {message}\n"
+        return original(message, category, filename, lineno, line)
+
+    warnings.formatwarning = fmt
+
+
 ANTICIPATED = (ValueError, OSError, zipfile.BadZipFile, json.JSONDecodeError, FloatingPointError)
 
 
@@ -107,6 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     from flexjax._util import xla_flags
 
     xla_flags.apply()  # before any command starts JAX's CPU backend (flexjax/_util/xla_flags.py)
+    _format_warnings(args.command)
     try:
         return int(importlib.import_module(commands[args.command][0]).run(args) or 0)
     except (*ANTICIPATED, FlexjaxError) as exc:  # a clear message, no traceback

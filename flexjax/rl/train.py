@@ -278,7 +278,13 @@ def _replace_checked(cfg, overrides: Mapping[str, Any], what: str, **base_kw):
         if isinstance(getattr(cfg, k), tuple) and isinstance(v, list):
             v = tuple(v)
         kw[k] = v
-    return dataclasses.replace(cfg, **kw)
+    try:
+        return dataclasses.replace(cfg, **kw)
+    except ValueError as exc:  # name the --agent override it came from
+        field, sep, rest = str(exc).partition(":")
+        if sep and field.strip() in overrides:
+            raise ValueError(f"agent.{field.strip()}:{rest}") from exc
+        raise
 
 
 def make_agent_config(config: TrainJobConfig, env):

@@ -233,7 +233,8 @@ def latest_checkpoint(directory: str | os.PathLike, verify: bool = True) -> str 
             verify_checkpoint(path)
         except CheckpointError as exc:
             problems.append(str(exc))
-            warnings.warn(f"skipping damaged checkpoint {path}: {exc}", CheckpointWarning, stacklevel=2)
+            reason = str(exc).removeprefix("checkpoint: ")
+            warnings.warn(f"skipping damaged checkpoint {path}: {reason}", CheckpointWarning, stacklevel=2)
             continue
         return path
     if problems:
