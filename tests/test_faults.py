@@ -603,3 +603,27 @@ def test_simulate_measures_whether_the_arm_holds_the_move():
     sagged = {"t": t, "target": target, "q": target + np.deg2rad([0.0, 90.0, 10.0]) * (target != 0)}
     np.testing.assert_allclose(sim_cmd.hold_error_deg(sagged, exp), [0.0, 90.0, 10.0], atol=1e-9)
     assert sim_cmd.HOLD_WARN_DEG == 10.0
+
+
+def test_traced_params_are_checked_with_checkify_when_asked():
+    from jax.experimental import checkify
+
+    from flexjax.plants import flexjoint as fj
+    from flexjax.plants.rollout import rollout
+
+    plant = fj.FlexJointPlant()
+    params = plant.default_params()
+    state = plant.init(params, jax.random.PRNGKey(0))
+    actions = jnp.zeros((5, plant.action_size))
+    flat, _ = jax.tree_util.tree_flatten_with_path(params)
+    name = jax.tree_util.keystr(flat[0][0]).lstrip(".")
+    bad = jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(params),
+                                       [jnp.nan * jnp.ones_like(flat[0][1])] + [x for _, x in flat[1:]])
+    with pytest.raises(ValueError, match=f"params.{name}: must be finite"):
+        rollout(plant, bad, state, actions)  # concrete: refused at once
+    f = checkify.checkify(jax.jit(lambda p: rollout(plant, p, state, actions, check_traced=True)[0]))
+    err, _ = f(params)
+    err.throw()  # finite: no error
+    err, _ = f(bad)
+    with pytest.raises(Exception, match=f"params.{name}: must be finite"):
+        err.throw()

@@ -19,7 +19,14 @@ Params are checked where they enter a rollout, when they are concrete
 ``check_params`` (the MJX arm: ranges of every field and a physics step stable
 for these params). Under ``jit`` / ``grad`` the params are traced and the check
 is skipped: call :func:`check_rollout_params` on the concrete params before
-tracing.
+tracing, or opt in to a traced check with ``rollout(..., check_traced=True)``
+inside a function wrapped by :func:`jax.experimental.checkify.checkify`
+(:func:`checkify_params`)::
+
+    from jax.experimental import checkify
+    f = checkify.checkify(jax.jit(lambda p: rollout(plant, p, s0, actions, check_traced=True)))
+    err, (final, ys) = f(params)
+    err.throw()   # raises, naming the non-finite field
 """
 
 from __future__ import annotations
@@ -56,6 +63,19 @@ def check_rollout_params(plant, params: Any, batched: bool = False) -> None:
         check(jax.tree_util.tree_map(lambda x: np.asarray(x)[i], params), what=f"params[{i}]")
 
 
+def checkify_params(params: Any) -> None:
+    """``checkify.check`` that every float leaf of ``params`` is finite, naming the leaf; for traced
+    params inside a :func:`jax.experimental.checkify.checkify`-wrapped function (concrete ones:
+    :func:`check_rollout_params`)."""
+    from jax.experimental import checkify
+
+    flat, _ = jax.tree_util.tree_flatten_with_path(params)
+    for path, leaf in flat:
+        if jnp.issubdtype(jnp.result_type(leaf), jnp.inexact):
+            name = jax.tree_util.keystr(path).lstrip(".")
+            checkify.check(jnp.all(jnp.isfinite(leaf)), f"params.{name}: must be finite")
+
+
 def rollout(
     plant,
     params: Any,
@@ -64,6 +84,7 @@ def rollout(
     T: int | None = None,
     adjoint: Adjoint | str = "full",
     observe: bool = True,
+    check_traced: bool = False,
 ):
     """Roll a plant forward for ``T`` control steps.
 
@@ -78,12 +99,16 @@ def rollout(
         (``"full"``, ``"remat"``: ``jax.checkpoint`` per control step, ``"forward"``).
       observe: record observations (else ``ys`` is ``None`` and only the final
         state is returned; cheaper).
+      check_traced: also check traced params with ``checkify`` (:func:`checkify_params`; the
+        caller wraps the function in ``checkify.checkify``). Concrete params are always checked.
 
     Returns:
       ``(final_state, ys)`` with ``ys`` a dict of arrays ``[T, ...]``.
     """
     adjoint = as_adjoint(adjoint)
     check_rollout_params(plant, params)
+    if check_traced and not validate.is_concrete(params):
+        checkify_params(params)
     if callable(actions_or_policy):
         if T is None:
             raise ValueError("T: required when a policy is given")
