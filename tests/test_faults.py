@@ -396,7 +396,7 @@ def test_ppo_params_and_losses_are_checked():
 
 def test_training_that_goes_non_finite_stops_keeps_the_last_finite_checkpoint_and_exits_non_zero(
         tmp_path, monkeypatch, capsys):
-    """NaN injected into the value network from iteration 3 on (what a far too large value_lr did)."""
+    """NaN injected into the value network from iteration 3 on (what a far too large value_lr does)."""
     from flexjax.rl.agents import trpo
 
     real = trpo.make_iteration
@@ -589,8 +589,8 @@ def test_randomisation_ranges_are_checked_against_the_physics_step():
 
 
 def test_simulate_measures_whether_the_arm_holds_the_move():
-    """``simulate --tip-mass 1000`` (the allowed maximum) swung link 2 to 90-128 deg without a word:
-    the hold error is in summary.json and above 10 deg simulate warns."""
+    """A tip mass the drives cannot carry (``--tip-mass 1000``, the allowed maximum, swings link 2 far
+    past its target): the hold error is in summary.json and above 10 deg simulate warns."""
     from flexjax.cli.commands import simulate as sim_cmd
     from flexjax.plants.simulate import StepExperiment
 

@@ -38,7 +38,7 @@ def add_parser(p):
     a("--float64", action="store_true", help="evaluate in float64")
     a("--out", default=None, help="output folder (default: <policy folder>/eval; checked writable before anything "
                                  "compiles)")
-    a("--overwrite", action="store_true", help="replace an earlier evaluation in --out (without it: refused)")
+    a("--overwrite", action="store_true", help="replace a previous evaluation in --out (without it: refused)")
 
 
 def run(args) -> int:

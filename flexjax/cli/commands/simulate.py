@@ -37,7 +37,7 @@ def add_parser(p):
                         "arms, else mjx.step), mjx (mjx.step) or chain (same physics, checked against C MuJoCo)")
     p.add_argument("--out", default="out/simulate", help="output folder (checked writable before anything compiles)")
     p.add_argument("--overwrite", action="store_true",
-                   help="replace the results of an earlier simulate in --out (without it: refused)")
+                   help="replace the results of a previous simulate in --out (without it: refused)")
     p.add_argument("--float64", action="store_true", help="simulate in float64")
 
 
