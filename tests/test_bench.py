@@ -4,6 +4,7 @@ import json
 
 import pytest
 
+from flexjax.plants.arm_config import ArmConfig
 from flexjax.bench import bench
 
 
@@ -47,7 +48,7 @@ def test_bench_tiny_cpu_run_writes_expected_json(tmp_path):
 
 @pytest.mark.slow
 def test_bench_physics_comparisons_per_env_params_and_observe(tmp_path):
-    cfg = bench.BenchConfig(sections=("physics",), segments=1, batch_sizes=(2,), steps=5, repeats=1, compare_batch=2)
+    cfg = bench.BenchConfig(sections=("physics",), arm=ArmConfig(segments=1), batch_sizes=(2,), steps=5, repeats=1, compare_batch=2)
     result = bench.run_bench(cfg, out=tmp_path / "b.json", log=lambda s: None)
     assert result["errors"] == {}, result["errors"]
     comps = result["sections"]["physics"]["comparisons"]
@@ -59,7 +60,7 @@ def test_bench_config_rejects_bad_input():
     with pytest.raises(ValueError, match="sections"):
         bench.BenchConfig(sections=("nope",))
     with pytest.raises(ValueError, match="dynamics"):
-        bench.BenchConfig(dynamics="nope")
+        ArmConfig(dynamics="nope")
     with pytest.raises(ValueError, match="batch_sizes"):
         bench.BenchConfig(batch_sizes=(0,))
 
@@ -100,7 +101,7 @@ def test_c_mujoco_timing_waits_for_the_device_lock(tmp_path, monkeypatch):
 
     lock = tmp_path / "bench.lock"
     monkeypatch.setenv("FLEXJAX_BENCH_LOCK", str(lock))
-    cfg = bench.BenchConfig(sections=("mujoco",), segments=1, steps=2, repeats=1, mujoco_batch_sizes=(2,),
+    cfg = bench.BenchConfig(sections=("mujoco",), arm=ArmConfig(segments=1), steps=2, repeats=1, mujoco_batch_sizes=(2,),
                             mujoco_threads=1)
     held = threading.Event()
 
@@ -134,7 +135,7 @@ def test_grad_section_forward_mode_equals_reverse_mode():
     """``--grad-mode forward`` measures the same gradient as reverse mode (1 segment, 4 steps, float32)."""
     rows = {}
     for mode in bench.GRAD_MODES:
-        cfg = bench.BenchConfig(sections=("grad",), segments=1, dynamics="chain", grad_batch_sizes=(2,),
+        cfg = bench.BenchConfig(sections=("grad",), arm=ArmConfig(segments=1, dynamics="chain"), grad_batch_sizes=(2,),
                                 grad_steps=4, repeats=1, grad_mode=mode)
         res = bench.bench_grad(cfg, lambda s: None, None)
         assert res["mode"] == mode and res["remat"] == ("step" if mode == "reverse" else "none")

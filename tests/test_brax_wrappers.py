@@ -19,6 +19,7 @@ pytest.importorskip("brax")
 
 from brax.envs.wrappers import training as brax_training  # noqa: E402
 
+from flexjax.plants.arm_config import ArmConfig
 from flexjax._util import xla_flags  # noqa: E402
 from flexjax.rl.agents import brax_wrappers  # noqa: E402
 from flexjax.rl.envs.reach import ReachConfig, ReachEnv  # noqa: E402
@@ -80,7 +81,7 @@ def test_first_episode_is_brax_then_new_targets_each_episode():
 
 
 def test_reach_arm_new_target_and_randomised_arm_each_episode():
-    env = ReachEnv(ReachConfig(segments=1, dynamics="chain", episode_length=100, randomize=True))
+    env = ReachEnv(ReachConfig(arm=ArmConfig(segments=1, dynamics="chain"), episode_length=100, randomize=True))
     ours = _run(brax_wrappers.wrap(env, episode_length=EPISODE), EPISODE)
     tip_mass = lambda s: np.asarray(s.info["params"].tip_mass)  # noqa: E731
     first, end = ours[0], ours[EPISODE]

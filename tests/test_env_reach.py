@@ -14,6 +14,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from flexjax.plants.arm_config import ArmConfig
 from flexjax.rl.envs import randomize as rnd
 from flexjax.rl.envs import rewards as rw
 from flexjax.rl.envs.reach import ReachConfig, ReachEnv
@@ -65,15 +66,10 @@ def test_reward_config_checks():
         rw.RewardConfig(strain_axis=2)
     with pytest.raises(ValueError, match="strain_source"):
         rw.RewardConfig(strain_source="gauge")
-    from flexjax.rl import train  # its jax-free copies of the ranges
-
-    assert train.BETA_RANGE == rw.BETA_RANGE and train.STRAIN_SOURCES == rw.STRAIN_SOURCES
-    from flexjax.model.timestep import MAX_FORCED_FRACTION
-
-    assert train.MAX_MARGIN == MAX_FORCED_FRACTION
+    from flexjax.rl import train
     from flexjax.rl.envs.reach import ReachConfig
 
-    assert train.TrainJobConfig().margin == ReachConfig().margin
+    assert train.TrainJobConfig().arm == ReachConfig().arm
     assert train.TrainJobConfig().strain_source == rw.default_config().strain_source
 
 
@@ -172,7 +168,7 @@ def test_held_out_set_lies_outside_training_ranges():
 
 @pytest.fixture(scope="module")
 def env():
-    return ReachEnv(ReachConfig(segments=1, episode_length=EPISODE, randomize=True))
+    return ReachEnv(ReachConfig(arm=ArmConfig(segments=1), episode_length=EPISODE, randomize=True))
 
 
 def _numpy_fk(q, l1=0.44, l2=0.44):
@@ -270,7 +266,7 @@ def test_reach_config_checks():
         ReachConfig(max_increment=0.0)
     with pytest.raises(ValueError, match="beta"):
         ReachConfig(reward=rw.RewardConfig(beta=1e6))
-    assert ReachConfig().segments == 5 and ReachConfig().episode_length == 500
+    assert ReachConfig().arm.segments == 5 and ReachConfig().episode_length == 500
     assert math.isclose(ReachConfig().target_high[1], math.radians(45))
 
 

@@ -7,13 +7,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from flexjax.plants.arm_config import ArmConfig
 from flexjax.rl import evaluate as ev
 from flexjax.rl.envs.reach import ReachConfig, ReachEnv
 from flexjax._util.xla_flags import FUSION_ON  # the chain step compiles and runs faster fused
 
 
 def _env(mode, steps=100):
-    return ReachEnv(ReachConfig(segments=1, dynamics="chain", episode_length=steps, action_mode=mode))
+    return ReachEnv(ReachConfig(arm=ArmConfig(segments=1, dynamics="chain"), episode_length=steps, action_mode=mode))
 
 
 def _jit(f):
@@ -68,21 +69,19 @@ def test_no_baseline_for_torque_actions():
     assert math.isclose(_env("target_position").config.command_limit, math.pi / 2)
 
 
-def test_job_config_action_modes_equal_the_envs():
+def test_job_config_action_modes_are_the_envs():
     from flexjax.rl import train
-    from flexjax.rl.envs import reach
 
-    assert train.ACTION_MODES == reach.ACTION_MODES
     train.TrainJobConfig(action_mode="target_position")
     with pytest.raises(ValueError, match="action_mode"):
         train.TrainJobConfig(action_mode="velocity")
 
 
-def test_job_config_ppo_presets_equal_the_agents():
+def test_job_config_ppo_presets_name_the_agents():
     from flexjax.rl import train
     from flexjax.rl.agents import ppo
 
-    assert train.PPO_PRESETS == tuple(ppo.PRESETS)
+    assert train.PPO_PRESETS == tuple(ppo.PRESETS)  # one list (flexjax.rl.options), checked on import too
     with pytest.raises(ValueError, match="ppo_preset.*reach_episode"):
         train.TrainJobConfig(ppo_preset="reach_fast")
 

@@ -8,7 +8,7 @@ import sys
 import pytest
 
 from flexjax.cli import main as cli
-from flexjax.cli.main import experiments_registry as registry
+from flexjax.cli import experiments_registry as registry
 from flexjax.cli.commands.experiment import parse_options
 
 rl = pytest.importorskip("experiments.rl_rewards")
@@ -30,7 +30,7 @@ def test_train_commands_parse_into_the_intended_jobs(tmp_path):
         assert cmd[:3] == [sys.executable, "-m", "flexjax.cli.main"]
         cfg = train_cmd.resolve(cli.build_parser(load="train").parse_args(cmd[3:]))
         assert (cfg.algo, cfg.reward, cfg.beta) == (job.algo, job.reward, job.beta)
-        assert (cfg.segments, cfg.spring_layout, cfg.time_budget_s) == (4, "fitted", 900.0)
+        assert (cfg.arm.segments, cfg.arm.spring_layout, cfg.time_budget_s) == (4, "fitted", 900.0)
         assert cfg.action_mode == "target_position"
         if job.algo == "ppo":
             assert cfg.ppo_preset == "reach_episode"

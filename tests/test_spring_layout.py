@@ -104,13 +104,13 @@ def test_reach_env_and_its_eval_twin_carry_the_layout():
     from flexjax.rl.evaluate import make_eval_env
     from flexjax.rl.train import TrainJobConfig, make_env, policy_meta
 
-    job = TrainJobConfig(segments=2, spring_layout="fitted")
+    job = TrainJobConfig.from_dict(dict(segments=2, spring_layout="fitted"))
     env = make_env(job)
     assert env.plant.spec.spring_layout == "fitted"
     meta = policy_meta(job, env, steps=0)
     assert make_eval_env(meta).plant.spec == env.plant.spec
     with pytest.raises(ValueError, match="spring_layout"):
-        TrainJobConfig(segments=9, spring_layout="fitted")
+        TrainJobConfig.from_dict(dict(segments=9, spring_layout="fitted"))
 
 
 def test_calibrated_preset_keeps_the_published_modes_with_the_fitted_layout():

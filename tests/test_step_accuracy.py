@@ -7,6 +7,7 @@ actuator, so nothing of flexjax's JAX code is in these numbers.
 import numpy as np
 import pytest
 
+from flexjax.plants.arm_config import ArmConfig
 from flexjax.bench import bench
 from flexjax.model.params import sasaki_two_link
 from flexjax.model.step_accuracy import servo_step_trajectory, step_margin_errors
@@ -48,8 +49,8 @@ def test_bench_margin_sets_the_c_model_step(fitted4):
     assert choice.substeps == 12 and m.opt.timestep == pytest.approx(0.002 / 12)
     from flexjax.model.timestep import DEFAULT_MARGIN
 
-    assert bench.BenchConfig().margin == DEFAULT_MARGIN
+    assert bench.BenchConfig().arm.margin == DEFAULT_MARGIN
     with pytest.raises(ValueError, match="step_margins: must be in"):
         bench.BenchConfig(step_margins=(0.5, 1.2))
     with pytest.raises(ValueError, match="margin: must be in"):
-        bench.BenchConfig(margin=0.0)
+        bench.BenchConfig(arm=ArmConfig(margin=0.0))

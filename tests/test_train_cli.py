@@ -8,6 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from flexjax.plants.arm_config import ArmConfig
 from flexjax.cli import main as cli
 from flexjax.rl.agents import checkpoint as ckpt
 from flexjax.rl.agents import networks as nets
@@ -264,7 +265,7 @@ def test_calibrated_flag_reaches_the_env_and_the_eval_env():
     parse = cli.build_parser(load="train").parse_args
     job = train_cmd.resolve(parse(["train", "--calibrated", "--segments", "1", "--num-envs", "2"]))
     env = make_env(job)
-    assert job.calibrated and env.config.calibrated
+    assert job.arm.calibrated and env.config.arm.calibrated
     np.testing.assert_allclose(drives(env), CALIBRATED_DRIVE_STIFFNESS)
     meta = policy_meta(job, env, steps=0)
     assert meta["calibrated"] is True
@@ -279,9 +280,9 @@ def test_calibrated_flag_reaches_the_env_and_the_eval_env():
 
     for bad in ("false", 1):
         with pytest.raises(ValueError, match="calibrated: must be True or False"):
-            TrainJobConfig(calibrated=bad)
+            TrainJobConfig(arm=ArmConfig(calibrated=bad))
         with pytest.raises(ValueError, match="calibrated: must be True or False"):
-            ReachConfig(calibrated=bad)
+            ArmConfig(calibrated=bad)
 
 
 
@@ -300,9 +301,9 @@ def test_dynamics_flag_reaches_the_plant_and_the_eval_env():
     assert make_eval_env(meta).plant.dynamics == "chain"
     # a policy saved before the option existed was trained on mjx.step
     assert make_eval_env({k: v for k, v in meta.items() if k != "dynamics"}).plant.dynamics == "mjx"
-    for make in (TrainJobConfig, ReachConfig):
+    for make in (TrainJobConfig.from_dict, lambda d: ArmConfig(**d)):
         with pytest.raises(ValueError, match="dynamics"):
-            make(dynamics="featherstone")
+            make(dict(dynamics="featherstone"))
 
 
 def test_margin_flag_sets_the_physics_step_of_the_plant_and_the_eval_env():
@@ -323,9 +324,9 @@ def test_margin_flag_sets_the_physics_step_of_the_plant_and_the_eval_env():
     # a policy saved before the option existed was trained at the default step
     assert make_eval_env({k: v for k, v in meta.items() if k != "margin"}).plant.substeps == 17
     assert make_env(train_cmd.resolve(parse(args))).plant.substeps == 17
-    for make in (TrainJobConfig, ReachConfig):
+    for make in (TrainJobConfig.from_dict, lambda d: ArmConfig(**d)):
         with pytest.raises(ValueError, match=r"margin: must be in \(0.0, 0.9\]"):
-            make(margin=0.95)
+            make(dict(margin=0.95))
 
 
 def test_strain_source_flag_reaches_the_reward_and_the_eval_env():
@@ -355,7 +356,7 @@ def test_eval_reach_nominal_and_held_out_tiny(tmp_path):
     """An (untrained) policy on a 1-segment arm, 20-step episodes: exercises held-out arms + strain metrics."""
     from flexjax.rl.envs.reach import ReachConfig, ReachEnv
 
-    env = ReachEnv(ReachConfig(segments=1, episode_length=20))
+    env = ReachEnv(ReachConfig(arm=ArmConfig(segments=1), episode_length=20))
     layers = nets.mlp_init(jax.random.PRNGKey(1), [env.observation_size, 8, env.action_size], final_scale=0.1)
     path = export_policy(tmp_path / "policy.npz", {"layers": layers},
                          meta={"env": "reach", "segments": 1, "episode_length": 20, "reward": "r14", "beta": 2.5e5})

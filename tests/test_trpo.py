@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from jax.flatten_util import ravel_pytree
 
+from flexjax.plants.arm_config import ArmConfig
 from flexjax.rl.agents import networks as nets
 from flexjax.rl.agents import trpo
 from flexjax.rl.envs.toy import PointMassReach
@@ -282,7 +283,7 @@ def test_reach_iteration_compiles_once(caplog):
 
     from flexjax.rl.envs.reach import ReachConfig, ReachEnv
 
-    env = ReachEnv(ReachConfig(segments=1))
+    env = ReachEnv(ReachConfig(arm=ArmConfig(segments=1)))
     cfg = trpo.TRPOConfig(num_envs=2, unroll_length=3, value_batch_size=6, cg_iters=2, value_epochs=1)
     with jax.log_compiles(True), caplog.at_level(logging.WARNING):
         _, m = trpo.train(env, cfg, num_timesteps=3 * cfg.batch_size, seed=0)

@@ -6,13 +6,20 @@ import importlib
 from typing import Callable
 
 
-def lazy_exports(package: str, exports: dict[str, str]) -> tuple[Callable[[str], object], Callable[[], list[str]]]:
-    """``(__getattr__, __dir__)`` for ``package`` whose public ``name`` lives in ``exports[name]``.
+def lazy_exports(package: str, modules: dict[str, str]) -> tuple[dict[str, str], Callable[[str], object],
+                                                                  Callable[[], list[str]]]:
+    """``(exports, __getattr__, __dir__)`` for ``package``, whose public names live in other modules.
 
-    ``exports`` maps a public name to ``"module"`` or ``"module:attribute"`` (when the attribute is
-    named differently there). A name is imported the first time it is read and then cached in the
-    package's namespace.
+    ``modules`` maps a module to the names it provides, separated by spaces; ``name=attribute``
+    exports the module's ``attribute`` as ``name``. ``exports`` maps each public name to
+    ``"module"`` or ``"module:attribute"``. A name is imported the first time it is read and then
+    cached in the package's namespace.
     """
+    exports = {}
+    for module, names in modules.items():
+        for item in names.split():
+            name, _, attribute = item.partition("=")
+            exports[name] = f"{module}:{attribute}" if attribute else module
 
     def __getattr__(name: str):
         target = exports.get(name)
@@ -26,4 +33,4 @@ def lazy_exports(package: str, exports: dict[str, str]) -> tuple[Callable[[str],
     def __dir__() -> list[str]:
         return sorted(exports)
 
-    return __getattr__, __dir__
+    return exports, __getattr__, __dir__

@@ -2,11 +2,9 @@
 
 from flexjax._util.lazy import lazy_exports
 
-_EXPORTS = {
-    "BenchConfig": "flexjax.bench.bench",
-    "run_bench": "flexjax.bench.bench",
-    "format_table": "flexjax.bench.bench",
+_MODULES = {
+    "flexjax.bench.bench": "BenchConfig run_bench format_table",
 }
 
+_EXPORTS, __getattr__, __dir__ = lazy_exports(__name__, _MODULES)
 __all__ = [*_EXPORTS]
-__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

@@ -48,8 +48,10 @@ import numpy as np
 from flexjax._util import validate
 from flexjax.fit.autodiff import AD_MODES as GRAD_MODES
 from flexjax._util.mjx_import import import_mjx
-from flexjax.plants import DYNAMICS
-from flexjax.plants.chain_dynamics import SMALL_SUMS as CHAIN_SUMS
+from flexjax.model.spring_layout import SPRING_LAYOUTS
+from flexjax.model.stability import MAX_FORCED_FRACTION
+from flexjax.plants import SMALL_SUMS as CHAIN_SUMS
+from flexjax.plants.arm_config import ArmConfig
 
 SECTIONS = ("modal", "steps", "mujoco", "mjwarp", "physics", "grad", "trpo", "ppo", "compile")
 GRAD_WRT = ("servo_gains", "tip_mass")
@@ -62,18 +64,12 @@ class BenchConfig:
 
     Attributes:
       sections: which sections to run (subset of :data:`SECTIONS`).
-      segments: segments per link of the ``sasaki_two_link`` preset.
-      joint_type: elastic joint type (``hinge2``, ``hinge3``, ``ball``).
-      spring_layout: ``uniform`` or ``fitted`` (:mod:`flexjax.model.spring_layout`).
-      dynamics: how the MJX-model sections step the arm: ``auto`` (the plant's default: ``chain``
-        where it models the arm), ``mjx`` (``mjx.step``) or ``chain``
-        (:mod:`flexjax.plants.chain_dynamics`); physics, grad, trpo, ppo, compile. The JSON holds
-        the resolved choice.
-      chain_sums: the chain step's small sums, ``reduce`` or ``unrolled`` (physics and grad
-        sections; :attr:`flexjax.plants.chain_dynamics.ChainStructure.sums`).
-      margin: stability margin of the physics step (:func:`flexjax.model.timestep.choose_timestep`,
-        omega_max dt <= 2 margin; default 0.5) for the mujoco, physics and grad sections, so that
-        a ratio compares the same step; a larger one means fewer substeps (PERF_NOTES entry 20).
+      arm: the ``sasaki_two_link`` arm and how it is stepped
+        (:class:`~flexjax.plants.arm_config.ArmConfig`): its segments, joint type and spring layout
+        for every section on the arm; its dynamics (the JSON holds the resolved choice) for the
+        physics, grad, trpo, ppo and compile sections; its chain sums for physics and grad; its
+        margin (omega_max dt <= 2 margin) for the mujoco, physics and grad sections, so that a
+        ratio compares the same step.
       step_margins: the steps section's margins: each one's substeps and its closed-loop
         deviation from a fine step in C MuJoCo (:mod:`flexjax.model.step_accuracy`).
       batch_sizes: MJX physics sweep, ascending; stops at the first OOM.
@@ -109,12 +105,7 @@ class BenchConfig:
     """
 
     sections: tuple[str, ...] = ("modal", "mujoco", "mjwarp", "physics", "grad", "trpo", "ppo")
-    segments: int = 5
-    joint_type: str = "hinge2"
-    spring_layout: str = "uniform"
-    dynamics: str = "auto"
-    chain_sums: str = "reduce"
-    margin: float = 0.5  # == flexjax.model.timestep.DEFAULT_MARGIN (tested)
+    arm: ArmConfig = dataclasses.field(default_factory=ArmConfig)
     step_margins: tuple[float, ...] = (0.5, 0.7, 0.85)
     batch_sizes: tuple[int, ...] = (1, 64, 1024, 4096, 16384, 65536)
     steps: int = 100
@@ -147,16 +138,8 @@ class BenchConfig:
             raise ValueError("sections: need at least one")
         for s in self.sections:
             validate.choice("sections", s, SECTIONS)
-        validate.integer("segments", self.segments, 1, 64)
-        validate.choice("joint_type", self.joint_type, ("hinge2", "hinge3", "ball"))
-        from flexjax.model.spring_layout import SPRING_LAYOUTS, spring_layout
-
-        spring_layout(self.spring_layout, self.segments)  # ValueError naming the field and range
-        validate.choice("dynamics", self.dynamics, DYNAMICS)
-        validate.choice("chain_sums", self.chain_sums, CHAIN_SUMS)
-        from flexjax.model.timestep import MAX_FORCED_FRACTION  # lazy: the module costs ~0.3 s (scipy) at CLI start
-
-        validate.in_range("margin", self.margin, 0.0, MAX_FORCED_FRACTION, lo_open=True)
+        if not isinstance(self.arm, ArmConfig):
+            raise ValueError(f"arm: expected an ArmConfig, got {self.arm!r}")
         for mg in self.step_margins:
             validate.in_range("step_margins", mg, 0.0, MAX_FORCED_FRACTION, lo_open=True)
         for layout in self.modal_spring_layouts:
@@ -451,11 +434,11 @@ def _physics_case(plant, params, batch: int, steps: int, repeats: int, observe: 
 def bench_physics(cfg: BenchConfig, log: Callable[[str], None], deadline: float | None) -> dict:
     from flexjax.plants.mjx_arm import ArmPlant
 
-    spec, prm = _arm(cfg.segments, cfg.joint_type, cfg.spring_layout)
-    plant = ArmPlant(spec, prm, action_mode="target", dynamics=cfg.dynamics, chain_sums=cfg.chain_sums,
-                     margin=cfg.margin)
+    spec, prm = _arm(cfg.arm.segments, cfg.arm.joint_type, cfg.arm.spring_layout)
+    plant = ArmPlant(spec, prm, action_mode="target", dynamics=cfg.arm.dynamics, chain_sums=cfg.arm.chain_sums,
+                     margin=cfg.arm.margin)
     res: dict[str, Any] = {
-        "segments": cfg.segments, "joint_type": cfg.joint_type, "spring_layout": cfg.spring_layout,
+        "segments": cfg.arm.segments, "joint_type": cfg.arm.joint_type, "spring_layout": cfg.arm.spring_layout,
         "dynamics": plant.dynamics, "chain_sums": plant.chain_sums, "margin": plant.margin,
         "action_mode": "target",
         "substeps": plant.substeps, "physics_dt": plant.physics_dt, "control_dt": plant.control_dt,
@@ -531,7 +514,7 @@ def bench_mujoco(cfg: BenchConfig, log: Callable[[str], None], deadline: float |
     import mujoco
     from mujoco import rollout as mj_rollout
 
-    spec, prm, choice, m = c_model(cfg.segments, cfg.joint_type, cfg.mujoco_control, cfg.spring_layout, cfg.margin)
+    spec, prm, choice, m = c_model(cfg.arm.segments, cfg.arm.joint_type, cfg.mujoco_control, cfg.arm.spring_layout, cfg.arm.margin)
     substeps = choice.substeps
     nthread = cfg.mujoco_threads or os.cpu_count() or 1
     nu = m.nu
@@ -556,7 +539,7 @@ def bench_mujoco(cfg: BenchConfig, log: Callable[[str], None], deadline: float |
         single = (time.perf_counter() - t0) / n_single
 
     res: dict[str, Any] = {
-        "segments": cfg.segments, "joint_type": cfg.joint_type, "substeps": substeps, "margin": cfg.margin,
+        "segments": cfg.arm.segments, "joint_type": cfg.arm.joint_type, "substeps": substeps, "margin": cfg.arm.margin,
         "physics_dt": choice.physics_dt, "nthread": nthread, "control": cfg.mujoco_control,
         "control_note": (
             "open-loop torques 0.3 x torque_limit x sin(2 pi 2 Hz t + phase) held over each 2 ms control step "
@@ -642,7 +625,7 @@ def bench_mjwarp(cfg: BenchConfig, log: Callable[[str], None], deadline: float |
     try:
         mjx = import_mjx()
 
-        _, _, _, m = c_model(1, cfg.joint_type)
+        _, _, _, m = c_model(1, cfg.arm.joint_type)
         mjx.put_model(m, impl="warp")
         res["mjx_impl_warp"] = "put_model(impl='warp') works"
     except Exception as exc:  # noqa: BLE001
@@ -664,9 +647,9 @@ def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
     from flexjax.plants.mjx_arm import ArmPlant
     from flexjax.plants.rollout import rollout
 
-    spec, prm = _arm(cfg.segments, cfg.joint_type, cfg.spring_layout)
-    plant = ArmPlant(spec, prm, action_mode="target", dynamics=cfg.dynamics, chain_sums=cfg.chain_sums,
-                     margin=cfg.margin)
+    spec, prm = _arm(cfg.arm.segments, cfg.arm.joint_type, cfg.arm.spring_layout)
+    plant = ArmPlant(spec, prm, action_mode="target", dynamics=cfg.arm.dynamics, chain_sums=cfg.arm.chain_sums,
+                     margin=cfg.arm.margin)
     dtype = jnp.result_type(float)
     params_j = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), prm)
     steps = cfg.grad_steps
@@ -692,7 +675,7 @@ def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
     # 4 fitted segments) and ran no faster (PERF_NOTES entry 13)
     grad_fn = jax.jit(autodiff.value_and_grad(cost, cfg.grad_mode))
     res: dict[str, Any] = {
-        "segments": cfg.segments, "joint_type": cfg.joint_type, "dynamics": plant.dynamics,
+        "segments": cfg.arm.segments, "joint_type": cfg.arm.joint_type, "dynamics": plant.dynamics,
         "chain_sums": plant.chain_sums, "margin": plant.margin, "steps": steps,
         "substeps": plant.substeps, "adjoint": adjoint, "mode": cfg.grad_mode, "wrt": cfg.grad_wrt,
         "cost": "mean over envs of sum_t (1e6 strain)^2 * dt, strain [n_links, 2] at the link roots; "
@@ -745,17 +728,19 @@ def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
 
 # ------------------------------------------------------------------ RL
 
-def _reach_env(segments: int, spring_layout: str, dynamics: str):
+def _reach_env(cfg: BenchConfig):
+    """The reach env of the RL sections: the bench's arm, with ``rl_segments`` if given."""
     from flexjax.rl.envs.reach import ReachConfig, ReachEnv
 
-    return ReachEnv(ReachConfig(segments=segments, spring_layout=spring_layout, dynamics=dynamics))
+    arm = dataclasses.replace(cfg.arm, segments=cfg.rl_segments or cfg.arm.segments)
+    return ReachEnv(ReachConfig(arm=arm))
 
 
 def bench_trpo(cfg: BenchConfig, log: Callable[[str], None], deadline: float | None) -> dict:
     from flexjax.rl.agents import trpo
 
-    segments = cfg.rl_segments or cfg.segments
-    env = _reach_env(segments, cfg.spring_layout, cfg.dynamics)
+    segments = cfg.rl_segments or cfg.arm.segments
+    env = _reach_env(cfg)
     config = trpo.TRPOConfig(num_envs=cfg.rl_num_envs, unroll_length=cfg.rl_unroll_length,
                              value_batch_size=min(cfg.trpo_value_batch, cfg.rl_num_envs * cfg.rl_unroll_length),
                              num_devices=1)
@@ -772,7 +757,7 @@ def bench_trpo(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
     sps = len(timed) * config.batch_size / wall
     log(f"  trpo: first iteration (compile + run) {first:.1f} s; {sps:.3g} env steps/s over {len(timed)} iterations")
     return {
-        "segments": segments, "spring_layout": cfg.spring_layout, "dynamics": env.plant.dynamics, "num_envs": config.num_envs,
+        "segments": segments, "spring_layout": cfg.arm.spring_layout, "dynamics": env.plant.dynamics, "num_envs": config.num_envs,
         "unroll_length": config.unroll_length,
         "env_steps_per_iteration": config.batch_size, "value_batch_size": config.value_batch_size,
         "value_epochs": config.value_epochs, "cg_iters": config.cg_iters, "substeps": env.plant.substeps,
@@ -785,8 +770,8 @@ def bench_trpo(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
 def bench_ppo(cfg: BenchConfig, log: Callable[[str], None], deadline: float | None) -> dict:
     from flexjax.rl.agents import ppo
 
-    segments = cfg.rl_segments or cfg.segments
-    env = _reach_env(segments, cfg.spring_layout, cfg.dynamics)
+    segments = cfg.rl_segments or cfg.arm.segments
+    env = _reach_env(cfg)
     n = cfg.rl_num_envs
     # batch_size * num_minibatches = num_envs: one unroll of every env per SGD pass
     minibatches = 16 if n % 16 == 0 else 1
@@ -809,7 +794,7 @@ def bench_ppo(cfg: BenchConfig, log: Callable[[str], None], deadline: float | No
     log(f"  ppo: compile + first epoch {history[1]['t'] - t_start:.1f} s; {sps_wall:.3g} env steps/s "
         f"(incl. eval), brax training/sps {brax_sps}")
     return {
-        "segments": segments, "spring_layout": cfg.spring_layout, "dynamics": env.plant.dynamics, "num_envs": n,
+        "segments": segments, "spring_layout": cfg.arm.spring_layout, "dynamics": env.plant.dynamics, "num_envs": n,
         "unroll_length": config.unroll_length,
         "batch_size": config.batch_size, "num_minibatches": config.num_minibatches,
         "num_updates_per_batch": config.num_updates_per_batch, "num_eval_envs": config.num_eval_envs,
@@ -831,7 +816,7 @@ def bench_modal(cfg: BenchConfig, log: Callable[[str], None], deadline: float | 
     from flexjax.model.timestep import bending_frequencies, cantilever_frequencies
 
     res: dict[str, Any] = {"link": 1, "reference_segments": cfg.modal_reference_segments, "rows": []}
-    for jt in cfg.modal_joint_types or (cfg.joint_type,):
+    for jt in cfg.modal_joint_types or (cfg.arm.joint_type,):
         spec, prm = _arm(2, jt)
         tip_mass = float(prm.tip_mass)
         ei = float(np.asarray(prm.youngs_modulus)[1] * np.asarray(second_moments(spec, prm))[1, 0])
@@ -873,9 +858,9 @@ def bench_steps(cfg: BenchConfig, log: Callable[[str], None], deadline: float | 
     """Accuracy of larger physics steps (:func:`flexjax.model.step_accuracy.step_margin_errors`)."""
     from flexjax.model.step_accuracy import step_margin_errors
 
-    spec, prm = _arm(cfg.segments, cfg.joint_type, cfg.spring_layout)
+    spec, prm = _arm(cfg.arm.segments, cfg.arm.joint_type, cfg.arm.spring_layout)
     res = step_margin_errors(spec, prm, margins=tuple(sorted(cfg.step_margins)))
-    res.update(segments=cfg.segments, joint_type=cfg.joint_type, spring_layout=cfg.spring_layout)
+    res.update(segments=cfg.arm.segments, joint_type=cfg.arm.joint_type, spring_layout=cfg.arm.spring_layout)
     for r in res["rows"]:
         log(f"  margin {r['margin']:.2f}: {r['substeps']:>3} substeps (omega dt {r['stability_number']:.2f}), "
             f"vs {res['reference_substeps']} substeps: tip {r['tip_max_m'] * 1e3:.3f} mm max, "
@@ -915,15 +900,15 @@ def _compile_probe(segments: int, joint_type: str, dynamics: str = "auto") -> di
 
 def bench_compile(cfg: BenchConfig, log: Callable[[str], None], deadline: float | None) -> dict:
     """Cold vs cached compile of one preset plant step, each in a fresh process."""
-    segments = cfg.compile_segments or cfg.segments
-    res: dict[str, Any] = {"segments": segments, "joint_type": cfg.joint_type, "runs": []}
+    segments = cfg.compile_segments or cfg.arm.segments
+    res: dict[str, Any] = {"segments": segments, "joint_type": cfg.arm.joint_type, "runs": []}
     with tempfile.TemporaryDirectory(prefix="flexjax-jax-cache-") as cache:
         env = dict(os.environ)
         env.update(JAX_COMPILATION_CACHE_DIR=cache, JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
                    JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0")
         if cfg.float64:
             env["JAX_ENABLE_X64"] = "1"
-        probe = json.dumps({"segments": segments, "joint_type": cfg.joint_type, "dynamics": cfg.dynamics})
+        probe = json.dumps({"segments": segments, "joint_type": cfg.arm.joint_type, "dynamics": cfg.arm.dynamics})
         for label in ("cold", "cached"):
             t0 = time.perf_counter()
             proc = subprocess.run([sys.executable, "-m", "flexjax.bench.bench", "--compile-probe", probe], env=env,
@@ -937,7 +922,7 @@ def bench_compile(cfg: BenchConfig, log: Callable[[str], None], deadline: float 
             log(f"  compile {label}: trace+lower {row['trace_lower_s']:.1f} s, compile {row['compile_s']:.1f} s, "
                 f"process {wall:.1f} s")
         res["cache_files"] = len(os.listdir(cache))
-    res["dynamics"] = res["runs"][0]["dynamics"]  # as the probe's plant resolved cfg.dynamics
+    res["dynamics"] = res["runs"][0]["dynamics"]  # as the probe's plant resolved cfg.arm.dynamics
     cold, cached = res["runs"]
     res["targets"] = {"cold_lt_60s": cold["step_total_s"] < 60, "cached_lt_5s": cached["step_total_s"] < 5}
     return res

@@ -10,28 +10,13 @@
 
 from flexjax._util.lazy import lazy_exports
 
-_EXPORTS = {
-    "tune": "flexjax.fit.optimize",
-    "TuneResult": "flexjax.fit.optimize",
-    "make_optimizer": "flexjax.fit.optimize",
-    "save_result": "flexjax.fit.optimize",
-    "to_plain": "flexjax.fit.optimize",
-    "format_values": "flexjax.fit.optimize",
-    "value_and_grad": "flexjax.fit.autodiff",
-    "GRADIENTS": "flexjax.fit.dsfb",
-    "DSFBTuneConfig": "flexjax.fit.dsfb",
-    "make_dsfb_problem": "flexjax.fit.dsfb",
-    "tune_dsfb": "flexjax.fit.dsfb",
-    "LQRTuneConfig": "flexjax.fit.lqr",
-    "LQR_REFERENCE": "flexjax.fit.lqr",
-    "lqr_metric": "flexjax.fit.lqr",
-    "tune_lqr": "flexjax.fit.lqr",
-    "nelder_mead_lqr": "flexjax.fit.lqr",
-    "grid_lqr": "flexjax.fit.lqr",
-    "identify_timeseries": "flexjax.fit.identify",
-    "identify_modal": "flexjax.fit.identify",
-    "calibrate_sasaki": "flexjax.fit.identify",
+_MODULES = {
+    "flexjax.fit.optimize": "tune TuneResult make_optimizer save_result to_plain format_values",
+    "flexjax.fit.autodiff": "value_and_grad",
+    "flexjax.fit.dsfb": "GRADIENTS DSFBTuneConfig make_dsfb_problem tune_dsfb",
+    "flexjax.fit.lqr": "LQRTuneConfig LQR_REFERENCE lqr_metric tune_lqr nelder_mead_lqr grid_lqr",
+    "flexjax.fit.identify": "identify_timeseries identify_modal calibrate_sasaki",
 }
 
-__all__ = list(_EXPORTS)
-__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
+_EXPORTS, __getattr__, __dir__ = lazy_exports(__name__, _MODULES)
+__all__ = [*_EXPORTS]

@@ -28,8 +28,7 @@ from flexjax.model.mjcf import build_model
 from flexjax.model.params import ArmParams
 from flexjax.model.spec import ArmSpec
 
-DEFAULT_MARGIN = 0.5
-MAX_FORCED_FRACTION = 0.9
+from flexjax.model.stability import DEFAULT_MARGIN, MAX_FORCED_FRACTION  # noqa: F401  (re-exported)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -50,7 +50,7 @@ import numpy as np
 
 from flexjax._util import validate
 
-SMALL_SUMS = ("reduce", "unrolled")
+from flexjax.plants import SMALL_SUMS  # the choices live where the CLI reads them without jax
 
 
 @dataclasses.dataclass(frozen=True)

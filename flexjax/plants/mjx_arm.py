@@ -50,7 +50,7 @@ from flexjax.model.layout import Layout, model_arrays
 from flexjax.model.mjcf import SENSORS_PER_LINK, build_model
 from flexjax._util.mjx_import import import_mjx
 from flexjax.model.params import ArmParams, section_moduli, validate_params
-from flexjax.plants import DYNAMICS, chain_dynamics
+from flexjax.plants import SMALL_SUMS, chain_dynamics, dynamics_for
 from flexjax._util.precision import PHYSICS_MATMUL_PRECISION, check_matmul_precision, exact_matmuls
 from flexjax.model.spec import ArmSpec
 from flexjax.model.timestep import TimestepChoice, choose_timestep
@@ -65,10 +65,7 @@ def resolve_dynamics(dynamics: str, spec: ArmSpec) -> str:
     :func:`flexjax.plants.chain_dynamics.unsupported` names (tests/test_chain_dynamics.py checks it
     for every joint type). Decided from the spec alone, so that no JAX backend starts (``flexjax
     train`` sets XLA's flags from it first)."""
-    validate.choice("dynamics", dynamics, DYNAMICS)
-    if dynamics != "auto":
-        return dynamics
-    return "mjx" if spec.joint_type == "ball" else "chain"
+    return dynamics_for(dynamics, spec.joint_type)
 
 
 @struct.dataclass
@@ -120,7 +117,7 @@ class ArmPlant:
     def __post_init__(self):
         check_matmul_precision(self.matmul_precision)
         validate.choice("action_mode", self.action_mode, ACTION_MODES)
-        validate.choice("chain_sums", self.chain_sums, chain_dynamics.SMALL_SUMS)
+        validate.choice("chain_sums", self.chain_sums, SMALL_SUMS)
         object.__setattr__(self, "dynamics", resolve_dynamics(self.dynamics, self.spec))
         validate_params(self.spec, self.params)
         if self.spec.clamped:

@@ -227,11 +227,16 @@ def make_eval_env(meta: dict, env: str | None = None, segments: int | None = Non
     from flexjax.rl.envs import rewards as rw
     from flexjax.rl.envs.reach import ReachConfig, ReachEnv
 
-    rc = ReachConfig(segments=int(segments or meta.get("segments", 5)),
-                     spring_layout=meta.get("spring_layout", "uniform"),
-                     dynamics=meta.get("dynamics", "mjx"),
-                     margin=float(meta.get("margin", 0.5)),  # the physics step the policy was trained at
-                     calibrated=bool(meta.get("calibrated", False)),
+    from flexjax.plants.arm_config import ArmConfig
+
+    arm = ArmConfig(segments=int(segments or meta.get("segments", 5)),
+                    spring_layout=meta.get("spring_layout", "uniform"),
+                    joint_type=meta.get("joint_type", "hinge2"),
+                    dynamics=meta.get("dynamics", "mjx"),
+                    chain_sums=meta.get("chain_sums", "reduce"),
+                    margin=float(meta.get("margin", 0.5)),  # the physics step the policy was trained at
+                    calibrated=bool(meta.get("calibrated", False)))
+    rc = ReachConfig(arm=arm,
                      episode_length=int(meta.get("episode_length", 500)),
                      action_mode=meta.get("action_mode", "target_increment"),
                      reward=rw.RewardConfig(kind=meta.get("reward", "r14"), beta=float(meta.get("beta", 2.5e5)),

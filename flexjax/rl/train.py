@@ -63,15 +63,12 @@ from typing import Any, Callable, Mapping
 
 from flexjax._util import validate
 
+from flexjax.plants.arm_config import ArmConfig
+from flexjax.rl.options import ACTION_MODES, BETA_RANGE, PPO_PRESETS, STRAIN_SOURCES
+from flexjax.rl.options import REWARD_KINDS as REWARDS
+
 ALGOS = ("trpo", "ppo")
 ENVS = ("reach", "toy")
-REWARDS = ("r12", "r13", "r14")
-# == flexjax.rl.envs.rewards.BETA_RANGE / STRAIN_SOURCES (kept here so validation needs no jax)
-BETA_RANGE = (1e4, 3.5e5)
-STRAIN_SOURCES = ("paper", "torque")
-ACTION_MODES = ("target_increment", "target_position", "torque")  # == flexjax.rl.envs.reach.ACTION_MODES
-PPO_PRESETS = ("reach", "reach_rep10", "reach_episode", "cpu_small")  # == tuple(flexjax.rl.agents.ppo.PRESETS)
-MAX_MARGIN = 0.9  # == flexjax.model.timestep.MAX_FORCED_FRACTION (TrainJobConfig.margin's 0.5: DEFAULT_MARGIN)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -90,15 +87,9 @@ class TrainJobConfig:
         published update interval of 5000 steps with 500-step rollouts; PPO 1024).
       timesteps: total env steps to train for (the run ends at the first
         iteration boundary at or past it).
-      segments: rigid segments per link of the reach arm.
-      spring_layout: ``'uniform'`` or ``'fitted'`` springs of the reach arm.
-      dynamics: ``'auto'``, ``'mjx'`` or ``'chain'``: how the reach arm is stepped
-        (:class:`~flexjax.rl.envs.reach.ReachConfig`; auto: the chain step, which models
-        every hinge preset).
-      margin: the reach arm's physics-step margin (:class:`~flexjax.rl.envs.reach.ReachConfig`;
-        default 0.5; larger: fewer substeps, docs/physics.md).
-      calibrated: the reach arm's drives identified against the published modes
-        (:class:`~flexjax.rl.envs.reach.ReachConfig`); False: the source's.
+      arm: the reach arm (:class:`~flexjax.plants.arm_config.ArmConfig`: segments, spring
+        layout, joint type, calibrated drives, dynamics, physics-step margin); its fields are
+        also accepted flat (``segments``, ``margin``, ...), as the command line gives them.
       episode_length: control steps per episode; None: the env's (reach 500, toy 50).
       unroll_length: TRPO rollout length per iteration (None: 500, or the toy
         episode length) / PPO unroll length (None: PPOConfig's 20).
@@ -129,11 +120,7 @@ class TrainJobConfig:
     strain_source: str = "paper"
     num_envs: int | None = None
     timesteps: int = 1_000_000
-    segments: int = 5
-    spring_layout: str = "uniform"
-    dynamics: str = "auto"
-    margin: float = 0.5
-    calibrated: bool = False
+    arm: ArmConfig = dataclasses.field(default_factory=ArmConfig)
     episode_length: int | None = None
     unroll_length: int | None = None
     seed: int = 0
@@ -162,16 +149,8 @@ class TrainJobConfig:
         if self.num_envs is not None:
             validate.integer("num_envs", self.num_envs, 1)
         validate.integer("timesteps", self.timesteps, 1)
-        validate.integer("segments", self.segments, 1, 64)
-        if self.env == "reach":
-            from flexjax.model.spring_layout import spring_layout
-
-            spring_layout(self.spring_layout, self.segments)
-        from flexjax.plants import DYNAMICS
-
-        validate.choice("dynamics", self.dynamics, DYNAMICS)
-        validate.in_range("margin", self.margin, 0.0, MAX_MARGIN, lo_open=True)
-        validate.boolean("calibrated", self.calibrated)
+        if not isinstance(self.arm, ArmConfig):
+            raise ValueError(f"arm: expected an ArmConfig, got {self.arm!r}")
         if self.episode_length is not None:
             validate.integer("episode_length", self.episode_length, 1)
         if self.unroll_length is not None:
@@ -207,12 +186,20 @@ class TrainJobConfig:
     def from_dict(cls, d: Mapping[str, Any]) -> "TrainJobConfig":
         """Build from a dict with field names (``-`` accepted for ``_``); unknown keys are an error."""
         fields = {f.name for f in dataclasses.fields(cls)}
-        kw = {}
+        arm_fields = {f.name for f in dataclasses.fields(ArmConfig)}
+        kw, arm = {}, {}
         for k, v in d.items():
             name = k.replace("-", "_")
-            if name not in fields:
-                raise ValueError(f"{k}: unknown setting (known: {', '.join(sorted(fields))})")
-            kw[name] = v
+            if name == "arm":
+                arm.update(v.to_dict() if isinstance(v, ArmConfig) else dict(v))
+            elif name in arm_fields:
+                arm[name] = v
+            elif name not in fields:
+                raise ValueError(f"{k}: unknown setting (known: {', '.join(sorted(fields | arm_fields))})")
+            else:
+                kw[name] = v
+        if arm:
+            kw["arm"] = ArmConfig.from_dict(arm)
         if "beta" in kw and isinstance(kw["beta"], (int, str)):
             kw["beta"] = float(kw["beta"])
         return cls(**kw)
@@ -225,13 +212,7 @@ class TrainJobConfig:
     @property
     def runs_mjx(self) -> bool:
         """Whether the job's env steps through MJX (then XLA:CPU's fusion must stay off)."""
-        if self.env != "reach":
-            return False
-        from flexjax.model.params import sasaki_two_link
-        from flexjax.plants.mjx_arm import resolve_dynamics
-
-        spec, _ = sasaki_two_link(segments=self.segments, spring_layout=self.spring_layout, calibrated=self.calibrated)
-        return resolve_dynamics(self.dynamics, spec) == "mjx"
+        return self.env == "reach" and self.arm.runs_mjx
 
 
 # --------------------------------------------------------------- pieces
@@ -248,8 +229,7 @@ def make_env(config: TrainJobConfig):
     from flexjax.rl.envs.reach import ReachConfig, ReachEnv
 
     kw = {} if config.episode_length is None else {"episode_length": config.episode_length}
-    rc = ReachConfig(segments=config.segments, spring_layout=config.spring_layout, dynamics=config.dynamics,
-                     margin=config.margin, calibrated=config.calibrated,
+    rc = ReachConfig(arm=config.arm,
                      reward=rw.RewardConfig(kind=config.reward, beta=config.beta, strain_source=config.strain_source),
                      randomize=config.randomize, action_mode=config.action_mode, **kw)
     return ReachEnv(rc)
@@ -452,8 +432,10 @@ def policy_meta(config: TrainJobConfig, env, steps: int, action_repeat: int = 1)
             "randomize": config.randomize,
             "obs_size": int(env.observation_size)}
     if config.env == "reach":
-        meta.update(segments=config.segments, spring_layout=config.spring_layout, dynamics=env.plant.dynamics,
-                    margin=config.margin, calibrated=config.calibrated,
+        arm = config.arm
+        meta.update(segments=arm.segments, spring_layout=arm.spring_layout, joint_type=arm.joint_type,
+                    dynamics=env.plant.dynamics, chain_sums=arm.chain_sums, margin=arm.margin,
+                    calibrated=arm.calibrated,
                     episode_length=env.config.episode_length,
                     action_mode=config.action_mode)
     else:

@@ -10,9 +10,9 @@ Examples:
 
 from __future__ import annotations
 
-from flexjax.bench.bench import CHAIN_SUMS, GRAD_MODES, GRAD_WRT, SECTIONS
-from flexjax.plants import DYNAMICS
-from flexjax.model.spring_layout import SPRING_LAYOUTS
+from flexjax.bench.bench import GRAD_MODES, GRAD_WRT, SECTIONS
+from flexjax.cli.config_args import add_config_flags, config_from_args
+from flexjax.plants.arm_config import ArmConfig
 
 
 def _ints(text: str) -> tuple[int, ...]:
@@ -40,19 +40,7 @@ def add_parser(p):
     )
     p.add_argument("--sections", default=d["sections"],
                    help=f"comma-separated: {','.join(SECTIONS)} (default {d['sections']})")
-    p.add_argument("--segments", type=int, default=5, help="segments per link of sasaki_two_link (default 5)")
-    p.add_argument("--joint-type", default="hinge2", choices=["hinge2", "hinge3", "ball"])
-    p.add_argument("--spring-layout", default="uniform", choices=SPRING_LAYOUTS,
-                   help="where the elastic joints sit (fitted: three bending modes within 0.6%% from 4 segments)")
-    p.add_argument("--dynamics", default="auto", choices=DYNAMICS,
-                   help="how the arm is stepped: auto (default: the chain step wherever it models the arm, else mjx.step), "
-                        "mjx.step, or flexjax's articulated-body chain step (same physics)")
-    p.add_argument("--chain-sums", default="reduce", choices=CHAIN_SUMS,
-                   help="the chain step's 3- and 6-term sums as reduce ops (default) or as adds of slices "
-                        "(all elementwise: an experiment for GPU fusion, PERF_NOTES entry 18)")
-    p.add_argument("--margin", type=float, default=0.5,
-                   help="stability margin of the physics step, omega_max dt <= 2 margin, in (0, 0.9] (default 0.5; "
-                        "larger: fewer substeps, see PERF_NOTES entry 20); mujoco, physics and grad sections")
+    add_config_flags(p, ArmConfig)  # the arm: --segments, --joint-type, --spring-layout, --dynamics, ...
     p.add_argument("--step-margins", default="0.5,0.7,0.85",
                    help="steps section: margins whose closed-loop error vs a fine step is measured in C MuJoCo")
     p.add_argument("--batch-sizes", default=d["batch_sizes"], help="MJX physics sweep; stops at the first OOM")
@@ -92,9 +80,7 @@ def run(args) -> int:
     from flexjax.bench import bench
 
     cfg = bench.BenchConfig(
-        sections=_strs(args.sections), segments=args.segments, joint_type=args.joint_type,
-        spring_layout=args.spring_layout, dynamics=args.dynamics, chain_sums=args.chain_sums,
-        margin=args.margin, step_margins=_floats("step_margins", args.step_margins),
+        sections=_strs(args.sections), arm=config_from_args(ArmConfig, args), step_margins=_floats("step_margins", args.step_margins),
         batch_sizes=_ints(args.batch_sizes), steps=args.steps, repeats=args.repeats,
         per_env_params=args.per_env_params, compare_batch=args.compare_batch,
         mujoco_batch_sizes=_ints(args.mujoco_batch_sizes) if args.mujoco_batch_sizes else None,

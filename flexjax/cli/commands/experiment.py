@@ -41,7 +41,7 @@ def parse_options(items: list[str]) -> dict:
 
 
 def run(args) -> int:
-    from flexjax.cli.main import experiments_registry as registry
+    from flexjax.cli import experiments_registry as registry
 
     if args.list:
         for name, text in registry.EXPERIMENTS.items():

@@ -37,12 +37,15 @@ import argparse
 import json
 import pathlib
 
-from flexjax.plants import DYNAMICS
-from flexjax.model.spring_layout import SPRING_LAYOUTS
-from flexjax.rl.train import ACTION_MODES, PPO_PRESETS, STRAIN_SOURCES  # jax-free, like the rest of flexjax.rl.train's top level
+import dataclasses
 
-# flag dest -> TrainJobConfig field (same names); used to name the flag in errors
-_FIELDS = ("algo", "env", "reward", "beta", "strain_source", "num_envs", "timesteps", "segments", "spring_layout", "dynamics", "margin", "calibrated",
+from flexjax.cli.config_args import add_config_flags
+from flexjax.plants.arm_config import ArmConfig
+from flexjax.rl.options import ACTION_MODES, PPO_PRESETS, STRAIN_SOURCES
+
+_ARM_FIELDS = tuple(f.name for f in dataclasses.fields(ArmConfig))
+# flag dest -> TrainJobConfig field (same names; the arm's flat); used to name the flag in errors
+_FIELDS = ("algo", "env", "reward", "beta", "strain_source", "num_envs", "timesteps", *_ARM_FIELDS,
            "episode_length", "unroll_length", "seed", "out", "resume", "checkpoint_every", "randomize", "action_mode",
            "num_devices", "ppo_preset", "agent", "float64", "tensorboard", "coordinator", "num_processes", "process_id",
            "quiet", "time_budget_s")
@@ -71,18 +74,7 @@ def add_parser(p: argparse.ArgumentParser):
            "(root bending moment)")
     a("--num-envs", type=int, default=None, help="parallel envs (default: TRPO 10, PPO 1024)")
     a("--timesteps", type=int, default=None, help="total env steps (default 1e6)")
-    a("--segments", type=int, default=None, help="rigid segments per link of the arm (default 5)")
-    a("--spring-layout", choices=SPRING_LAYOUTS, default=None,
-      help="where the arm's elastic joints sit (default uniform; fitted: 3 modes within 0.6%% from 4 segments)")
-    a("--dynamics", choices=DYNAMICS, default=None,
-      help="how the arm is stepped: auto (default: the chain step, which models every hinge preset), mjx.step, "
-           "or flexjax's articulated-body chain step (same physics, checked against C MuJoCo; faster)")
-    a("--margin", type=float, default=None,
-      help="physics-step margin, omega_max dt <= 2 margin, in (0, 0.9] (default 0.5; 0.7 / 0.85: 12 / 10 instead of "
-           "17 substeps for 4 fitted segments, at a small first-order error: docs/physics.md)")
-    a("--calibrated", action="store_true", default=None,
-      help="the arm's drives identified against the published (upright) modes; tilted, its soft yaw drive "
-           "gives a 0.3-0.6 Hz yaw mode (flexjax modes --posture) (default: the source's 23 N m/rad)")
+    add_config_flags(p, ArmConfig)  # --segments, --spring-layout, --joint-type, --calibrated, --dynamics, ...
     a("--episode-length", type=int, default=None, help="control steps per episode (default: reach 500, toy 50)")
     a("--unroll-length", type=int, default=None, help="rollout steps per iteration (TRPO) / per unroll (PPO)")
     a("--seed", type=int, default=None, help="PRNG seed (default 0)")

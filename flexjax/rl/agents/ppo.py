@@ -24,6 +24,7 @@ from typing import Any, Callable
 import jax.numpy as jnp
 
 from flexjax._util import validate
+from flexjax.rl.options import PPO_PRESETS
 from flexjax.rl.agents import networks as nets
 
 
@@ -132,6 +133,7 @@ PRESETS: dict[str, PPOConfig] = {
                            num_updates_per_batch=2, num_evals=2, num_eval_envs=16,
                            policy_hidden=(64, 64), value_hidden=(64, 64)),
 }
+assert tuple(PRESETS) == PPO_PRESETS, "flexjax.rl.options.PPO_PRESETS names the presets"
 
 
 def preset(name: str) -> PPOConfig:

@@ -72,11 +72,11 @@ from flexjax.rl.envs.randomize import RandomizationConfig, noise_std
 from flexjax.rl.envs.randomize import randomize as randomize_params
 from flexjax.rl.envs import rewards as rw
 from flexjax._util.mjx_import import import_mjx
-from flexjax.model.params import ArmParams, sasaki_two_link
-from flexjax.model.spring_layout import spring_layout
-from flexjax.plants.mjx_arm import DYNAMICS, ArmPlant, ArmState
+from flexjax.model.params import ArmParams
 from flexjax.model.spec import ArmSpec
-from flexjax.model.timestep import DEFAULT_MARGIN, MAX_FORCED_FRACTION
+from flexjax.plants.arm_config import ArmConfig
+from flexjax.plants.mjx_arm import ArmState
+from flexjax.rl.options import ACTION_MODES
 
 try:  # brax is the optional 'rl' extra; its State / Env are the interface we match
     import_mjx()  # before brax, which imports mjx and would print its Warp notice
@@ -96,7 +96,6 @@ except ImportError:  # pragma: no cover - exercised only without brax
         info: dict = struct.field(default_factory=dict)
 
 
-ACTION_MODES = ("target_increment", "target_position", "torque")
 METRICS = ("tip_error", "strain_abs", "r_pos", "r_strain")
 
 
@@ -124,22 +123,8 @@ class ReachConfig:
     """Reach-and-settle task.
 
     Attributes:
-      segments: rigid segments per link of the MJX model (5: the accuracy /
-        cost choice of DESIGN.md; 1 for fast tests).
-      spring_layout: ``'uniform'`` or ``'fitted'`` (:mod:`flexjax.model.spring_layout`;
-        fitted: three bending modes within 0.6 % from 4 segments).
-      dynamics: ``'auto'`` (default: ``'chain'`` wherever it models the arm,
-        :class:`~flexjax.plants.mjx_arm.ArmPlant`), ``'mjx'`` (``mjx.step``) or
-        ``'chain'`` (the articulated-body step of
-        :mod:`flexjax.plants.chain_dynamics`; same physics, checked against C
-        MuJoCo). ``env.plant.dynamics`` is the resolved choice.
-      margin: stability margin of the physics step (omega_max dt <= 2 margin, in (0, 0.9]);
-        0.5 (default): 17 substeps per 2 ms for 4 fitted segments, 0.7: 12, 0.85: 10, at a
-        small first-order error (docs/physics.md, "The physics step's margin").
-      calibrated: the default arm's drive springs and dampers: False, the
-        source's 23 N m/rad; True, those identified against the published
-        modes (``sasaki_two_link(calibrated=True)``; fitted in the upright
-        posture, see docs/physics.md).
+      arm: the arm and how it is stepped (:class:`~flexjax.plants.arm_config.ArmConfig`: segments,
+        spring layout, joint type, calibrated drives, dynamics, physics-step margin).
       episode_length: control steps per episode (500 x 2 ms, the paper's).
       action_mode: ``'target_increment'``, ``'target_position'`` or ``'torque'``.
       max_increment: rad per step at |a| = 1 (target-increment mode).
@@ -160,11 +145,7 @@ class ReachConfig:
       randomization: ranges and noise (:class:`~flexjax.rl.envs.randomize.RandomizationConfig`).
     """
 
-    segments: int = 5
-    spring_layout: str = "uniform"
-    dynamics: str = "auto"
-    margin: float = DEFAULT_MARGIN
-    calibrated: bool = False
+    arm: ArmConfig = dataclasses.field(default_factory=ArmConfig)
     episode_length: int = 500
     action_mode: str = "target_increment"
     max_increment: float = 0.005
@@ -181,11 +162,8 @@ class ReachConfig:
     randomization: RandomizationConfig = dataclasses.field(default_factory=RandomizationConfig)
 
     def __post_init__(self):
-        validate.integer("segments", self.segments, 1, 64)
-        spring_layout(self.spring_layout, self.segments)  # ValueError naming the field and range
-        validate.choice("dynamics", self.dynamics, DYNAMICS)
-        validate.in_range("margin", self.margin, 0.0, MAX_FORCED_FRACTION, lo_open=True)
-        validate.boolean("calibrated", self.calibrated)
+        if not isinstance(self.arm, ArmConfig):
+            raise ValueError(f"arm: expected an ArmConfig, got {self.arm!r}")
         validate.integer("episode_length", self.episode_length, 1)
         validate.choice("action_mode", self.action_mode, ACTION_MODES)
         validate.in_range("max_increment", self.max_increment, 0.0, 0.5, lo_open=True)
@@ -269,8 +247,8 @@ class ReachEnv(_EnvBase):
 
     Args:
       config: :class:`ReachConfig` (default :func:`default_config`).
-      spec, params: the arm; default ``sasaki_two_link`` with the config's
-        ``segments``, ``spring_layout`` and ``calibrated``.
+      spec, params: the arm; default ``config.arm.spec_params()`` (``sasaki_two_link`` with the
+        config's segments, spring layout, joint type and drives).
         ``params`` is the nominal arm (randomisation perturbs it).
     """
 
@@ -279,8 +257,7 @@ class ReachEnv(_EnvBase):
         self.config = config or default_config()
         c = self.config
         if spec is None or params is None:
-            d_spec, d_params = sasaki_two_link(segments=c.segments, spring_layout=c.spring_layout,
-                                               calibrated=c.calibrated)
+            d_spec, d_params = c.arm.spec_params()
             spec = spec or d_spec
             params = params if params is not None else d_params
         nj = spec.n_joints
@@ -290,8 +267,7 @@ class ReachEnv(_EnvBase):
             raise ValueError(f"reward.strain_link: must be < n_links = {spec.n_links}, got {c.reward.strain_link}")
         self.spec = spec
         self.params = params
-        self.plant = ArmPlant(spec, params, action_mode="torque" if c.action_mode == "torque" else "target",
-                              dynamics=c.dynamics, margin=c.margin)
+        self.plant = c.arm.plant("torque" if c.action_mode == "torque" else "target", (spec, params))
         self._use_command = c.include_command and c.action_mode != "torque"
 
     # --- Brax Env interface -----------------------------------------------------

@@ -30,9 +30,8 @@ import jax.numpy as jnp
 
 from flexjax._util import validate
 
-KINDS = ("r12", "r13", "r14")
-STRAIN_SOURCES = ("paper", "torque")
-BETA_RANGE = (1e4, 3.5e5)  # SPEC §3: above ~2.5e5-3e5 the published training diverged
+from flexjax.rl.options import BETA_RANGE, STRAIN_SOURCES
+from flexjax.rl.options import REWARD_KINDS as KINDS
 EPS_ST = -2.982e-6
 
 
