@@ -84,6 +84,22 @@ def test_export_numpy_policy_matches_jax_action(toy_run, tmp_path, capsys):
     assert np.max(np.abs(want)) > 0.1  # a trained, non-trivial policy
 
 
+@pytest.mark.xdist_group("trpo_toy_learn")
+def test_export_onnx_runs_the_trained_policy_under_onnxruntime(toy_run, tmp_path):
+    onnxruntime = pytest.importorskip("onnxruntime")
+    out = tmp_path / "policy.onnx"
+    assert cli.main(["export", "--checkpoint", str(toy_run), "--format", "onnx", "--out", str(out)]) == 0
+    session = onnxruntime.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+    obs = np.random.default_rng(1).normal(scale=2.0, size=(32, 6))
+    got = session.run(["action"], {"obs": obs.astype(np.float32)})[0]
+    np.testing.assert_allclose(got, NumpyPolicy(toy_run / "policy.npz")(obs), atol=1e-5, rtol=0)
+    with pytest.raises(ValueError, match="--out: must end in .onnx"):
+        from flexjax.cli.commands import export as export_cmd
+
+        export_cmd.run(cli.build_parser(load="export").parse_args(
+            ["export", "--checkpoint", str(toy_run), "--format", "onnx", "--out", str(tmp_path / "p.npz")]))
+
+
 @pytest.mark.xdist_group("trpo_toy_cli")  # same programs as the time-budget test: one worker compiles once
 def test_resume_gives_the_uninterrupted_params(tmp_path):
     base = ["train", "--algo", "trpo", "--env", "toy", "--num-envs", "4", "--unroll-length", "10",

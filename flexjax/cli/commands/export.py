@@ -1,8 +1,9 @@
-"""``flexjax export``: write a numpy policy (.npz) from a training checkpoint.
+"""``flexjax export``: write a numpy policy (.npz) or an ONNX model from a training checkpoint.
 
 Example::
 
     flexjax export --checkpoint out/trpo_r14/checkpoints --out policy.npz
+    flexjax export --checkpoint out/trpo_r14/checkpoints --format onnx --out policy.onnx
 
 ``--checkpoint`` is a ``ckpt_*`` folder, a folder of them (the newest is
 used) or a training output folder. The file loads without JAX::
@@ -19,7 +20,10 @@ import pathlib
 
 def add_parser(p):
     p.add_argument("--checkpoint", required=True, help="checkpoint folder, folder of checkpoints or training folder")
-    p.add_argument("--out", default="policy.npz", help="output .npz (default policy.npz)")
+    p.add_argument("--out", default=None, help="output file (default policy.npz, or policy.onnx with --format onnx)")
+    p.add_argument("--format", choices=["npz", "onnx"], default="npz",
+                   help="npz (default: numpy only, flexjax.rl.export.NumpyPolicy) or onnx (the same policy as an "
+                        "ONNX graph: observation normalisation, MLP, action transform and bounds; needs onnx)")
     p.add_argument("--action-rule", choices=["mean", "expected"], default="mean",
                    help="mean (default): the policy's deterministic action as trained; expected (TRPO policies): "
                         "E[clip(mean + std noise)], as flexjax eval --action-rule expected (docs/train.md)")
@@ -29,9 +33,9 @@ def run(args) -> int:
     from flexjax.rl import evaluate as ev
     from flexjax.rl import export
 
-    out = pathlib.Path(args.out)
-    if out.suffix != ".npz":
-        raise ValueError(f"--out: must end in .npz, got {out}")
+    out = pathlib.Path(args.out or f"policy.{args.format}")
+    if out.suffix != f".{args.format}":
+        raise ValueError(f"--out: must end in .{args.format} for --format {args.format}, got {out}")
     src = pathlib.Path(args.checkpoint)
     if not src.is_dir():
         raise ValueError(f"--checkpoint: {src} is not a folder")
@@ -44,6 +48,16 @@ def run(args) -> int:
     snap = nets.with_action_rule(snap, args.action_rule)
     keep = {k: v for k, v in meta.items() if k not in ("config", "activation", "action_transform", "obs_clip",
                                                           "action_size")}
+    if args.format == "onnx":
+        import tempfile
+
+        from flexjax.rl.export_onnx import export_onnx
+
+        with tempfile.TemporaryDirectory() as tmp:
+            path = export_onnx(export.export_policy(pathlib.Path(tmp) / "policy.npz", snap, meta=keep), out)
+        print(f"wrote {path} (ONNX: input 'obs' [B, {snap.obs_size}] float32 -> output 'action' "
+              f"[B, {snap.action_size}], from {meta.get('checkpoint')})")
+        return 0
     path = export.export_policy(out, snap, meta=keep)
     print(f"wrote {path} (obs {snap.obs_size} -> action {snap.action_size}, from {meta.get('checkpoint')})")
     print("load it without JAX:\n"
