@@ -151,7 +151,9 @@ def test_auto_mode_is_forward_on_an_accelerator_for_few_params_else_reverse(monk
 def test_tuners_through_a_custom_vjp_ask_for_reverse_mode(monkeypatch):
     """On a GPU ``tune``'s default "auto" would pick forward mode for the LQR tuner's two weights,
     which cannot go through the Riccati solver's custom_vjp: tune_lqr must say "reverse"."""
+    from flexjax.fit import lqr
+
     seen = {}
-    monkeypatch.setattr(tn, "tune", lambda *a, **kw: seen.update(kw))
+    monkeypatch.setattr(lqr, "tune", lambda *a, **kw: seen.update(kw))
     tn.tune_lqr(tn.LQRTuneConfig(), steps=1, progress=None)
     assert seen["ad_mode"] == "reverse"
