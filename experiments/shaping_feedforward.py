@@ -293,7 +293,7 @@ def run_modal(quick: bool):
     results, series = {}, {"t": t}
     zeros = jnp.zeros(T)
     for load, scale in LOADS.items():
-        prm = prm0.replace(m_tip=_f(prm0.m_tip * scale))
+        prm = prm0.replace(tip_mass=_f(prm0.tip_mass * scale))
         for cmd in COMMANDS:
             for fb, k in (("PI", 0.0), ("PI+DSFB", abs(k_fb))):
                 ys = jax.tree_util.tree_map(np.asarray, go(prm, k, refs[fb][cmd], tau_ff if cmd == "feedforward" else zeros))

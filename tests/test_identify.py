@@ -12,27 +12,27 @@ from flexjax.plants.modal import ModalBeamParams, modal_analysis
 
 @pytest.mark.slow  # ~2-3 min of compiles on a shared 2-core CPU
 def test_modal_timeseries_identification_recovers_E_and_tip_mass():
-    truth = dict(E=6.4e9, m_tip=2.453e-2)
+    truth = dict(youngs_modulus=6.4e9, tip_mass=2.453e-2)
     sim = idf.modal_timeseries_problem(tuple(truth))
     target = jax.tree_util.tree_map(np.asarray, sim({k: jnp.asarray(v) for k, v in truth.items()}))
     loss = jax.jit(idf.timeseries_loss(sim, target, ("tip", "strain")))
     # gradient of the identification loss vs central differences (log space)
-    f = jax.jit(lambda z: loss(dict(E=jnp.exp(z[0]), m_tip=jnp.exp(z[1]))))
+    f = jax.jit(lambda z: loss(dict(youngs_modulus=jnp.exp(z[0]), tip_mass=jnp.exp(z[1]))))
     z0 = jnp.log(jnp.array([5.8e9, 2.8e-2]))
     g = np.asarray(jax.grad(f)(z0))
     h = 1e-6
     fd = np.array([(f(z0.at[i].add(h)) - f(z0.at[i].add(-h))) / (2 * h) for i in range(2)])
     assert np.all(np.abs(g - fd) / np.abs(fd) < 1e-4), (g, fd)
-    res = idf.identify_timeseries(sim, target, dict(E=5.5e9, m_tip=3.0e-2), ("tip", "strain"), steps=40)
+    res = idf.identify_timeseries(sim, target, dict(youngs_modulus=5.5e9, tip_mass=3.0e-2), ("tip", "strain"), steps=40)
     for k, v in truth.items():
         assert abs(float(res.best_params[k]) / v - 1) < 0.02, (k, res.best_params[k])
 
 
 def test_identify_modal_frequencies_and_damping():
-    truth = ModalBeamParams(E=7.0e9, m_tip=0.04, zeta=0.03)
+    truth = ModalBeamParams(youngs_modulus=7.0e9, tip_mass=0.04, zeta=0.03)
     target = np.asarray(modal_analysis(truth, 3).omega) / (2 * np.pi)
-    res = idf.identify_modal(target, dict(E=6.0e9, m_tip=0.025, zeta=0.05), target_zeta=[0.03] * 3)
-    for k in ("E", "m_tip", "zeta"):
+    res = idf.identify_modal(target, dict(youngs_modulus=6.0e9, tip_mass=0.025, zeta=0.05), target_zeta=[0.03] * 3)
+    for k in ("youngs_modulus", "tip_mass", "zeta"):
         assert abs(float(res.best_params[k]) / float(getattr(truth, k)) - 1) < 0.02, k
 
 

@@ -152,3 +152,23 @@ def test_minimal_state_is_all_that_step_and_observe_read(saved_bytes_per_step):
     per_step = saved_bytes_per_step(loss, jnp.asarray(prm.servo_kp), T)
     minimal = sum(x.nbytes for x in jax.tree_util.tree_leaves(plant.minimal_state(state)))
     assert per_step <= minimal + actions[0].nbytes, (per_step, minimal)  # before: ~16 kB (float32), the observation outside the checkpoint
+
+
+def test_the_mujoco_model_is_built_once_per_plant(monkeypatch):
+    """The modal analysis that chooses the physics step reads the plant's own model."""
+    from flexjax.model import mjcf, timestep
+    from flexjax.plants import mjx_arm
+
+    calls = []
+    real = mjcf.build_model
+
+    def counting(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(mjx_arm, "build_model", counting)
+    monkeypatch.setattr(timestep, "build_model", counting)
+    spec, prm = P.sasaki_two_link(segments=1)
+    plant = mjx_arm.ArmPlant(spec, prm, dynamics="chain")
+    assert len(calls) == 1
+    assert plant.mj_model.opt.timestep == pytest.approx(plant.physics_dt)

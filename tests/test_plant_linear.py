@@ -24,10 +24,10 @@ def test_concrete_params_fold_to_constants_inside_a_jit():
 def test_traced_params_are_staged_and_differentiable():
     # every omega_i is proportional to sqrt(E) (beta_i L does not depend on E): d omega / dE = omega / (2 E)
     p = modal.ModalBeamParams()
-    omega = lambda E: modal.modal_analysis(p.replace(E=E), 3).omega  # noqa: E731
+    omega = lambda E: modal.modal_analysis(p.replace(youngs_modulus=E), 3).omega  # noqa: E731
     E0 = jnp.asarray(6.4e9)
     jac = jax.jit(jax.jacfwd(omega))(E0)
     np.testing.assert_allclose(np.asarray(jac), np.asarray(omega(E0)) / (2 * 6.4e9), rtol=1e-9)
     # a mass ratio does move the roots: the gradient w.r.t. the tip mass is not that of a constant
-    g = jax.grad(lambda m: modal.modal_analysis(p.replace(m_tip=m), 3).omega[0])(jnp.asarray(2.453e-2))
+    g = jax.grad(lambda m: modal.modal_analysis(p.replace(tip_mass=m), 3).omega[0])(jnp.asarray(2.453e-2))
     assert float(g) < 0  # a heavier tip lowers the first frequency

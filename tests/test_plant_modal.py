@@ -24,7 +24,7 @@ PC = ModalBeamParams(formulation="coupled")  # beam clamped to a free hub
 
 
 def _float(p):
-    return {k: float(getattr(p, k)) for k in ("length", "rho", "m_tip", "J_hub")} | {"EI": float(p.EI)}
+    return {k: float(getattr(p, k)) for k in ("length", "rho", "tip_mass", "hub_inertia")} | {"EI": float(p.EI)}
 
 
 # ---- independent references -------------------------------------------------------
@@ -73,8 +73,8 @@ def _fe_model(p, n_el=60):
         sl = slice(2 * e, 2 * e + 4)
         K[sl, sl] += ke
         M[sl, sl] += me
-    M[1, 1] += p["J_hub"]
-    M[-2, -2] += p["m_tip"]
+    M[1, 1] += p["hub_inertia"]
+    M[-2, -2] += p["tip_mass"]
     keep = np.arange(1, nd)  # w(0) = 0 (pin)
     return K[np.ix_(keep, keep)], M[np.ix_(keep, keep)]
 
@@ -84,7 +84,7 @@ def _fe_model(p, n_el=60):
 
 def test_roots_are_zeros_of_frequency_equation_and_match_scan():
     pf = _float(PC)
-    mu_h, mu_t = pf["J_hub"] / (pf["rho"] * pf["length"] ** 3), pf["m_tip"] / (pf["rho"] * pf["length"])
+    mu_h, mu_t = pf["hub_inertia"] / (pf["rho"] * pf["length"] ** 3), pf["tip_mass"] / (pf["rho"] * pf["length"])
     modes = modal_analysis(PC, 3)
     lam = np.asarray(modes.lam)
     # Determinant at the roots vs its typical size between roots.
@@ -102,7 +102,7 @@ def test_frequencies_match_finite_element_beam(formulation):
     p = P.replace(formulation=formulation)
     pf = _float(p)
     if formulation == "pinned":  # the hub's inertia is not in the flexible modes: FE beam on a bare pin
-        pf["J_hub"] = 0.0
+        pf["hub_inertia"] = 0.0
     K, M = _fe_model(pf)
     w2 = scipy.linalg.eigh(K, M, eigvals_only=True)
     omega_fe = np.sqrt(np.abs(w2[:4]))
@@ -114,10 +114,10 @@ def test_frequencies_match_finite_element_beam(formulation):
     np.testing.assert_allclose(modes.omega, omega_fe[1:], rtol=3e-7 if formulation == "coupled" else 6e-7)
 
 
-@pytest.mark.parametrize("m_tip", [0.0, 2.453e-2, 0.5])
-def test_infinite_hub_inertia_gives_clamped_free_with_tip_mass(m_tip):
-    p = PC.replace(J_hub=1e9, m_tip=m_tip)
-    mu = m_tip / float(P.rho * P.length)
+@pytest.mark.parametrize("tip_mass", [0.0, 2.453e-2, 0.5])
+def test_infinite_hub_inertia_gives_clamped_free_with_tip_mass(tip_mass):
+    p = PC.replace(hub_inertia=1e9, tip_mass=tip_mass)
+    mu = tip_mass / float(P.rho * P.length)
 
     def f(lam):  # clamped-free beam with tip mass (standard closed form)
         return 1 + np.cos(lam) * np.cosh(lam) + mu * lam * (np.cos(lam) * np.sinh(lam) - np.sin(lam) * np.cosh(lam))
@@ -127,15 +127,15 @@ def test_infinite_hub_inertia_gives_clamped_free_with_tip_mass(m_tip):
     idx = np.nonzero(np.sign(v[:-1]) != np.sign(v[1:]))[0][:3]
     ref = [scipy.optimize.brentq(f, grid[i], grid[i + 1], xtol=1e-14) for i in idx]
     np.testing.assert_allclose(modal_analysis(p, 3).lam, ref, rtol=1e-8)
-    if m_tip == 0.0:
+    if tip_mass == 0.0:
         np.testing.assert_allclose(ref, [1.8751041, 4.6940911, 7.8547574], atol=1e-6)
 
 
 def test_zero_hub_and_tip_gives_pinned_free():
     # pinned-free: tan(lam) = tanh(lam)
     ref = [scipy.optimize.brentq(lambda x: np.tan(x) - np.tanh(x), (k + 0.25) * np.pi - 0.1, (k + 0.25) * np.pi + 0.01) for k in (1, 2, 3)]
-    np.testing.assert_allclose(modal_analysis(PC.replace(J_hub=0.0, m_tip=0.0), 3).lam, ref, rtol=1e-10)
-    np.testing.assert_allclose(modal_analysis(P.replace(m_tip=0.0), 3).lam, ref, rtol=1e-10)  # any J_hub
+    np.testing.assert_allclose(modal_analysis(PC.replace(hub_inertia=0.0, tip_mass=0.0), 3).lam, ref, rtol=1e-10)
+    np.testing.assert_allclose(modal_analysis(P.replace(tip_mass=0.0), 3).lam, ref, rtol=1e-10)  # any hub_inertia
 
 
 def _pinned_tip_mass_det(lam, mu_t):
@@ -166,30 +166,30 @@ def _clamped_tip_mass_roots(mu, n=3):
     return np.array([scipy.optimize.brentq(f, grid[i], grid[i + 1], xtol=1e-14) for i in idx])
 
 
-@pytest.mark.parametrize("m_tip", [0.0, 2.453e-2, 0.5])
-def test_pinned_frequencies_are_pinned_free_tip_mass_roots_for_any_hub_inertia(m_tip):
+@pytest.mark.parametrize("tip_mass", [0.0, 2.453e-2, 0.5])
+def test_pinned_frequencies_are_pinned_free_tip_mass_roots_for_any_hub_inertia(tip_mass):
     pf = _float(P)
-    mu_t = m_tip / (pf["rho"] * pf["length"])
+    mu_t = tip_mass / (pf["rho"] * pf["length"])
     ref = _pinned_tip_mass_roots(mu_t)
     scale = np.sqrt(pf["EI"] / (pf["rho"] * pf["length"] ** 4))
-    for J_hub in (0.0, 3.2063e-4, 1e-2, 10.0):
-        modes = modal_analysis(P.replace(m_tip=m_tip, J_hub=J_hub), 3)
+    for hub_inertia in (0.0, 3.2063e-4, 1e-2, 10.0):
+        modes = modal_analysis(P.replace(tip_mass=tip_mass, hub_inertia=hub_inertia), 3)
         np.testing.assert_allclose(modes.lam, ref, rtol=1e-10)
         np.testing.assert_allclose(modes.omega, ref**2 * scale, rtol=1e-10)
-        np.testing.assert_allclose(modes.J_total, J_hub + pf["rho"] * pf["length"] ** 3 / 3 + m_tip * pf["length"] ** 2)
-    if m_tip == 2.453e-2:  # the SPEC beam: 15.88, 55.30, 120.00 rad/s
+        np.testing.assert_allclose(modes.J_total, hub_inertia + pf["rho"] * pf["length"] ** 3 / 3 + tip_mass * pf["length"] ** 2)
+    if tip_mass == 2.453e-2:  # the SPEC beam: 15.88, 55.30, 120.00 rad/s
         np.testing.assert_allclose(ref**2 * scale, [15.8806, 55.3005, 120.0018], rtol=2e-5)
-    # the flexible frequencies carry no gradient in J_hub
-    g = jax.grad(lambda j: jnp.sum(modal_analysis(P.replace(m_tip=m_tip, J_hub=j), 3).omega))(jnp.asarray(3.2063e-4))
+    # the flexible frequencies carry no gradient in hub_inertia
+    g = jax.grad(lambda j: jnp.sum(modal_analysis(P.replace(tip_mass=tip_mass, hub_inertia=j), 3).omega))(jnp.asarray(3.2063e-4))
     assert float(g) == 0.0
 
 
 def test_coupled_tends_to_pinned_as_hub_inertia_vanishes_and_to_clamped_as_it_grows():
     pf = _float(PC)
-    mu_t = pf["m_tip"] / (pf["rho"] * pf["length"])
+    mu_t = pf["tip_mass"] / (pf["rho"] * pf["length"])
     pinned, clamped = _pinned_tip_mass_roots(mu_t), _clamped_tip_mass_roots(mu_t)
     hub = np.array([1e-10, 1e-8, 1e-6, 1e-4, 1e-2, 1.0, 1e2, 1e4, 1e6])
-    lam = np.array([np.asarray(modal_analysis(PC.replace(J_hub=j), 3).lam) for j in hub])
+    lam = np.array([np.asarray(modal_analysis(PC.replace(hub_inertia=j), 3).lam) for j in hub])
     assert np.all(np.diff(lam, axis=0) <= 1e-12)  # more hub inertia, lower flexible roots
     assert np.all(lam <= pinned * (1 + 1e-12)) and np.all(lam >= clamped * (1 - 1e-12))
     err_pinned = np.max(np.abs(lam / pinned - 1), axis=1)
@@ -208,7 +208,7 @@ def test_mode_orthogonality_and_normalisation(formulation):
     p = P.replace(formulation=formulation)
     pf = _float(p)
     modes = modal_analysis(p, 3)
-    J_flex = pf["J_hub"] if formulation == "coupled" else 0.0  # pinned: the hub's inertia is in the rigid mode only
+    J_flex = pf["hub_inertia"] if formulation == "coupled" else 0.0  # pinned: the hub's inertia is in the rigid mode only
     L = pf["length"]
     slopes0 = [1.0] + list(np.asarray(modes.dphi_root))
     tips = [L] + list(np.asarray(modes.phi_tip))
@@ -221,9 +221,9 @@ def test_mode_orthogonality_and_normalisation(formulation):
             gm[a, b] = (
                 J_flex * slopes0[a] * slopes0[b]
                 + pf["rho"] * scipy.integrate.simpson(shapes[a] * shapes[b], x=xs)
-                + pf["m_tip"] * tips[a] * tips[b]
+                + pf["tip_mass"] * tips[a] * tips[b]
             )
-    expect = np.diag([float(modes.J_total) - pf["J_hub"] + J_flex, 1, 1, 1])
+    expect = np.diag([float(modes.J_total) - pf["hub_inertia"] + J_flex, 1, 1, 1])
     np.testing.assert_allclose(gm, expect, atol=1e-9)
     np.testing.assert_allclose(shapes[1:, -1], tips[1:], rtol=1e-12)
 
@@ -233,7 +233,7 @@ def test_mode_shape_derivatives_and_boundary_conditions(formulation):
     P = PC.replace(formulation=formulation)  # noqa: N806
     pf = _float(P)
     pf["gauge_x"] = float(P.gauge_x)
-    J_flex = pf["J_hub"] if formulation == "coupled" else 0.0
+    J_flex = pf["hub_inertia"] if formulation == "coupled" else 0.0
     modes = modal_analysis(P, 3)
     L, EI, h = pf["length"], pf["EI"], 1e-4
     xs = jnp.linspace(0.1, 0.9, 9)
@@ -245,7 +245,7 @@ def test_mode_shape_derivatives_and_boundary_conditions(formulation):
     np.testing.assert_allclose(at(0.0, 0), 0.0, atol=1e-12)
     np.testing.assert_allclose(EI * at(0.0, 2), -J_flex * w2 * at(0.0, 1), rtol=1e-9, atol=1e-9 * EI)
     np.testing.assert_allclose(at(L, 2), 0.0, atol=1e-9)
-    np.testing.assert_allclose(EI * at(L, 3), -pf["m_tip"] * w2 * at(L, 0), rtol=1e-9)
+    np.testing.assert_allclose(EI * at(L, 3), -pf["tip_mass"] * w2 * at(L, 0), rtol=1e-9)
     np.testing.assert_allclose(at(0.0, 1), modes.dphi_root, rtol=1e-12)
     np.testing.assert_allclose(at(0.0, 2), modes.ddphi_root, rtol=1e-12, atol=1e-9)
     np.testing.assert_allclose(at(pf["gauge_x"], 2), modes.ddphi_gauge, rtol=1e-12)
@@ -338,8 +338,8 @@ def test_gradients_match_central_differences(formulation):
     n = 100
     us = jnp.asarray(1e-3 * np.random.default_rng(1).normal(size=(n, 1)))
 
-    def loss(m_tip, J_hub, us):
-        p = P.replace(m_tip=m_tip, J_hub=J_hub, formulation=formulation)
+    def loss(tip_mass, hub_inertia, us):
+        p = P.replace(tip_mass=tip_mass, hub_inertia=hub_inertia, formulation=formulation)
         xs = _rollout(plant, p, us)
         _, _, C, _, Cs = linear_system(p, 3)
         return jnp.sum((xs @ C[0]) ** 2) + 1e6 * jnp.sum((xs @ Cs[0]) ** 2)
@@ -368,9 +368,9 @@ def test_gradients_match_central_differences(formulation):
 
 def test_vmap_over_params():
     mt = jnp.array([0.0, 0.02453, 0.1])
-    om = jax.vmap(lambda m: modal_analysis(P.replace(m_tip=m), 3).omega)(mt)
+    om = jax.vmap(lambda m: modal_analysis(P.replace(tip_mass=m), 3).omega)(mt)
     for i, m in enumerate(mt):
-        np.testing.assert_allclose(om[i], modal_analysis(P.replace(m_tip=m), 3).omega, rtol=1e-12)
+        np.testing.assert_allclose(om[i], modal_analysis(P.replace(tip_mass=m), 3).omega, rtol=1e-12)
     assert np.all(np.diff(np.asarray(om[:, 0])) < 0)  # more tip mass, lower first mode
 
 
@@ -384,8 +384,8 @@ def test_bad_input_raises():
     plant = ModalBeamPlant()
     with pytest.raises(ValueError, match="length"):
         plant.init(P.replace(length=0.0), None)
-    with pytest.raises(ValueError, match="m_tip"):
-        plant.init(P.replace(m_tip=-1.0), None)
+    with pytest.raises(ValueError, match="tip_mass"):
+        plant.init(P.replace(tip_mass=-1.0), None)
     with pytest.raises(ValueError, match="x0"):
         plant.init(P, None, x0=jnp.zeros(3))
     with pytest.raises(ValueError, match="formulation"):

@@ -51,7 +51,7 @@ def test_shape_end_conditions_and_elastic_energy():
 def test_kinetic_energy_one_link_matches_quadrature():
     rng = np.random.default_rng(1)
     q, qd = rng.normal(size=3) * [1.0, 0.1, 0.1], rng.normal(size=3)
-    l, rho, Jh, mt = 1.0, RHO1, float(P1.J_joint[0]), float(P1.m_tip)
+    l, rho, Jh, mt = 1.0, RHO1, float(P1.J_joint[0]), float(P1.tip_mass)
     th, ph, ps = q
     thd, phd, psd = qd
     y = lambda x: deflection(x, l, ph, ps)  # noqa: E731
@@ -98,8 +98,8 @@ def test_kinetic_and_potential_energy_two_links_match_numpy():
         V += float(elastic_energy(p.EI[i], p.length[i], q[3 * i + 1], q[3 * i + 2]))
     vt = (tp - tm) / (2 * eps)
     qj = np.array([qd[0] + qd[1], qd[3] + qd[4] - qd[0] - qd[2]])  # relative joint rates
-    T += 0.5 * float(p.m_tip) * vt @ vt + 0.5 * float(p.J_tip) * (qd[3] + qd[5]) ** 2 + 0.5 * np.sum(np.asarray(p.J_joint) * qj**2)
-    V += float(p.gravity) * float(p.m_tip) * tc[1]
+    T += 0.5 * float(p.tip_mass) * vt @ vt + 0.5 * float(p.J_tip) * (qd[3] + qd[5]) ** 2 + 0.5 * np.sum(np.asarray(p.J_joint) * qj**2)
+    V += float(p.gravity) * float(p.tip_mass) * tc[1]
     np.testing.assert_allclose(float(kinetic_energy(p, jnp.asarray(q), jnp.asarray(qd))), T, rtol=1e-8)
     np.testing.assert_allclose(float(potential_energy(p, jnp.asarray(q))), V, rtol=1e-8)
 
@@ -123,7 +123,7 @@ def _eb_clamped_tip_mass(mu):
     [(0.0, 5e-3), (0.25, 1.5e-3), (1.0, 2.5e-4), (10.0, 1e-5), (100.0, 1e-5)],
 )
 def test_clamped_hub_first_mode_vs_euler_bernoulli(mu, tol):
-    p = P1.replace(J_joint=jnp.array([1e9]), m_tip=jnp.asarray(mu * RHO1))
+    p = P1.replace(J_joint=jnp.array([1e9]), tip_mass=jnp.asarray(mu * RHO1))
     w = natural_frequencies(p)
     assert w[0] < 1e-3  # rigid hub mode (huge inertia)
     ref = _eb_clamped_tip_mass(mu)
@@ -132,16 +132,16 @@ def test_clamped_hub_first_mode_vs_euler_bernoulli(mu, tol):
 
 
 @pytest.mark.parametrize(
-    "J_hub, tol",
-    # pinned hub, J_hub vs link inertia about the hub rho L^3 / 3 = 0.0327 kg m^2; measured:
+    "hub_inertia, tol",
+    # pinned hub, hub_inertia vs link inertia about the hub rho L^3 / 3 = 0.0327 kg m^2; measured:
     # 3.0e-4 (J = 0.032), 1.0e-3 (0.32), 1.1e-3 (3.2). With the light default hub
     # (3.2e-4) the one-element model is 9.4 % high (16.74 vs 15.31 rad/s).
     [(0.032, 5e-4), (0.32, 1.5e-3), (3.2, 1.5e-3)],
 )
-def test_pinned_hub_first_mode_vs_modal_euler_bernoulli(J_hub, tol):
-    w = natural_frequencies(P1.replace(J_joint=jnp.array([J_hub])))
+def test_pinned_hub_first_mode_vs_modal_euler_bernoulli(hub_inertia, tol):
+    w = natural_frequencies(P1.replace(J_joint=jnp.array([hub_inertia])))
     # the exact hub-beam problem (the hub inertia in the flexible mode): the coupled formulation
-    ref = float(modal_analysis(ModalBeamParams(J_hub=J_hub, formulation="coupled"), 1).omega[0])
+    ref = float(modal_analysis(ModalBeamParams(hub_inertia=hub_inertia, formulation="coupled"), 1).omega[0])
     assert abs(w[1] / ref - 1) < tol
 
 
@@ -223,8 +223,8 @@ def test_gradient_matches_central_differences():
     plant = RayleighChordPlant(n_links=1)
     us = jnp.asarray(0.02 * np.sin(np.arange(100) * 0.1))[:, None]
 
-    def loss(EI, m_tip):
-        p = P1.replace(EI=jnp.reshape(EI, (1,)), m_tip=m_tip)
+    def loss(EI, tip_mass):
+        p = P1.replace(EI=jnp.reshape(EI, (1,)), tip_mass=tip_mass)
         st = plant.init(p, None)
 
         def body(s, u):

@@ -212,7 +212,7 @@ def modal_feedforward(J_total, plan: Plan, dt: float, T: int, t0: float = 0.0, n
 
     The modal coordinates decouple (M_rf = 0), so the rigid row of the
     partition is just the rigid-mode inertia
-    ``J_total = J_hub + rho L^3 / 3 + m_tip L^2`` (``modal_analysis(...).J_total``).
+    ``J_total = hub_inertia + rho L^3 / 3 + tip_mass L^2`` (``modal_analysis(...).J_total``).
     ``plan`` as :func:`flexjoint_feedforward` (only theta'' is used). Returns [T] N m.
     """
     return interval_mean(lambda t: J_total * plan(t)[2], dt, T, t0, n_nodes)

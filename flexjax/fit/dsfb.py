@@ -61,7 +61,7 @@ class DSFBTuneConfig:
       kp, ki, kd, u_max: hub PI servo (N m/rad, N m/(rad s), N m s/rad, N m).
         The hub (3.2e-4 kg m^2) is light against the beam, so the hub angle
         follows the root slope almost instantly; rate feedback kd must stay
-        small (kd dt / J_hub < ~2) or the sampled loop chatters.
+        small (kd dt / hub_inertia < ~2) or the sampled loop chatters.
       strain_sign: sign making ``u = -k * sign * eps`` damp the first mode
         (the modal strain is tensile-positive on the trailing face, so a
         positive hub torque first produces negative strain: sign = -1 damps;
@@ -144,7 +144,7 @@ def make_dsfb_problem(cfg: DSFBTuneConfig, law: str = "leaky"):
         base = ModalBeamParams()
 
         def one(dp, m, move):
-            mats = plant.prepare(base.replace(m_tip=m))
+            mats = plant.prepare(base.replace(tip_mass=m))
             return _scenario_cost(cfg, plant, mats, plant.init(mats), ctrl, dp, base_servo, move)
     else:
         from flexjax.model.params import abduljabbar_one_link

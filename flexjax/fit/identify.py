@@ -101,7 +101,7 @@ def pulse_torque(T: int, dt: float, amplitude: float, width: float = 0.1):
     return jnp.asarray(u[:, None])
 
 
-def modal_timeseries_problem(fields=("E", "m_tip"), T: int = 500, dt: float = 0.002, amplitude: float = 0.05, base=None):
+def modal_timeseries_problem(fields=("youngs_modulus", "tip_mass"), T: int = 500, dt: float = 0.002, amplitude: float = 0.05, base=None):
     """``simulate(fields_dict) -> ys`` for the modal beam under :func:`pulse_torque`.
 
     Unlisted params stay at ``base`` (default SPEC §4). Observed: tip [m],

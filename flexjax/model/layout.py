@@ -160,8 +160,8 @@ def model_arrays(spec: ArmSpec, params: ArmParams, layout: Layout | None = None)
         if k == n and i < spec.n_links - 1:
             parts.append((params.elbow_mass[i], body_len, jnp.zeros(3)))
         if k == n and i == spec.n_links - 1:
-            m_tip, h = params.tip_mass, params.tip_size
-            parts.append((m_tip, body_len + h / 2, m_tip * h**2 / 6 * jnp.ones(3)))
+            tip_mass, h = params.tip_mass, params.tip_size
+            parts.append((tip_mass, body_len + h / 2, tip_mass * h**2 / 6 * jnp.ones(3)))
         mass, z, inertia = _combine(parts)
         masses.append(mass)
         inertias.append(inertia)

@@ -85,16 +85,17 @@ def modal_frequencies(spec: ArmSpec, params: ArmParams, model=None, include_serv
 
 
 def choose_timestep(
-    spec: ArmSpec, params: ArmParams, margin: float = DEFAULT_MARGIN, include_servo: bool = True
+    spec: ArmSpec, params: ArmParams, margin: float = DEFAULT_MARGIN, include_servo: bool = True, model=None
 ) -> TimestepChoice:
-    """Physics step and substeps per control step (see module docstring).
+    """Physics step and substeps per control step (see module docstring). ``model``: the built
+    ``mujoco.MjModel`` of ``spec`` and ``params`` (any timestep), so that it is not built again.
 
     Raises ``ValueError`` if ``spec.physics_dt`` is forced and unstable or does
     not divide ``spec.control_dt``.
     """
     if not 0 < margin <= MAX_FORCED_FRACTION:
         raise ValueError(f"margin: must be in (0, {MAX_FORCED_FRACTION}], got {margin!r}")
-    freqs, _ = modal_frequencies(spec, params, include_servo=include_servo)
+    freqs, _ = modal_frequencies(spec, params, model=model, include_servo=include_servo)
     omega_max = 2 * math.pi * float(freqs[-1])
     if include_servo:
         # The servo's velocity feedback is explicit (unlike MuJoCo's implicit

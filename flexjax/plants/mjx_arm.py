@@ -124,8 +124,11 @@ class ArmPlant:
             raise ValueError("spec.clamped: a clamped link has no actuated joints; use it for modal analysis only")
         mjx = import_mjx()
 
-        choice = choose_timestep(self.spec, self.params, self.margin, include_servo=self.action_mode == "target")
-        mj_model = build_model(self.spec, self.params, timestep=choice.physics_dt)
+        # one model: the modal analysis that chooses the step reads it, then it takes that step
+        mj_model = build_model(self.spec, self.params, timestep=self.spec.control_dt)
+        choice = choose_timestep(self.spec, self.params, self.margin, include_servo=self.action_mode == "target",
+                                 model=mj_model)
+        mj_model.opt.timestep = choice.physics_dt
         layout = Layout.of(self.spec)
         sensor_model = mjx.put_model(mj_model)
         # Stepping needs no sensors; observe() evaluates them once per control step.

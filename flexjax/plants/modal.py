@@ -1,15 +1,15 @@
 r"""Truncated modal model of a one-link flexible arm (SPEC section 4).
 
 A uniform Euler-Bernoulli beam of length ``L``, bending stiffness ``EI`` and
-linear density ``rho`` is clamped to a hub of inertia ``J_hub`` that turns on a
-pin at ``x = 0``; a point tip mass ``m_tip`` (no rotary inertia) sits at
+linear density ``rho`` is clamped to a hub of inertia ``hub_inertia`` that turns on a
+pin at ``x = 0``; a point tip mass ``tip_mass`` (no rotary inertia) sits at
 ``x = L``. Motion is in a horizontal plane (no gravity), deflections are small.
 With ``y(x, t)`` the lateral displacement measured from the fixed line through
 the pin, the hub angle is ``y'(0, t)`` and the actuator torque ``tau`` acts on it:
 
     rho y_tt + EI y_xxxx = 0,                       0 < x < L
-    y(0) = 0,   J_hub y_xtt(0) - EI y_xx(0) = tau   (hub)
-    EI y_xx(L) = 0,   m_tip y_tt(L) - EI y_xxx(L) = 0 (tip)
+    y(0) = 0,   hub_inertia y_xtt(0) - EI y_xx(0) = tau   (hub)
+    EI y_xx(L) = 0,   tip_mass y_tt(L) - EI y_xxx(L) = 0 (tip)
 
 Two formulations (``ModalBeamParams.formulation``) differ in where the hub
 inertia enters:
@@ -18,19 +18,19 @@ inertia enters:
   corresponding natural frequencies for the pinned-tip mass beam are derived
   and used in this study"): assumed modes of the pinned-free beam with tip mass
   (``mu_h = 0`` below). The hub's lumped inertia enters through the rigid-body
-  mode only (its kinetic energy is taken as ``J_hub theta_t^2 / 2``), so the
-  flexible frequencies and shapes do not depend on ``J_hub``; the flexible modes
-  are orthogonal to the rigid mode ``x`` in ``int rho f g dx + m_tip f(L) g(L)``.
+  mode only (its kinetic energy is taken as ``hub_inertia theta_t^2 / 2``), so the
+  flexible frequencies and shapes do not depend on ``hub_inertia``; the flexible modes
+  are orthogonal to the rigid mode ``x`` in ``int rho f g dx + tip_mass f(L) g(L)``.
   The torque still does work on the root slope ``y'(0)`` (so the flexible modes
   are driven), and the hub angle and rate outputs are that slope and its rate.
-* ``"coupled"``: the beam clamped to a free hub of inertia ``J_hub`` (the
+* ``"coupled"``: the beam clamped to a free hub of inertia ``hub_inertia`` (the
   boundary-value problem above, solved exactly): the hub inertia also enters
   every flexible mode through the root condition. Its flexible frequencies fall
-  with ``J_hub`` from the pinned-free ones (``J_hub -> 0``) to the clamped-free
-  ones (``J_hub -> inf``: the hub then cannot turn in a mode).
+  with ``hub_inertia`` from the pinned-free ones (``hub_inertia -> 0``) to the clamped-free
+  ones (``hub_inertia -> inf``: the hub then cannot turn in a mode).
 
 Both share the rigid mode. Their flexible modes agree while ``mu_h lam_i^3 << 1``
-(``mu_h = J_hub / (rho L^3)``: the hub's inertia small against the beam's at the
+(``mu_h = hub_inertia / (rho L^3)``: the hub's inertia small against the beam's at the
 mode's wavelength), so they part first in the higher modes. For the SPEC beam
 (``mu_h = 3.27e-3``, ``mu_t = 0.25``) the pinned model's first three flexible
 frequencies are 15.88, 55.30, 120.00 rad/s and the coupled model's 15.31, 47.24,
@@ -44,19 +44,19 @@ c2 exp(-lam xi) + c3 exp(-lam (1 - xi))`` (``xi = x / L``; the exponential basis
 the 4x4 matrix well conditioned) with rows
 
     phi(0) = 0
-    phi''(0) + mu_h lam^3 phi'(0) = 0          mu_h = J_hub / (rho L^3)
+    phi''(0) + mu_h lam^3 phi'(0) = 0          mu_h = hub_inertia / (rho L^3)
     phi''(1) = 0
-    phi'''(1) + mu_t lam phi(1) = 0             mu_t = m_tip / (rho L)
+    phi'''(1) + mu_t lam phi(1) = 0             mu_t = tip_mass / (rho L)
 
 (derivatives in xi) and ``omega_i = lam_i^2 sqrt(EI / (rho L^4))``. All modes are
-orthogonal in the mass inner product ``<f, g> = J_hub f'(0) g'(0) +
-int rho f g dx + m_tip f(L) g(L)``, so with ``y = x theta + sum_i phi_i(x) q_i``
+orthogonal in the mass inner product ``<f, g> = hub_inertia f'(0) g'(0) +
+int rho f g dx + tip_mass f(L) g(L)``, so with ``y = x theta + sum_i phi_i(x) q_i``
 and each ``phi_i`` scaled to unit generalised mass ``<phi_i, phi_i> = 1``
 (``phi_i`` in 1/sqrt(kg), ``q_i`` in m sqrt(kg)), the equations decouple (the
-pinned formulation: the same with ``J_hub = 0`` in the frequency equation and
-the inner product, and ``J_hub`` kept in ``J_tot``):
+pinned formulation: the same with ``hub_inertia = 0`` in the frequency equation and
+the inner product, and ``hub_inertia`` kept in ``J_tot``):
 
-    J_tot theta_tt = tau,          J_tot = J_hub + rho L^3 / 3 + m_tip L^2
+    J_tot theta_tt = tau,          J_tot = hub_inertia + rho L^3 / 3 + tip_mass L^2
     q_i,tt + 2 zeta omega_i q_i,t + omega_i^2 q_i = phi_i'(0) tau
 
 (the torque does work on the hub slope ``y'(0) = theta + sum phi_i'(0) q_i``).
@@ -82,7 +82,7 @@ dominates); that admits tip masses up to about ``mu_t ~ 5e5``. Adding inertia on
 lowers the flexible roots, so the n-th root lies below the pinned-free one
 (about (n + 1/4) pi) and the scan stops at (n + 1/2) pi.
 
-Default hub inertia ``J_hub = 3.2063e-4`` kg m^2: the exponent is illegible in the
+Default hub inertia ``hub_inertia = 3.2063e-4`` kg m^2: the exponent is illegible in the
 source (SPEC section 4); 3.2063e-4 was chosen; keep it a parameter to identify.
 """
 
@@ -119,13 +119,13 @@ class ModalBeamParams:
 
     Attributes:
       length: beam length L [m].
-      E: Young's modulus [N/m^2].
+      youngs_modulus: Young's modulus E [N/m^2].
       width: cross-section width b (out of the bending plane) [m].
       thickness: cross-section thickness h (in the bending plane) [m];
         I = b h^3 / 12 and the strain gauge sits at h/2.
       rho: linear density [kg/m].
-      m_tip: tip point mass [kg].
-      J_hub: hub inertia about the pin [kg m^2] (exponent of the source value
+      tip_mass: tip point mass [kg].
+      hub_inertia: hub inertia about the pin [kg m^2] (exponent of the source value
         illegible; default 3.2063e-4).
       zeta: modal damping ratio of the flexible modes [-].
       gauge_x: position of the strain gauge along the beam [m] (0 <= gauge_x
@@ -137,12 +137,12 @@ class ModalBeamParams:
     """
 
     length: jax.Array = 1.0
-    E: jax.Array = 6.4e9
+    youngs_modulus: jax.Array = 6.4e9
     width: jax.Array = 2.5e-3
     thickness: jax.Array = 5e-3
     rho: jax.Array = 9.812e-2
-    m_tip: jax.Array = 2.453e-2
-    J_hub: jax.Array = 3.2063e-4
+    tip_mass: jax.Array = 2.453e-2
+    hub_inertia: jax.Array = 3.2063e-4
     zeta: jax.Array = 0.05
     gauge_x: jax.Array = 0.02
     formulation: str = struct.field(pytree_node=False, default="pinned")
@@ -150,7 +150,7 @@ class ModalBeamParams:
     @property
     def EI(self) -> jax.Array:
         """Bending stiffness E b h^3 / 12 [N m^2]."""
-        return self.E * self.width * self.thickness**3 / 12.0
+        return self.youngs_modulus * self.width * self.thickness**3 / 12.0
 
 
 def check_params(params: ModalBeamParams) -> None:
@@ -158,21 +158,21 @@ def check_params(params: ModalBeamParams) -> None:
     validate.choice("formulation", params.formulation, FORMULATIONS)
     if not is_concrete(params):
         return
-    for name in ("length", "E", "width", "thickness", "rho"):
+    for name in ("length", "youngs_modulus", "width", "thickness", "rho"):
         validate.positive(name, getattr(params, name))
-    validate.nonnegative("m_tip", params.m_tip)
-    validate.nonnegative("J_hub", params.J_hub)
+    validate.nonnegative("tip_mass", params.tip_mass)
+    validate.nonnegative("hub_inertia", params.hub_inertia)
     validate.in_range("zeta", params.zeta, 0.0, 1.0, hi_open=True)
     validate.in_range("gauge_x", params.gauge_x, 0.0, float(np.asarray(params.length)))
-    mu_t = np.asarray(params.m_tip) / (np.asarray(params.rho) * np.asarray(params.length))
-    validate.in_range("m_tip / (rho * length)", mu_t, 0.0, 5e5)
+    mu_t = np.asarray(params.tip_mass) / (np.asarray(params.rho) * np.asarray(params.length))
+    validate.in_range("tip_mass / (rho * length)", mu_t, 0.0, 5e5)
 
 
 class Modes(NamedTuple):
     """Flexible modes of the hub-beam-tip-mass problem, n = n_modes.
 
     In the pinned formulation the shapes are the pinned-free beam's with tip
-    mass (independent of ``J_hub``) and ``J_total`` still includes ``J_hub``.
+    mass (independent of ``hub_inertia``) and ``J_total`` still includes ``hub_inertia``.
 
     Attributes:
       omega: natural frequencies [n] [rad/s].
@@ -183,7 +183,7 @@ class Modes(NamedTuple):
       phi_tip: phi_i(L) [n] [1/sqrt(kg)].
       dphi_root: phi_i'(0) [n] [1/(m sqrt(kg))] (hub slope per unit q_i).
       ddphi_root: phi_i''(0) [n] [1/(m^2 sqrt(kg))] (root curvature per unit q_i).
-      J_total: rigid-mode inertia J_hub + rho L^3/3 + m_tip L^2 [kg m^2].
+      J_total: rigid-mode inertia hub_inertia + rho L^3/3 + tip_mass L^2 [kg m^2].
       ddphi_gauge: phi_i''(gauge_x) [n] [1/(m^2 sqrt(kg))] (curvature at the strain gauge).
     """
 
@@ -244,8 +244,8 @@ def frequency_determinant(lam, mu_h, mu_t):
 
     Args:
       lam: beta L [-], scalar.
-      mu_h: J_hub / (rho L^3) [-].
-      mu_t: m_tip / (rho L) [-].
+      mu_h: hub_inertia / (rho L^3) [-].
+      mu_t: tip_mass / (rho L) [-].
     """
     m = _bc_matrix(lam, mu_h, mu_t)
     return jnp.dot(m[0], _cofactors_row0(m))
@@ -299,9 +299,9 @@ def modal_analysis(params: ModalBeamParams, n_modes: int = 3) -> Modes:
 def _modal_analysis(params: ModalBeamParams, n_modes: int) -> Modes:
     L, rho, EI = params.length, params.rho, params.EI
     # Hub inertia in the flexible modes: the coupled model only (pinned: rigid mode only).
-    J_flex = params.J_hub if params.formulation == "coupled" else jnp.zeros_like(params.J_hub)
+    J_flex = params.hub_inertia if params.formulation == "coupled" else jnp.zeros_like(params.hub_inertia)
     mu_h = J_flex / (rho * L**3)
-    mu_t = params.m_tip / (rho * L)
+    mu_t = params.tip_mass / (rho * L)
     lam = _roots(mu_h, mu_t, n_modes)
     omega = lam**2 * jnp.sqrt(EI / (rho * L**4))
     coef = jax.vmap(lambda l: _cofactors_row0(_bc_matrix(l, mu_h, mu_t)))(lam)  # [n, 4]
@@ -317,7 +317,7 @@ def _modal_analysis(params: ModalBeamParams, n_modes: int) -> Modes:
         return (
             J_flex * values(l, c, 0.0, 1) ** 2
             + rho * L * jnp.sum(w * phi_q**2)
-            + params.m_tip * values(l, c, 1.0, 0) ** 2
+            + params.tip_mass * values(l, c, 1.0, 0) ** 2
         )
 
     m = jax.vmap(gen_mass)(lam, coef)
@@ -328,7 +328,7 @@ def _modal_analysis(params: ModalBeamParams, n_modes: int) -> Modes:
     dphi = jax.vmap(lambda l, c: values(l, c, 0.0, 1))(lam, coef)
     ddphi = jax.vmap(lambda l, c: values(l, c, 0.0, 2))(lam, coef)
     ddphi_g = jax.vmap(lambda l, c: values(l, c, params.gauge_x / L, 2))(lam, coef)
-    J_total = params.J_hub + rho * L**3 / 3.0 + params.m_tip * L**2
+    J_total = params.hub_inertia + rho * L**3 / 3.0 + params.tip_mass * L**2
     return Modes(omega, lam, coef, phi_tip, dphi, ddphi, J_total, ddphi_g)
 
 

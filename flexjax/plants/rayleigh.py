@@ -97,7 +97,7 @@ class RayleighParams:
       J_joint: reflected rotor inertia of each joint, on the relative joint rate [kg m^2].
       m_joint: point mass at the root of each link (joint housing carried by the
         previous link; entry 0 sits on the fixed base and has no effect) [kg].
-      m_tip: payload point mass at the tip [kg].
+      tip_mass: payload point mass at the tip [kg].
       J_tip: payload rotary inertia about the tip [kg m^2].
       b_joint: viscous joint damping [N m s/rad].
       c_struct: stiffness-proportional structural damping [s].
@@ -110,7 +110,7 @@ class RayleighParams:
     thickness: jax.Array
     J_joint: jax.Array
     m_joint: jax.Array
-    m_tip: jax.Array
+    tip_mass: jax.Array
     J_tip: jax.Array
     b_joint: jax.Array
     c_struct: jax.Array
@@ -140,7 +140,7 @@ def default_params(n_links: int = 1) -> RayleighParams:
             thickness=f(5e-3),
             J_joint=f(3.2063e-4),
             m_joint=f(0.0),
-            m_tip=jnp.asarray(2.453e-2),
+            tip_mass=jnp.asarray(2.453e-2),
             J_tip=jnp.asarray(0.0),
             b_joint=f(0.0),
             c_struct=f(0.0),
@@ -160,7 +160,7 @@ def default_params(n_links: int = 1) -> RayleighParams:
     ext = {k: f(*(v + (v[1],) * (n_links - 2))) for k, v in link.items()}
     return RayleighParams(
         **ext,
-        m_tip=jnp.asarray(0.1),
+        tip_mass=jnp.asarray(0.1),
         J_tip=jnp.asarray(0.1 * 0.04**2 / 6),
         gravity=jnp.asarray(0.0),
     )
@@ -175,7 +175,7 @@ def check_params(params: RayleighParams, n_links: int) -> None:
         return
     for name in ("length", "EI", "rho", "thickness"):
         validate.positive(name, getattr(params, name))
-    for name in ("J_joint", "m_joint", "b_joint", "c_struct", "m_tip", "J_tip", "gravity"):
+    for name in ("J_joint", "m_joint", "b_joint", "c_struct", "tip_mass", "J_tip", "gravity"):
         validate.nonnegative(name, getattr(params, name))
 
 
@@ -270,7 +270,7 @@ def kinetic_energy(params: RayleighParams, q, qd):
     qj_dot = jnp.asarray(joint_matrix(n)) @ qd
     t_rotor = 0.5 * jnp.sum(params.J_joint * qj_dot**2)
     tip_rate = qd[3 * (n - 1)] + qd[3 * (n - 1) + 2]
-    t_tip = 0.5 * params.m_tip * jnp.sum(vtip**2) + 0.5 * params.J_tip * tip_rate**2
+    t_tip = 0.5 * params.tip_mass * jnp.sum(vtip**2) + 0.5 * params.J_tip * tip_rate**2
     return t_link + t_joint + t_rotor + t_tip
 
 
@@ -284,7 +284,7 @@ def potential_energy(params: RayleighParams, q):
     height = (
         jnp.sum(params.rho * params.length * jnp.sum(w * pts[..., 1], -1))
         + jnp.sum(params.m_joint * roots[:, 1])
-        + params.m_tip * tip[1]
+        + params.tip_mass * tip[1]
     )
     return v_el + params.gravity * height
 

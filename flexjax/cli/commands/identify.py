@@ -9,7 +9,7 @@ from flexjax.fit.autodiff import AD_CHOICES, resolve_mode
 
 def add_parser(p):
     p.add_argument("problem", choices=["synthetic", "calibrate"],
-                   help="synthetic: recover E, m_tip of the modal beam from a tip/strain series; "
+                   help="synthetic: recover E, tip_mass of the modal beam from a tip/strain series; "
                         "calibrate: fit the sasaki arm's drive stiffness/damping to 3/10/20 Hz and 10 s decay")
     p.add_argument("--segments", type=int, default=3, help="calibrate: segments per link (default 3)")
     p.add_argument("--steps", type=int, default=60, help="optimiser iterations")
@@ -47,8 +47,8 @@ def run(args) -> int:
               f"drive damping {np.round(rep['fitted']['drive_damping'], 4)} N m s/rad")
         print(f"wrote {out}/calibrate.json")
         return 0
-    truth = dict(E=6.4e9, m_tip=2.453e-2)
-    start = dict(E=5.5e9, m_tip=3.0e-2)
+    truth = dict(youngs_modulus=6.4e9, tip_mass=2.453e-2)
+    start = dict(youngs_modulus=5.5e9, tip_mass=3.0e-2)
     sim = idf.modal_timeseries_problem(tuple(truth))
     target = jax.tree_util.tree_map(np.asarray, sim({k: np.float64(v) for k, v in truth.items()}))
     ad_mode = resolve_mode(args.ad_mode, start)  # what "auto" means here, for the record
