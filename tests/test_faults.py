@@ -580,12 +580,13 @@ def test_rollout_refuses_non_physical_params_before_running(arm, change, match):
 
 
 def test_randomisation_ranges_are_checked_against_the_physics_step():
+    from flexjax.plants.arm_config import ArmConfig
     from flexjax.rl.envs.randomize import RandomizationConfig
     from flexjax.rl.envs.reach import ReachConfig, ReachEnv
 
     stiff = RandomizationConfig(drive_stiffness_scale=(1.0, 10.0), tip_mass=(0.0, 0.2))
     with pytest.raises(ValueError, match="randomization: the stiffest arm.*substeps"):
-        ReachEnv(ReachConfig(segments=1, randomize=True, randomization=stiff))
+        ReachEnv(ReachConfig(arm=ArmConfig(segments=1), randomize=True, randomization=stiff))
 
 
 def test_simulate_measures_whether_the_arm_holds_the_move():
