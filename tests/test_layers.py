@@ -44,8 +44,10 @@ def _graph() -> dict[str, set[str]]:
 
 
 def _layer(module: str):
+    """The subpackage a module belongs to; None for the package's own top-level modules (its public
+    face ``flexjax/__init__.py`` and ``python -m flexjax``), which may import from every layer."""
     parts = module.split(".")
-    return None if len(parts) < 2 else parts[1]
+    return None if len(parts) < 2 or not (PACKAGE / parts[1]).is_dir() else parts[1]
 
 
 def test_every_subpackage_has_a_declared_layer():
@@ -56,7 +58,7 @@ def test_every_subpackage_has_a_declared_layer():
 def test_no_import_goes_up_or_sideways_across_layers():
     bad = []
     for module, imported in _graph().items():
-        if module == "flexjax":  # the public face re-exports from every layer, lazily
+        if _layer(module) is None:  # the public face (lazy re-exports) and python -m flexjax
             continue
         own = _layer(module)
         for target in imported:
