@@ -219,6 +219,7 @@ def test_a_read_only_out_is_refused(tmp_path):
         io.check_writable_dir(ro)
 
 
+@pytest.mark.xdist_group("faults_trained")  # one worker trains the shared run once
 def test_export_keeps_an_existing_policy_unless_overwrite(tmp_path, trained, capsys):
     target = tmp_path / "other" / "policy.npz"
     target.parent.mkdir()
@@ -231,6 +232,7 @@ def test_export_keeps_an_existing_policy_unless_overwrite(tmp_path, trained, cap
     assert NumpyPolicy(target).obs_size > 0
 
 
+@pytest.mark.xdist_group("faults_trained")  # one worker trains the shared run once
 def test_eval_refuses_an_occupied_out_before_compiling(tmp_path, trained, monkeypatch, capsys):
     from flexjax.rl import evaluate as ev
 
@@ -285,6 +287,7 @@ def _iterations(out):
 
 @pytest.mark.parametrize("name, damage", [("state.npz", "truncate"), ("state.npz", "bitflip"),
                                           ("paths.json", "delete"), ("meta.json", "bitflip")])
+@pytest.mark.xdist_group("faults_trained")  # one worker trains the shared run once
 def test_export_and_resume_skip_a_damaged_newest_checkpoint(trained, tmp_path, capsys, name, damage):
     run = _copy(trained, tmp_path)
     newest = run / "checkpoints" / "ckpt_0000000002"
@@ -298,6 +301,7 @@ def test_export_and_resume_skip_a_damaged_newest_checkpoint(trained, tmp_path, c
     assert _iterations(run) == [1, 2, 3]
 
 
+@pytest.mark.xdist_group("faults_trained")  # one worker trains the shared run once
 def test_eval_skips_a_damaged_policy_snapshot(trained, tmp_path, capsys):
     run = _copy(trained, tmp_path)
     os.remove(run / "policy.npz")
@@ -310,6 +314,7 @@ def test_eval_skips_a_damaged_policy_snapshot(trained, tmp_path, capsys):
                                            parse_constant=_refuse)["policy_meta"]["checkpoint"]
 
 
+@pytest.mark.xdist_group("faults_trained")  # one worker trains the shared run once
 def test_no_intact_checkpoint_and_garbage_meta_are_clean_errors(trained, tmp_path, capsys):
     run = _copy(trained, tmp_path)
     for path in ckpt.list_checkpoints(run / "checkpoints"):
@@ -331,6 +336,7 @@ def test_no_intact_checkpoint_and_garbage_meta_are_clean_errors(trained, tmp_pat
     assert str(one / "meta.json") in err and "not valid JSON" in err
 
 
+@pytest.mark.xdist_group("faults_trained")  # one worker trains the shared run once
 def test_resume_after_a_kill_between_row_and_checkpoint_repeats_no_row(trained, tmp_path):
     run = _copy(trained, tmp_path)
     # killed after iteration 2's progress row, before its checkpoint
@@ -340,6 +346,7 @@ def test_resume_after_a_kill_between_row_and_checkpoint_repeats_no_row(trained, 
     assert _iterations(run) == [1, 2, 3]
 
 
+@pytest.mark.xdist_group("faults_trained")  # one worker trains the shared run once
 def test_resume_refuses_contradicting_settings_and_nothing_to_resume(trained, tmp_path, capsys):
     run = _copy(trained, tmp_path)
     before = (run / "config.json").read_text()
