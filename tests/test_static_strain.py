@@ -19,6 +19,7 @@ from flexjax.plants import static
 from flexjax.plants.mjx_arm import ArmPlant
 from flexjax.rl import evaluate as ev
 from flexjax.rl.envs import rewards as rw
+from flexjax.plants.arm_config import ArmConfig
 from flexjax.rl.envs.reach import ReachConfig, ReachEnv, rigid_forward_kinematics
 from flexjax._util.xla_flags import FUSION_ON
 
@@ -115,7 +116,8 @@ def test_strain_signs_follow_the_face_in_tension(plant):
 
 @pytest.fixture(scope="module")
 def env():
-    return ReachEnv(ReachConfig(segments=1, dynamics="chain", episode_length=20, action_mode="target_position"))
+    return ReachEnv(ReachConfig(arm=ArmConfig(segments=1, dynamics="chain"), episode_length=20,
+                                action_mode="target_position"))
 
 
 def test_reward_is_maximal_for_the_arm_at_rest_on_its_target_on_both_sides(env):

@@ -8,6 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from flexjax.plants.arm_config import ArmConfig
 from flexjax.cli import main as cli
 from flexjax.rl.agents import checkpoint as ckpt
 from flexjax.rl.agents import networks as nets
@@ -81,6 +82,22 @@ def test_export_numpy_policy_matches_jax_action(toy_run, tmp_path, capsys):
     np.testing.assert_allclose(NumpyPolicy(out)(obs), want, atol=1e-5, rtol=0)
     np.testing.assert_allclose(NumpyPolicy(toy_run / "policy.npz")(obs), want, atol=1e-5, rtol=0)
     assert np.max(np.abs(want)) > 0.1  # a trained, non-trivial policy
+
+
+@pytest.mark.xdist_group("trpo_toy_learn")
+def test_export_onnx_runs_the_trained_policy_under_onnxruntime(toy_run, tmp_path):
+    onnxruntime = pytest.importorskip("onnxruntime")
+    out = tmp_path / "policy.onnx"
+    assert cli.main(["export", "--checkpoint", str(toy_run), "--format", "onnx", "--out", str(out)]) == 0
+    session = onnxruntime.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+    obs = np.random.default_rng(1).normal(scale=2.0, size=(32, 6))
+    got = session.run(["action"], {"obs": obs.astype(np.float32)})[0]
+    np.testing.assert_allclose(got, NumpyPolicy(toy_run / "policy.npz")(obs), atol=1e-5, rtol=0)
+    with pytest.raises(ValueError, match="--out: must end in .onnx"):
+        from flexjax.cli.commands import export as export_cmd
+
+        export_cmd.run(cli.build_parser(load="export").parse_args(
+            ["export", "--checkpoint", str(toy_run), "--format", "onnx", "--out", str(tmp_path / "p.npz")]))
 
 
 @pytest.mark.xdist_group("trpo_toy_cli")  # same programs as the time-budget test: one worker compiles once
@@ -264,7 +281,7 @@ def test_calibrated_flag_reaches_the_env_and_the_eval_env():
     parse = cli.build_parser(load="train").parse_args
     job = train_cmd.resolve(parse(["train", "--calibrated", "--segments", "1", "--num-envs", "2"]))
     env = make_env(job)
-    assert job.calibrated and env.config.calibrated
+    assert job.arm.calibrated and env.config.arm.calibrated
     np.testing.assert_allclose(drives(env), CALIBRATED_DRIVE_STIFFNESS)
     meta = policy_meta(job, env, steps=0)
     assert meta["calibrated"] is True
@@ -279,9 +296,9 @@ def test_calibrated_flag_reaches_the_env_and_the_eval_env():
 
     for bad in ("false", 1):
         with pytest.raises(ValueError, match="calibrated: must be True or False"):
-            TrainJobConfig(calibrated=bad)
+            TrainJobConfig(arm=ArmConfig(calibrated=bad))
         with pytest.raises(ValueError, match="calibrated: must be True or False"):
-            ReachConfig(calibrated=bad)
+            ArmConfig(calibrated=bad)
 
 
 
@@ -324,9 +341,9 @@ def test_dynamics_flag_reaches_the_plant_and_the_eval_env():
     assert make_eval_env(meta).plant.dynamics == "chain"
     # a policy saved before the option existed was trained on mjx.step
     assert make_eval_env({k: v for k, v in meta.items() if k != "dynamics"}).plant.dynamics == "mjx"
-    for make in (TrainJobConfig, ReachConfig):
+    for make in (TrainJobConfig.from_dict, lambda d: ArmConfig(**d)):
         with pytest.raises(ValueError, match="dynamics"):
-            make(dynamics="featherstone")
+            make(dict(dynamics="featherstone"))
 
 
 def test_margin_flag_sets_the_physics_step_of_the_plant_and_the_eval_env():
@@ -347,9 +364,9 @@ def test_margin_flag_sets_the_physics_step_of_the_plant_and_the_eval_env():
     # a policy saved before the option existed was trained at the default step
     assert make_eval_env({k: v for k, v in meta.items() if k != "margin"}).plant.substeps == 17
     assert make_env(train_cmd.resolve(parse(args))).plant.substeps == 17
-    for make in (TrainJobConfig, ReachConfig):
+    for make in (TrainJobConfig.from_dict, lambda d: ArmConfig(**d)):
         with pytest.raises(ValueError, match=r"margin: must be in \(0.0, 0.9\]"):
-            make(margin=0.95)
+            make(dict(margin=0.95))
 
 
 def test_strain_source_flag_reaches_the_reward_and_the_eval_env():
@@ -379,7 +396,7 @@ def test_eval_reach_nominal_and_held_out_tiny(tmp_path):
     """An (untrained) policy on a 1-segment arm, 20-step episodes: exercises held-out arms + strain metrics."""
     from flexjax.rl.envs.reach import ReachConfig, ReachEnv
 
-    env = ReachEnv(ReachConfig(segments=1, episode_length=20))
+    env = ReachEnv(ReachConfig(arm=ArmConfig(segments=1), episode_length=20))
     layers = nets.mlp_init(jax.random.PRNGKey(1), [env.observation_size, 8, env.action_size], final_scale=0.1)
     path = export_policy(tmp_path / "policy.npz", {"layers": layers},
                          meta={"env": "reach", "segments": 1, "episode_length": 20, "reward": "r14", "beta": 2.5e5})

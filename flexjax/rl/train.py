@@ -53,6 +53,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import json
 import math
 import pathlib
 import platform
@@ -63,16 +64,12 @@ from typing import Any, Callable, Mapping
 
 from flexjax._util import validate
 
+from flexjax.plants.arm_config import ArmConfig
+from flexjax.rl.options import ACTION_MODES, BETA_RANGE, PPO_PRESETS, STRAIN_SOURCES, STRAIN_TARGETS
+from flexjax.rl.options import REWARD_KINDS as REWARDS
+
 ALGOS = ("trpo", "ppo")
 ENVS = ("reach", "toy")
-REWARDS = ("r12", "r13", "r14")
-# == flexjax.rl.envs.rewards.BETA_RANGE / STRAIN_SOURCES (kept here so validation needs no jax)
-BETA_RANGE = (1e4, 3.5e5)
-STRAIN_SOURCES = ("paper", "torque")
-STRAIN_TARGETS = ("pose", "joints", "constant")  # == flexjax.rl.envs.rewards.STRAIN_TARGETS
-ACTION_MODES = ("target_increment", "target_position", "torque")  # == flexjax.rl.envs.reach.ACTION_MODES
-PPO_PRESETS = ("reach", "reach_rep10", "reach_episode", "cpu_small")  # == tuple(flexjax.rl.agents.ppo.PRESETS)
-MAX_MARGIN = 0.9  # == flexjax.model.timestep.MAX_FORCED_FRACTION (TrainJobConfig.margin's 0.5: DEFAULT_MARGIN)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -95,15 +92,9 @@ class TrainJobConfig:
         published update interval of 5000 steps with 500-step rollouts; PPO 1024).
       timesteps: total env steps to train for (the run ends at the first
         iteration boundary at or past it).
-      segments: rigid segments per link of the reach arm.
-      spring_layout: ``'uniform'`` or ``'fitted'`` springs of the reach arm.
-      dynamics: ``'auto'``, ``'mjx'`` or ``'chain'``: how the reach arm is stepped
-        (:class:`~flexjax.rl.envs.reach.ReachConfig`; auto: the chain step, which models
-        every hinge preset).
-      margin: the reach arm's physics-step margin (:class:`~flexjax.rl.envs.reach.ReachConfig`;
-        default 0.5; larger: fewer substeps, docs/physics.md).
-      calibrated: the reach arm's drives identified against the published modes
-        (:class:`~flexjax.rl.envs.reach.ReachConfig`); False: the source's.
+      arm: the reach arm (:class:`~flexjax.plants.arm_config.ArmConfig`: segments, spring
+        layout, joint type, calibrated drives, dynamics, physics-step margin); its fields are
+        also accepted flat (``segments``, ``margin``, ...), as the command line gives them.
       episode_length: control steps per episode; None: the env's (reach 500, toy 50).
       unroll_length: TRPO rollout length per iteration (None: 500, or the toy
         episode length) / PPO unroll length (None: PPOConfig's 20).
@@ -125,6 +116,10 @@ class TrainJobConfig:
       time_budget_s: wall-clock budget in seconds (compile included); training
         stops after the first progress row (TRPO iteration / PPO evaluation)
         past it and writes its outputs as if it had finished. None: no budget.
+      overwrite: a fresh run into a folder that already holds another run's
+        results (config.json, progress.csv, checkpoints/, policy.npz, ...)
+        deletes them first; without it such a run is refused. A resumed run
+        always continues its own files.
     """
 
     algo: str = "trpo"
@@ -135,11 +130,7 @@ class TrainJobConfig:
     strain_target: str = "pose"
     num_envs: int | None = None
     timesteps: int = 1_000_000
-    segments: int = 5
-    spring_layout: str = "uniform"
-    dynamics: str = "auto"
-    margin: float = 0.5
-    calibrated: bool = False
+    arm: ArmConfig = dataclasses.field(default_factory=ArmConfig)
     episode_length: int | None = None
     unroll_length: int | None = None
     seed: int = 0
@@ -158,6 +149,7 @@ class TrainJobConfig:
     process_id: int | None = None
     quiet: bool = False
     time_budget_s: float | None = None
+    overwrite: bool = False
 
     def __post_init__(self):
         validate.choice("algo", self.algo, ALGOS)
@@ -169,16 +161,8 @@ class TrainJobConfig:
         if self.num_envs is not None:
             validate.integer("num_envs", self.num_envs, 1)
         validate.integer("timesteps", self.timesteps, 1)
-        validate.integer("segments", self.segments, 1, 64)
-        if self.env == "reach":
-            from flexjax.model.spring_layout import spring_layout
-
-            spring_layout(self.spring_layout, self.segments)
-        from flexjax.plants import DYNAMICS
-
-        validate.choice("dynamics", self.dynamics, DYNAMICS)
-        validate.in_range("margin", self.margin, 0.0, MAX_MARGIN, lo_open=True)
-        validate.boolean("calibrated", self.calibrated)
+        if not isinstance(self.arm, ArmConfig):
+            raise ValueError(f"arm: expected an ArmConfig, got {self.arm!r}")
         if self.episode_length is not None:
             validate.integer("episode_length", self.episode_length, 1)
         if self.unroll_length is not None:
@@ -187,6 +171,8 @@ class TrainJobConfig:
         if not isinstance(self.out, str) or not self.out:
             raise ValueError(f"out: expected a folder path, got {self.out!r}")
         validate.integer("checkpoint_every", self.checkpoint_every, 1)
+        validate.boolean("resume", self.resume)
+        validate.boolean("overwrite", self.overwrite)
         validate.choice("action_mode", self.action_mode, ACTION_MODES)
         validate.choice("ppo_preset", self.ppo_preset, PPO_PRESETS)
         if self.num_devices is not None:
@@ -214,12 +200,20 @@ class TrainJobConfig:
     def from_dict(cls, d: Mapping[str, Any]) -> "TrainJobConfig":
         """Build from a dict with field names (``-`` accepted for ``_``); unknown keys are an error."""
         fields = {f.name for f in dataclasses.fields(cls)}
-        kw = {}
+        arm_fields = {f.name for f in dataclasses.fields(ArmConfig)}
+        kw, arm = {}, {}
         for k, v in d.items():
             name = k.replace("-", "_")
-            if name not in fields:
-                raise ValueError(f"{k}: unknown setting (known: {', '.join(sorted(fields))})")
-            kw[name] = v
+            if name == "arm":
+                arm.update(v.to_dict() if isinstance(v, ArmConfig) else dict(v))
+            elif name in arm_fields:
+                arm[name] = v
+            elif name not in fields:
+                raise ValueError(f"{k}: unknown setting (known: {', '.join(sorted(fields | arm_fields))})")
+            else:
+                kw[name] = v
+        if arm:
+            kw["arm"] = ArmConfig.from_dict(arm)
         if "beta" in kw and isinstance(kw["beta"], (int, str)):
             kw["beta"] = float(kw["beta"])
         return cls(**kw)
@@ -232,13 +226,7 @@ class TrainJobConfig:
     @property
     def runs_mjx(self) -> bool:
         """Whether the job's env steps through MJX (then XLA:CPU's fusion must stay off)."""
-        if self.env != "reach":
-            return False
-        from flexjax.model.params import sasaki_two_link
-        from flexjax.plants.mjx_arm import resolve_dynamics
-
-        spec, _ = sasaki_two_link(segments=self.segments, spring_layout=self.spring_layout, calibrated=self.calibrated)
-        return resolve_dynamics(self.dynamics, spec) == "mjx"
+        return self.env == "reach" and self.arm.runs_mjx
 
 
 # --------------------------------------------------------------- pieces
@@ -255,8 +243,7 @@ def make_env(config: TrainJobConfig):
     from flexjax.rl.envs.reach import ReachConfig, ReachEnv
 
     kw = {} if config.episode_length is None else {"episode_length": config.episode_length}
-    rc = ReachConfig(segments=config.segments, spring_layout=config.spring_layout, dynamics=config.dynamics,
-                     margin=config.margin, calibrated=config.calibrated,
+    rc = ReachConfig(arm=config.arm,
                      reward=rw.RewardConfig(kind=config.reward, beta=config.beta, strain_source=config.strain_source,
                                             strain_target=config.strain_target),
                      randomize=config.randomize, action_mode=config.action_mode, **kw)
@@ -278,7 +265,13 @@ def _replace_checked(cfg, overrides: Mapping[str, Any], what: str, **base_kw):
         if isinstance(getattr(cfg, k), tuple) and isinstance(v, list):
             v = tuple(v)
         kw[k] = v
-    return dataclasses.replace(cfg, **kw)
+    try:
+        return dataclasses.replace(cfg, **kw)
+    except ValueError as exc:  # name the --agent override it came from
+        field, sep, rest = str(exc).partition(":")
+        if sep and field.strip() in overrides:
+            raise ValueError(f"agent.{field.strip()}:{rest}") from exc
+        raise
 
 
 def make_agent_config(config: TrainJobConfig, env):
@@ -327,16 +320,21 @@ class ProgressLog:
     """CSV (and optional TensorBoard) log, appended and flushed row by row.
 
     The header is fixed by the first row written (or by an existing file when
-    resuming); later keys outside it are dropped, missing ones left empty.
+    resuming); later keys outside it are dropped, missing ones left empty. A
+    fresh run (``resume_iteration=None``) starts a new file; a resumed one
+    first drops the rows after ``resume_iteration`` (:meth:`truncate`), so the
+    log matches the checkpoint it continues from.
     """
 
-    def __init__(self, path: pathlib.Path, tensorboard_dir: pathlib.Path | None = None):
+    def __init__(self, path: pathlib.Path, tensorboard_dir: pathlib.Path | None = None,
+                 resume_iteration: int | None = None):
         self.path = pathlib.Path(path)
         self.columns: list[str] | None = None
-        if self.path.exists() and self.path.stat().st_size > 0:
-            with open(self.path, newline="") as f:
-                self.columns = next(csv.reader(f), None)
-        self._file = open(self.path, "a", newline="")
+        if resume_iteration is None:  # a fresh run: a log of its own
+            self._file = open(self.path, "w", newline="")
+        else:
+            self.truncate(resume_iteration)
+            self._file = open(self.path, "a", newline="")
         self._writer = None if self.columns is None else csv.DictWriter(self._file, self.columns, extrasaction="ignore")
         self._tb = None
         if tensorboard_dir is not None:
@@ -346,6 +344,33 @@ class ProgressLog:
                 print("tensorboardX is not installed: logging to progress.csv only", file=sys.stderr)
             else:
                 self._tb = SummaryWriter(str(tensorboard_dir))
+
+    def truncate(self, iteration: int) -> None:
+        """Keep the rows up to ``iteration`` (those of the checkpoint a run resumes from): rows
+        written after that checkpoint belong to iterations the resumed run repeats."""
+        from flexjax._util import io
+
+        if not (self.path.exists() and self.path.stat().st_size > 0):
+            return
+        with open(self.path, newline="") as f:
+            reader = csv.reader(f)
+            self.columns = next(reader, None)
+            rows = list(reader)
+        if not self.columns:
+            self.columns = None
+            return
+        if "iteration" in self.columns:
+            i = self.columns.index("iteration")
+
+            def keep(r):
+                try:
+                    return float(r[i]) <= iteration
+                except (IndexError, ValueError):
+                    return False
+
+            rows = [r for r in rows if keep(r)]
+        lines = [",".join(self.columns)] + [",".join(r) for r in rows]
+        io.write_text(self.path, "\n".join(lines) + "\n")
 
     def write(self, row: Mapping[str, Any]):
         row = {k: v for k, v in row.items() if isinstance(v, (int, float))}
@@ -461,8 +486,10 @@ def policy_meta(config: TrainJobConfig, env, steps: int, action_repeat: int = 1)
             "strain_target": config.strain_target, "randomize": config.randomize,
             "obs_size": int(env.observation_size)}
     if config.env == "reach":
-        meta.update(segments=config.segments, spring_layout=config.spring_layout, dynamics=env.plant.dynamics,
-                    margin=config.margin, calibrated=config.calibrated,
+        arm = config.arm
+        meta.update(segments=arm.segments, spring_layout=arm.spring_layout, joint_type=arm.joint_type,
+                    dynamics=env.plant.dynamics, chain_sums=arm.chain_sums, margin=arm.margin,
+                    calibrated=arm.calibrated,
                     episode_length=env.config.episode_length,
                     action_mode=config.action_mode)
     else:
@@ -515,9 +542,7 @@ def _run_training(config: TrainJobConfig, progress_fn: Callable[[dict], None] | 
     out = pathlib.Path(config.out)
     ckpt_dir = out / "checkpoints"
     writer = jax.process_index() == 0
-    if not config.resume and ckpt.latest_checkpoint(ckpt_dir) is not None:
-        raise ValueError(f"out: {out} already holds checkpoints; pass resume to continue that run or choose "
-                         "another output folder")
+    resume_from = _prepare_out(config, out, ckpt_dir, writer)
     env = make_env(config)
     agent_cfg = make_agent_config(config, env)
     resolved = {"job": config.to_dict(), "agent": _asdict(agent_cfg),
@@ -526,7 +551,9 @@ def _run_training(config: TrainJobConfig, progress_fn: Callable[[dict], None] | 
     if writer:
         out.mkdir(parents=True, exist_ok=True)
         io.write_json(out / "config.json", resolved)
-    log = ProgressLog(out / "progress.csv", out / "tb" if config.tensorboard else None) if writer else None
+    resume_iteration = int(ckpt.read_metadata(resume_from).get("iteration", 0)) if resume_from else None
+    log = (ProgressLog(out / "progress.csv", out / "tb" if config.tensorboard else None,
+                       resume_iteration=resume_iteration) if writer else None)
     if not config.quiet and writer:
         print(_start_line(config, env, agent_cfg), flush=True)
         note = _value_fit_note(agent_cfg) if config.algo == "trpo" else None
@@ -550,9 +577,10 @@ def _run_training(config: TrainJobConfig, progress_fn: Callable[[dict], None] | 
 
     try:
         if config.algo == "trpo":
-            snapshot, metrics, steps = _run_trpo(config, env, agent_cfg, ckpt_dir, report, over_budget)
+            snapshot, metrics, steps = _run_trpo(config, env, agent_cfg, ckpt_dir, report, over_budget, resume_from)
         else:
-            snapshot, metrics, steps = _run_ppo(config, env, agent_cfg, ckpt_dir, report, writer, over_budget)
+            snapshot, metrics, steps = _run_ppo(config, env, agent_cfg, ckpt_dir, report, writer, over_budget,
+                                                resume_from)
     finally:
         if log is not None:
             log.close()
@@ -571,6 +599,81 @@ def _run_training(config: TrainJobConfig, progress_fn: Callable[[dict], None] | 
                   f"checkpoints/, policy.npz, policy/, summary.json, progress.png", flush=True)
     summary["snapshot"] = snapshot
     return summary
+
+
+# what a training run writes into its folder (TrainJobConfig.overwrite)
+RESULTS = ("config.json", "progress.csv", "checkpoints", "policy.npz", "policy", "summary.json", "progress.png", "tb")
+# settings a resumed run must share with the run it continues (the run's provenance); the arm's are
+# ArmConfig fields (config.arm)
+RESUME_FIXED = ("algo", "env", "seed", "reward", "beta", "strain_source", "strain_target", "action_mode", "randomize", "episode_length")
+RESUME_FIXED_ARM = ("segments", "spring_layout", "joint_type", "calibrated", "dynamics", "margin")
+_TOY_FIXED = ("algo", "env", "seed", "episode_length")
+
+
+def _prepare_out(config: TrainJobConfig, out: pathlib.Path, ckpt_dir: pathlib.Path, writer: bool):
+    """Check the output folder before anything is built or compiled; returns the checkpoint to resume
+    (None for a fresh run). Fresh: refused when ``out`` holds another run's results unless
+    ``overwrite`` (which deletes them). Resume: refused without an intact checkpoint, or with settings
+    that contradict the run's (:data:`RESUME_FIXED`). Removes orphan checkpoint temp folders."""
+    import shutil
+
+    from flexjax._util import io
+    from flexjax.rl.agents import checkpoint as ckpt
+
+    if writer:
+        io.check_writable_dir(out, "out")
+    if config.resume:
+        if not ckpt.list_checkpoints(ckpt_dir):
+            raise ValueError(f"resume: no checkpoint in {ckpt_dir} to resume; start a fresh run without resume")
+        if writer:
+            ckpt.remove_orphans(ckpt_dir)
+        latest = ckpt.latest_checkpoint(ckpt_dir)  # the newest intact one; CheckpointError if none is
+        _check_resume_settings(config, out, latest)
+        return latest
+    if ckpt.list_checkpoints(ckpt_dir) and not config.overwrite:
+        raise ValueError(f"out: {out} already holds checkpoints; pass resume to continue that run, overwrite to "
+                         "replace it, or choose another output folder")
+    present = [n for n in RESULTS if (out / n).exists()]
+    if present and not config.overwrite:
+        raise ValueError(f"out: {out} already holds {', '.join(present)} of another run; pass overwrite to replace "
+                         "them, or choose another output folder")
+    if present and writer:
+        for n in present:
+            path = out / n
+            shutil.rmtree(path) if path.is_dir() else path.unlink()
+    return None
+
+
+def _check_resume_settings(config: TrainJobConfig, out: pathlib.Path, latest: str) -> None:
+    from flexjax.rl.agents import checkpoint as ckpt
+
+    reach = config.env == "reach"
+    fixed = RESUME_FIXED if reach else _TOY_FIXED
+    want = {k: getattr(config, k) for k in fixed}
+    if reach:
+        want.update({k: getattr(config.arm, k) for k in RESUME_FIXED_ARM})
+    saved: dict = {}
+    source = None
+    cfg_path = out / "config.json"
+    if cfg_path.is_file():
+        try:
+            job = json.loads(cfg_path.read_text()).get("job", {})
+        except (json.JSONDecodeError, UnicodeDecodeError, AttributeError) as exc:
+            raise ValueError(f"resume: {cfg_path} is not a valid config.json ({exc})") from exc
+        arm = job.get("arm") if isinstance(job.get("arm"), dict) else {}
+        saved = {**{k: job[k] for k in RESUME_FIXED_ARM if k in job}, **arm,
+                 **{k: v for k, v in job.items() if k != "arm"}}
+        source = str(cfg_path)
+    if not saved:  # no config.json: the checkpoint's own record
+        meta = ckpt.read_metadata(latest)
+        saved = {"algo": meta.get("trainer", meta.get("kind") if meta.get("kind") in ALGOS else None),
+                 **{k: meta[k] for k in want if k in meta and k not in ("algo", "dynamics")}}
+        source = latest
+    for k, v in want.items():
+        if saved.get(k) is not None and saved[k] != v:
+            raise ValueError(f"{k}: the run in {out} has {k}={saved[k]!r} ({source}), got {k}={v!r}; "
+                             "a resumed run keeps its settings (drop the setting, or start a fresh run in another "
+                             "folder)")
 
 
 def _plot_progress(out: pathlib.Path, config: TrainJobConfig):
@@ -627,7 +730,7 @@ def _start_line(config, env, agent_cfg) -> str:
             f"compiling - the first progress line follows the first {first}")
 
 
-def _run_trpo(config, env, agent_cfg, ckpt_dir, report, stop_fn):
+def _run_trpo(config, env, agent_cfg, ckpt_dir, report, stop_fn, resume_from=None):
     from flexjax.rl.agents import trpo
 
     def progress(m):
@@ -635,7 +738,7 @@ def _run_trpo(config, env, agent_cfg, ckpt_dir, report, stop_fn):
 
     snapshot, metrics = trpo.train(env, agent_cfg, num_timesteps=config.timesteps, seed=config.seed,
                                    progress_fn=progress, stop_fn=stop_fn, checkpoint_dir=ckpt_dir,
-                                   resume=config.resume)
+                                   resume=config.resume, resume_from=resume_from)
     iterations = -(-config.timesteps // agent_cfg.batch_size)
     return snapshot, metrics, int(metrics.get("steps", iterations * agent_cfg.batch_size))
 
@@ -657,24 +760,25 @@ def _ppo_template(env, agent_cfg):
     return (norm, net.policy_network.init(key), net.value_network.init(key))
 
 
-def _run_ppo(config, env, agent_cfg, ckpt_dir, report, writer, stop_fn):
+def _run_ppo(config, env, agent_cfg, ckpt_dir, report, writer, stop_fn, resume_from=None):
     from flexjax.rl.agents import checkpoint as ckpt
     from flexjax.rl.agents import ppo
 
     steps_done = epoch_offset = 0
     restore = None
     if config.resume:
-        latest = ckpt.latest_checkpoint(ckpt_dir)
-        if latest is not None:
-            with warnings.catch_warnings():  # brax's float64 normaliser count under float32 JAX: harmless
-                warnings.simplefilter("ignore", UserWarning)
-                template, _ = _ppo_checkpoint_tree(env, agent_cfg, _ppo_template(env, agent_cfg))
-                tree, meta = ckpt.load_checkpoint(latest, template)
-            restore = tree["brax"]
-            steps_done = int(meta["env_steps"])
-            epoch_offset = int(meta.get("iteration", 0))
-            print(f"resuming PPO from {latest} at {steps_done} steps (warm start: brax restores the "
-                  "networks and normaliser, not the optimizer state)", flush=True)
+        latest = resume_from if resume_from is not None else ckpt.latest_checkpoint(ckpt_dir)
+        if latest is None:
+            raise ValueError(f"resume: no checkpoint in {ckpt_dir} to resume")
+        with warnings.catch_warnings():  # brax's float64 normaliser count under float32 JAX: harmless
+            warnings.simplefilter("ignore", UserWarning)
+            template, _ = _ppo_checkpoint_tree(env, agent_cfg, _ppo_template(env, agent_cfg))
+            tree, meta = ckpt.load_checkpoint(latest, template)
+        restore = tree["brax"]
+        steps_done = int(meta["env_steps"])
+        epoch_offset = int(meta.get("iteration", 0))
+        print(f"resuming PPO from {latest} at {steps_done} steps (warm start: brax restores the "
+              "networks and normaliser, not the optimizer state)", flush=True)
     remaining = config.timesteps - steps_done
     if remaining <= 0:
         raise ValueError(f"timesteps: the checkpoint already has {steps_done} steps >= timesteps={config.timesteps}")
@@ -689,6 +793,7 @@ def _run_ppo(config, env, agent_cfg, ckpt_dir, report, writer, stop_fn):
     def policy_params_fn(step, make_policy, params):
         if step == 0 or not writer:
             return
+        _check_ppo_params(params, epochs[0] + 1, ckpt_dir)  # before this epoch's checkpoint
         epochs[0] += 1
         if epochs[0] % config.checkpoint_every == 0:
             _save_ppo(ckpt_dir, env, agent_cfg, config, params, steps_done + int(step), epochs[0])
@@ -696,6 +801,7 @@ def _run_ppo(config, env, agent_cfg, ckpt_dir, report, writer, stop_fn):
     def progress(m):
         if int(m.get("steps", 0)) == 0 and steps_done:
             return  # brax's initial eval of a resumed run repeats the checkpoint's last row
+        _check_ppo_losses(m, epochs[0], ckpt_dir)
         row = _standard_row(m, "ppo", steps_done, env_episode_length(env), agent_cfg.action_repeat)
         # brax reports after its policy_params_fn hook, so epochs[0] is this epoch's number
         row["iteration"] = epochs[0] if int(m.get("steps", 0)) else 0
@@ -709,6 +815,44 @@ def _run_ppo(config, env, agent_cfg, ckpt_dir, report, writer, stop_fn):
     if writer:
         _save_ppo(ckpt_dir, env, agent_cfg, config, params, steps, epochs[0])
     return snapshot, metrics, steps
+
+
+def _kept(ckpt_dir) -> str:
+    from flexjax.rl.agents import checkpoint as ckpt
+
+    if ckpt_dir is None:
+        return ""
+    try:
+        last = ckpt.latest_checkpoint(ckpt_dir)
+    except ValueError:
+        last = None
+    return f"; kept the last finite checkpoint {last}" if last else "; no checkpoint was written"
+
+
+def _check_ppo_params(params, epoch: int, ckpt_dir) -> None:
+    """PPO: every (normaliser, policy, value) parameter finite after an epoch, else NonFiniteError."""
+    import jax
+    import numpy as np
+
+    from flexjax._util.errors import NonFiniteError
+
+    for name, part in zip(("normaliser", "policy parameters", "value parameters"), params):
+        leaves = [np.asarray(x) for x in jax.device_get(jax.tree_util.tree_leaves(part))]
+        if not all(np.all(np.isfinite(x)) for x in leaves if x.dtype.kind == "f"):
+            raise NonFiniteError(f"training diverged at epoch {epoch}: PPO {name} hold NaN or inf{_kept(ckpt_dir)}. "
+                                 "Lower learning_rate / reward_scaling (--agent) and start again",
+                                 what=name, iteration=epoch)
+
+
+def _check_ppo_losses(m: Mapping[str, Any], epoch: int, ckpt_dir) -> None:
+    """PPO: brax's training losses and gradient metrics of an epoch finite, else NonFiniteError."""
+    from flexjax._util.errors import NonFiniteError
+
+    for k, v in m.items():
+        if k.startswith("training/") and ("loss" in k or "grad" in k) and isinstance(v, float) and not math.isfinite(v):
+            raise NonFiniteError(f"training diverged at epoch {epoch}: {k} is {v!r}{_kept(ckpt_dir)}. "
+                                 "Lower learning_rate / reward_scaling (--agent) and start again",
+                                 what=k, iteration=epoch)
 
 
 def _ppo_checkpoint_tree(env, agent_cfg, params):

@@ -15,7 +15,10 @@ Examples::
 Settings resolve as: built-in defaults < (with ``--resume``) the run's saved
 ``config.json`` < ``--config FILE.json`` (keys = flag names, ``-`` or ``_``;
 ``"agent": {...}`` overrides TRPOConfig / PPOConfig fields) < flags given on
-the command line. Outputs (``--out``): config.json, progress.csv (appended
+the command line. ``--resume`` refuses flags that contradict the run (seed,
+algorithm, env, reward, arm) and refuses to start when there is no checkpoint;
+a fresh run into a folder holding another run's results is refused unless
+``--overwrite`` (which deletes them). Outputs (``--out``): config.json, progress.csv (appended
 live), checkpoints/, policy.npz, policy/, summary.json, progress.png; see
 :mod:`flexjax.rl.train`.
 
@@ -37,15 +40,18 @@ import argparse
 import json
 import pathlib
 
-from flexjax.plants import DYNAMICS
-from flexjax.model.spring_layout import SPRING_LAYOUTS
-from flexjax.rl.train import ACTION_MODES, PPO_PRESETS, STRAIN_SOURCES, STRAIN_TARGETS  # jax-free, like the rest of flexjax.rl.train's top level
+import dataclasses
 
-# flag dest -> TrainJobConfig field (same names); used to name the flag in errors
-_FIELDS = ("algo", "env", "reward", "beta", "strain_source", "strain_target", "num_envs", "timesteps", "segments", "spring_layout", "dynamics", "margin", "calibrated",
+from flexjax.cli.config_args import add_config_flags
+from flexjax.plants.arm_config import ArmConfig
+from flexjax.rl.options import ACTION_MODES, PPO_PRESETS, STRAIN_SOURCES, STRAIN_TARGETS
+
+_ARM_FIELDS = tuple(f.name for f in dataclasses.fields(ArmConfig))
+# flag dest -> TrainJobConfig field (same names; the arm's flat); used to name the flag in errors
+_FIELDS = ("algo", "env", "reward", "beta", "strain_source", "strain_target", "num_envs", "timesteps", *_ARM_FIELDS,
            "episode_length", "unroll_length", "seed", "out", "resume", "checkpoint_every", "randomize", "action_mode",
            "num_devices", "ppo_preset", "agent", "float64", "tensorboard", "coordinator", "num_processes", "process_id",
-           "quiet", "time_budget_s")
+           "quiet", "time_budget_s", "overwrite")
 
 
 def _flag(field: str) -> str:
@@ -75,24 +81,17 @@ def add_parser(p: argparse.ArgumentParser):
            "(the source's eps_st = -2.982e-6)")
     a("--num-envs", type=int, default=None, help="parallel envs (default: TRPO 10, PPO 1024)")
     a("--timesteps", type=int, default=None, help="total env steps (default 1e6)")
-    a("--segments", type=int, default=None, help="rigid segments per link of the arm (default 5)")
-    a("--spring-layout", choices=SPRING_LAYOUTS, default=None,
-      help="where the arm's elastic joints sit (default uniform; fitted: 3 modes within 0.6%% from 4 segments)")
-    a("--dynamics", choices=DYNAMICS, default=None,
-      help="how the arm is stepped: auto (default: the chain step, which models every hinge preset), mjx.step, "
-           "or flexjax's articulated-body chain step (same physics, checked against C MuJoCo; faster)")
-    a("--margin", type=float, default=None,
-      help="physics-step margin, omega_max dt <= 2 margin, in (0, 0.9] (default 0.5; 0.7 / 0.85: 12 / 10 instead of "
-           "17 substeps for 4 fitted segments, at a small first-order error: docs/physics.md)")
-    a("--calibrated", action="store_true", default=None,
-      help="the arm's drives identified against the published (upright) modes; tilted, its soft yaw drive "
-           "gives a 0.3-0.6 Hz yaw mode (flexjax modes --posture) (default: the source's 23 N m/rad)")
+    add_config_flags(p, ArmConfig)  # --segments, --spring-layout, --joint-type, --calibrated, --dynamics, ...
     a("--episode-length", type=int, default=None, help="control steps per episode (default: reach 500, toy 50)")
     a("--unroll-length", type=int, default=None, help="rollout steps per iteration (TRPO) / per unroll (PPO)")
     a("--seed", type=int, default=None, help="PRNG seed (default 0)")
     a("--config", default=None, metavar="FILE.json", help="settings file (keys = flag names)")
     a("--out", default=None, help="output folder (default out/train)")
-    a("--resume", action="store_true", default=None, help="continue from OUT/checkpoints")
+    a("--resume", action="store_true", default=None,
+      help="continue from the newest intact checkpoint in OUT/checkpoints (refused when there is none, or "
+           "with a --seed / --algo / --env / --reward / --beta / arm setting other than the run's)")
+    a("--overwrite", action="store_true", default=None,
+      help="a fresh run into an OUT that holds another run's results deletes them first (without it: refused)")
     a("--checkpoint-every", type=int, default=None, help="iterations (TRPO) / eval epochs (PPO) per checkpoint")
     a("--randomize", action="store_true", default=None, help="domain randomisation of the arm and sensors")
     a("--action-mode", choices=ACTION_MODES, default=None, help="reach env action mode")
@@ -139,10 +138,13 @@ def resolve(args) -> "TrainJobConfig":  # noqa: F821
     saved = pathlib.Path(out) / "config.json"
     if resume and saved.is_file():
         # a resumed run keeps its settings unless overridden (e.g. a larger --timesteps)
-        job = json.loads(saved.read_text()).get("job", {})
+        try:
+            job = json.loads(saved.read_text()).get("job", {})
+        except (json.JSONDecodeError, UnicodeDecodeError, AttributeError) as exc:
+            raise ValueError(f"--resume: {saved} is not a valid config.json ({exc})") from exc
         settings.update({k: v for k, v in job.items() if k not in ("resume", "coordinator", "num_processes",
                                                                     "process_id", "quiet",
-                                                                    "time_budget_s")})
+                                                                    "time_budget_s", "overwrite")})
     settings.update(file_settings)
     settings.update(given)
     try:

@@ -53,10 +53,8 @@ import jax.numpy as jnp
 
 from flexjax._util import validate
 
-KINDS = ("r12", "r13", "r14")
-STRAIN_SOURCES = ("paper", "torque")
-STRAIN_TARGETS = ("pose", "joints", "constant")
-BETA_RANGE = (1e4, 3.5e5)  # SPEC §3: above ~2.5e5-3e5 the published training diverged
+from flexjax.rl.options import BETA_RANGE, STRAIN_SOURCES, STRAIN_TARGETS
+from flexjax.rl.options import REWARD_KINDS as KINDS
 EPS_ST = -2.982e-6
 
 
