@@ -138,10 +138,10 @@ def test_reward_is_maximal_for_the_arm_at_rest_on_its_target_on_both_sides(env):
         y = env.plant.observe(params, state.pipeline_state.arm)
         return state.reward, state.metrics, rw.strain_channel(env.config.reward, y)
 
-    run = {flag: _jit(jax.vmap(lambda a, f=flag: at_rest(a, f))) for flag in (True, False)}
     angles = jnp.array(POSES)
-    r_on, m_on, eps_on = run[True](angles)
-    r_sag, m_sag, _ = run[False](angles)
+    # one compile: on the target, and with the motors at the target's angles
+    (r_on, m_on, eps_on), (r_sag, m_sag, _) = _jit(lambda a: (jax.vmap(lambda x: at_rest(x, True))(a),
+                                                             jax.vmap(lambda x: at_rest(x, False))(a)))(angles)
     # on the target at rest: r_pos = r_strain = 1, so R14 = 1, its upper bound (rewards never exceed 1)
     np.testing.assert_allclose(r_on, 1.0, atol=1e-6)
     np.testing.assert_allclose(m_on["r_strain"], 1.0, atol=1e-9)
@@ -154,10 +154,12 @@ def test_reward_is_maximal_for_the_arm_at_rest_on_its_target_on_both_sides(env):
     assert np.all(const < 0.9) and const[0] < const[1]
     # 'constant' gives eps_st, 'joints' the static strain with the motors held at the target's angles
     target = env.forward_kinematics(params, angles[0])
-    for kind, want in (("constant", rw.EPS_ST),
-                       ("joints", static.rest_sensors(env.plant, params, angles[0])["strain_paper"][0])):
-        other = ReachEnv(dataclasses.replace(env.config, reward=rw.RewardConfig(strain_target=kind)))
-        np.testing.assert_allclose(other.strain_target(params, angles[0], target), want, rtol=1e-12)
+    others = {kind: ReachEnv(dataclasses.replace(env.config, reward=rw.RewardConfig(strain_target=kind)))
+              for kind in ("constant", "joints")}
+    got = _jit(lambda: {kind: e.strain_target(params, angles[0], target) for kind, e in others.items()})()
+    np.testing.assert_allclose(got["constant"], rw.EPS_ST, rtol=1e-12)
+    held = _jit(lambda: static.rest_sensors(env.plant, params, angles[0])["strain_paper"][0])()
+    np.testing.assert_allclose(got["joints"], held, rtol=1e-12)
     with pytest.raises(ValueError, match="strain_target"):
         rw.RewardConfig(strain_target="straight")
 
