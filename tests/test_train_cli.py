@@ -471,3 +471,22 @@ def test_time_budget_must_be_positive(tmp_path, capsys):
     rc = cli.main(["train", "--env", "toy", "--time-budget", "0", "--out", str(tmp_path / "x")])
     err = capsys.readouterr().err
     assert rc == 2 and "--time-budget" in err and "Traceback" not in err, err
+
+
+def test_job_settings_are_read_flat_from_nested_and_flat_config_files(tmp_path):
+    """eval and --resume read a run's arm from config.json: nested under "arm" (as written now) and
+    flat (older runs) give the same settings."""
+    from flexjax.rl.train import TrainJobConfig, read_job_settings
+
+    job = TrainJobConfig.from_dict(dict(segments=2, spring_layout="fitted", env="reach"))
+    nested = tmp_path / "nested.json"
+    nested.write_text(json.dumps({"job": job.to_dict()}))
+    flat = tmp_path / "flat.json"
+    flat.write_text(json.dumps({"job": {"env": "reach", "segments": 2, "spring_layout": "fitted"}}))
+    for path in (nested, flat):
+        got = read_job_settings(path, "policy")
+        assert (got["env"], got["segments"], got["spring_layout"]) == ("reach", 2, "fitted")
+    assert TrainJobConfig.from_dict(read_job_settings(nested, "policy")) == job
+    (tmp_path / "bad.json").write_text("{")
+    with pytest.raises(ValueError, match="policy: .*bad.json is not a valid config.json"):
+        read_job_settings(tmp_path / "bad.json", "policy")

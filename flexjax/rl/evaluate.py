@@ -50,7 +50,6 @@ non-finite termination) count as failures with NaN errors.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import pathlib
 from typing import Any
@@ -138,10 +137,9 @@ def _run_meta(ckpt_path: pathlib.Path) -> dict:
     for parent in (ckpt_path.parent.parent, ckpt_path.parent):
         cfg = parent / "config.json"
         if cfg.is_file():
-            try:
-                job = json.loads(cfg.read_text()).get("job", {})
-            except (json.JSONDecodeError, UnicodeDecodeError, AttributeError) as exc:
-                raise ValueError(f"policy: {cfg} is not a valid config.json ({exc})") from exc
+            from flexjax.rl.train import read_job_settings
+
+            job = read_job_settings(cfg, "policy")
             keys = ("env", "reward", "beta", "segments", "spring_layout", "calibrated", "episode_length", "action_mode",
                     "randomize", "seed")
             return {"trainer": job.get("algo"), **{k: job[k] for k in keys if k in job and job[k] is not None}}

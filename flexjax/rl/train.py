@@ -636,6 +636,18 @@ def _prepare_out(config: TrainJobConfig, out: pathlib.Path, ckpt_dir: pathlib.Pa
     return None
 
 
+def read_job_settings(path: pathlib.Path, field: str) -> dict:
+    """The job settings a run's ``config.json`` holds, flat: the arm's fields beside the others (a
+    run written before the arm had its own config stored them flat already). ``field`` names the
+    setting an invalid file is reported under."""
+    try:
+        job = json.loads(pathlib.Path(path).read_text()).get("job", {})
+    except (json.JSONDecodeError, UnicodeDecodeError, AttributeError) as exc:
+        raise ValueError(f"{field}: {path} is not a valid config.json ({exc})") from exc
+    arm = job.get("arm") if isinstance(job.get("arm"), dict) else {}
+    return {**arm, **{k: v for k, v in job.items() if k != "arm"}}
+
+
 def _check_resume_settings(config: TrainJobConfig, out: pathlib.Path, latest: str) -> None:
     from flexjax.rl.agents import checkpoint as ckpt
 
@@ -644,17 +656,10 @@ def _check_resume_settings(config: TrainJobConfig, out: pathlib.Path, latest: st
     want = {k: getattr(config, k) for k in fixed}
     if reach:
         want.update({k: getattr(config.arm, k) for k in RESUME_FIXED_ARM})
-    saved: dict = {}
     source = None
     cfg_path = out / "config.json"
-    if cfg_path.is_file():
-        try:
-            job = json.loads(cfg_path.read_text()).get("job", {})
-        except (json.JSONDecodeError, UnicodeDecodeError, AttributeError) as exc:
-            raise ValueError(f"resume: {cfg_path} is not a valid config.json ({exc})") from exc
-        arm = job.get("arm") if isinstance(job.get("arm"), dict) else {}
-        saved = {**{k: job[k] for k in RESUME_FIXED_ARM if k in job}, **arm,
-                 **{k: v for k, v in job.items() if k != "arm"}}
+    saved = read_job_settings(cfg_path, "resume") if cfg_path.is_file() else {}
+    if saved:
         source = str(cfg_path)
     if not saved:  # no config.json: the checkpoint's own record
         meta = ckpt.read_metadata(latest)
