@@ -33,6 +33,10 @@ Dynamics (how a substep and the sensors are computed):
     (frames, mass matrix, ...) are those of the state that came in, so read
     them from ``observe`` or ``mjx.forward``, as after ``mjx.step`` (whose
     derived fields are one substep old) one should anyway.
+  * ``"fused"``: the whole control step (every substep and the servo) as one
+    kernel, :mod:`flexjax.plants.fused_dynamics` (a Pallas kernel on a GPU,
+    ``fused_backend``); the chain step's physics, state and sensors. Forward
+    mode only through the GPU kernel (``jax.grad`` needs ``"chain"`` there).
 """
 
 from __future__ import annotations
@@ -50,7 +54,7 @@ from flexjax.layout import Layout, model_arrays
 from flexjax.mjcf import SENSORS_PER_LINK, build_model
 from flexjax.mjx_import import import_mjx
 from flexjax.params import ArmParams, section_moduli, validate_params
-from flexjax.plants import DYNAMICS, chain_dynamics
+from flexjax.plants import DYNAMICS, chain_dynamics, fused_dynamics
 from flexjax.precision import exact_matmuls
 from flexjax.spec import ArmSpec
 from flexjax.timestep import TimestepChoice, choose_timestep
@@ -107,6 +111,8 @@ class ArmPlant:
       chain_sums: how the chain step writes its 3- and 6-term sums
         (:func:`flexjax.plants.chain_dynamics.small_sums`: ``"reduce"`` or ``"unrolled"``); same
         physics, a different program for XLA (PERF_NOTES entry 18).
+      fused_backend: how ``dynamics="fused"`` runs its kernel
+        (:data:`flexjax.plants.fused_dynamics.BACKENDS`; ``"auto"``: Pallas on a GPU, XLA elsewhere).
     """
 
     spec: ArmSpec
@@ -115,6 +121,7 @@ class ArmPlant:
     margin: float = 0.5
     dynamics: str = "auto"
     chain_sums: str = "reduce"
+    fused_backend: str = "auto"
 
     def __post_init__(self):
         validate.choice("action_mode", self.action_mode, ACTION_MODES)
@@ -135,7 +142,12 @@ class ArmPlant:
         step_model = sensor_model.replace(
             opt=sensor_model.opt.replace(disableflags=sensor_model.opt.disableflags | mujoco.mjtDisableBit.mjDSBL_SENSOR)
         )
-        chain = chain_dynamics.chain_structure(mj_model) if self.dynamics == "chain" else None
+        chain = chain_dynamics.chain_structure(mj_model) if self.dynamics in ("chain", "fused") else None
+        fused = None
+        if self.dynamics == "fused":
+            validate.choice("fused_backend", self.fused_backend, fused_dynamics.BACKENDS)
+            fused = fused_dynamics.fused_structure(mj_model, chain, choice.substeps, self.action_mode,
+                                                   layout.motor_qpos(), layout.motor_dofs())
         site_ids = {
             "tip": mj_model.site("tip").id,
             "gauge": [mj_model.site(f"link{i}_gauge").id for i in range(self.spec.n_links)],
@@ -143,7 +155,7 @@ class ArmPlant:
         }
         for name, value in dict(
             timestep_choice=choice, mj_model=mj_model, layout=layout, _sensor_model=sensor_model,
-            _step_model=step_model, _site_ids=site_ids, _chain=chain,
+            _step_model=step_model, _site_ids=site_ids, _chain=chain, _fused=fused,
         ).items():
             object.__setattr__(self, name, value)
 
@@ -168,7 +180,7 @@ class ArmPlant:
     def cpu_fusion(self) -> bool:
         """Whether a jit of this plant's code may turn XLA's CPU fusion on (:func:`flexjax.xla_flags.compiler_options`):
         the chain dynamics has no MJX tree scans, whose fusion is exponential in the chain depth."""
-        return self.dynamics == "chain"
+        return self.dynamics in ("chain", "fused")
 
     def default_params(self) -> ArmParams:
         return self.params
@@ -261,7 +273,15 @@ class ArmPlant:
                 return jnp.clip(action, -params.torque_limit, params.torque_limit), integral
             return self._servo(params, integral, action, data)
 
-        if self.dynamics == "chain":
+        if self.dynamics == "fused":
+            d = state.data
+            p = fused_dynamics.pack_params(self._fused, model, params.servo_kp, params.servo_ki, params.servo_kd,
+                                           params.torque_limit)
+            s = fused_dynamics.pack_state(d.qpos, d.qvel, d.ctrl, state.servo_integral, d.time)
+            s = fused_dynamics.control_step(self._fused, p, s, action, backend=self.fused_backend)
+            qpos, qvel, ctrl, integral, t = fused_dynamics.unpack_state(self._fused, s)
+            data = d.replace(qpos=qpos, qvel=qvel, ctrl=ctrl, time=t)
+        elif self.dynamics == "chain":
             # only what the chain step reads and writes is carried through the substeps
             def substep(carry, _):
                 qpos, qvel, _, t, integral = carry
@@ -301,7 +321,7 @@ class ArmPlant:
         model = self.model(params, with_sensors=True)
         data = state.data
         nl = self.spec.n_links
-        if self.dynamics == "chain":
+        if self.dynamics in ("chain", "fused"):
             ids = self._site_ids
             with chain_dynamics.small_sums(self.chain_sums):
                 r = chain_dynamics.site_sensors(model, self._chain, data.qpos, data.qvel, data.ctrl,
