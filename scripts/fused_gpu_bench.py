@@ -148,7 +148,7 @@ def _variants(names, spec, prm, block, warps):
         from flexjax.plants import fused_dynamics as F
 
         orig = F.control_step
-        F.control_step = functools.partial(orig, block=block or 128, num_warps=warps or 4)
+        F.control_step = functools.partial(orig, block=block or None, num_warps=warps or None)
     return out
 
 
@@ -197,7 +197,39 @@ def cmd_probe(a):
     _emit(a.out, dict(probe="structure", segments=a.segments, nv=fs.nv, nu=fs.nu, n_params=fs.n_params,
                       n_state=fs.n_state, substeps=fs.substeps, jax=jax.__version__,
                       device=str(jax.devices()[0].device_kind)))
-    for block, warps in a.configs:
+    def probe_jvp(block, warps):
+        # forward mode: a tangent in every param and state component
+        dp = jnp.ones_like(p) * 1e-3
+        g = jax.jit(jax.vmap(lambda s, u: jax.jvp(lambda p, s: F.control_step(fs, p, s, u, backend=_KERNEL, block=block,
+                                                                              num_warps=warps), (p, s),
+                                                  (dp, jnp.ones_like(s)))))
+        rec = dict(probe="jvp", block=block, num_warps=warps, batch=B)
+        try:
+            t0 = time.perf_counter()
+            lo = g.lower(st, act)
+            t1 = time.perf_counter()
+            c = lo.compile()
+            t2 = time.perf_counter()
+            out = c(st, act)
+            jax.block_until_ready(out)
+            t3 = time.perf_counter()
+            for _ in range(5):
+                out = c(st, act)
+            jax.block_until_ready(out)
+            t4 = time.perf_counter()
+            rec.update(lower_s=t1 - t0, compile_s=t2 - t1, call_s=(t4 - t3) / 5, control_steps_per_s=B / ((t4 - t3) / 5))
+            gx = jax.jit(jax.vmap(lambda s, u: jax.jvp(lambda p, s: F.control_step(fs, p, s, u, backend="xla"), (p, s),
+                                                       (dp, jnp.ones_like(s)))))
+            ox = gx(st, act)
+            rec["tangent_max_rel_err_vs_xla_jvp"] = float(np.max(np.abs(np.asarray(out[1]) - np.asarray(ox[1])))
+                                                          / np.max(np.abs(np.asarray(ox[1]))))
+        except Exception as e:  # noqa: BLE001
+            rec["error"] = f"{type(e).__name__}: {str(e)[:4000]}"
+        _emit(a.out, rec)
+
+
+
+    for n, (block, warps) in enumerate(a.configs):
         f = jax.jit(jax.vmap(lambda s, u: F.control_step(fs, p, s, u, backend=_KERNEL, block=block,
                                                            num_warps=warps)))
         rec = dict(probe="primal", block=block, num_warps=warps, batch=B)
@@ -225,35 +257,8 @@ def cmd_probe(a):
         except Exception as e:  # noqa: BLE001
             rec["error"] = f"{type(e).__name__}: {str(e)[:4000]}"
         _emit(a.out, rec)
-    # forward mode: a tangent in every param and state component
-    block, warps = a.configs[0]
-    dp = jnp.ones_like(p) * 1e-3
-    g = jax.jit(jax.vmap(lambda s, u: jax.jvp(lambda p, s: F.control_step(fs, p, s, u, backend=_KERNEL, block=block,
-                                                                          num_warps=warps), (p, s),
-                                              (dp, jnp.ones_like(s)))))
-    rec = dict(probe="jvp", block=block, num_warps=warps, batch=B)
-    try:
-        t0 = time.perf_counter()
-        lo = g.lower(st, act)
-        t1 = time.perf_counter()
-        c = lo.compile()
-        t2 = time.perf_counter()
-        out = c(st, act)
-        jax.block_until_ready(out)
-        t3 = time.perf_counter()
-        for _ in range(5):
-            out = c(st, act)
-        jax.block_until_ready(out)
-        t4 = time.perf_counter()
-        rec.update(lower_s=t1 - t0, compile_s=t2 - t1, call_s=(t4 - t3) / 5, control_steps_per_s=B / ((t4 - t3) / 5))
-        gx = jax.jit(jax.vmap(lambda s, u: jax.jvp(lambda p, s: F.control_step(fs, p, s, u, backend="xla"), (p, s),
-                                                   (dp, jnp.ones_like(s)))))
-        ox = gx(st, act)
-        rec["tangent_max_rel_err_vs_xla_jvp"] = float(np.max(np.abs(np.asarray(out[1]) - np.asarray(ox[1])))
-                                                      / np.max(np.abs(np.asarray(ox[1]))))
-    except Exception as e:  # noqa: BLE001
-        rec["error"] = f"{type(e).__name__}: {str(e)[:4000]}"
-    _emit(a.out, rec)
+        if n == 0:
+            probe_jvp(block, warps)
 
 
 def _chain_step(plant, prm, fs, s, u):

@@ -419,7 +419,10 @@ def _kernel_call(rows_fn, inputs, shared, n_out, dtype, interpret, block, num_wa
     from jax.experimental import pallas as pl
 
     B = max(x.shape[1] for x, sh in zip(inputs, shared) if not sh)
+    if block is None:  # blocks of 128 lanes while that leaves two programs per multiprocessor (132 on an H100)
+        block = next((b for b in (128, 64) if B >= 264 * b), 32)
     blk = min(block, _next_pow2(B))
+    num_warps = num_warps or max(1, blk // 32)  # one env per thread
     Bp = -(-B // blk) * blk
     arrays, specs, rows = [], [], []
     for x, sh in zip(inputs, shared):
@@ -530,11 +533,13 @@ def resolve_backend(backend: str) -> str:
     return "pallas" if jax.default_backend() == "gpu" else "xla"
 
 
-def control_step(fs: FusedStructure, params, state, action, backend: str = "auto", block: int = 128,
-                 num_warps: int = 4):
+def control_step(fs: FusedStructure, params, state, action, backend: str = "auto", block: int | None = None,
+                 num_warps: int | None = None):
     """One control step: params [n_params] (:func:`pack_params`), state [n_state]
     (:func:`pack_state`), action [nu] -> the new state [n_state]. Written for one env; ``vmap``
-    over envs (params batched or not) gives one kernel call over all of them."""
+    over envs (params batched or not) gives one kernel call over all of them. ``block``: envs per
+    kernel program (a power of 2; None: 128, 64 or 32 by the batch), ``num_warps``: per program
+    (None: one env per thread)."""
     backend = resolve_backend(backend)
     dtype = jnp.result_type(state)
     params, state, action = (jnp.asarray(x, dtype) for x in (params, state, action))
