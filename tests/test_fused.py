@@ -30,15 +30,14 @@ def _trajectory(plant, params, states, targets):
 
 @pytest.mark.parametrize("backend", ["interpret", "xla"])
 def test_fused_equals_the_chain_step_in_float32_with_per_env_params(backend):
-    # 300 control steps (1500 substeps; 500 on this 2-core CPU take about as long again for the
-    # interpret-mode kernel, and the agreement does not change with the length: checked to 500 by hand)
+    # 500 control steps (2500 substeps) of three envs with their own tip mass, stiffness and gains
     spec, prm = P.sasaki_two_link(segments=1)
     with jax.enable_x64(False):
         prm32 = _f32(prm)
         chain = ArmPlant(spec, prm32, action_mode="target", dynamics="chain")
         fused = ArmPlant(spec, prm32, action_mode="target", dynamics="fused", fused_backend=backend)
         assert fused.dynamics == "fused" and fused._fused.substeps == chain.substeps
-        B, T = 3, 300
+        B, T = 3, 500
         scale = jnp.array([0.6, 1.0, 1.4], jnp.float32)
         params = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (B,) + x.shape), prm32)
         params = params.replace(tip_mass=params.tip_mass * scale,
@@ -108,7 +107,7 @@ def test_general_frames_in_torque_mode_equal_c_mujoco():
 def test_tangents_equal_central_differences_and_batch_over_envs_and_directions():
     spec, prm = P.sasaki_two_link(segments=1)
     plant = ArmPlant(spec, prm, action_mode="target", dynamics="fused", fused_backend="interpret")
-    actions = jnp.tile(jnp.array([0.2, -0.3, 0.1]), (4, 1))
+    actions = jnp.tile(jnp.array([0.01, -0.015, 0.005]), (4, 1))  # small: the servo does not saturate
 
     def final(theta, actions):
         # theta: servo kp scale, tip mass, stiffness scale
@@ -120,6 +119,7 @@ def test_tangents_equal_central_differences_and_batch_over_envs_and_directions()
     theta = jnp.array([1.0, float(prm.tip_mass), 1.0])
     jac = jax.jit(jax.jacfwd(final, argnums=(0, 1)))  # jacfwd: a vmap over tangent directions
     j_theta, j_actions = jac(theta, actions)
+    final = jax.jit(final)
     h = 1e-6
     for i in range(3):
         e = jnp.zeros(3).at[i].set(h)

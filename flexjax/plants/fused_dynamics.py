@@ -480,7 +480,10 @@ def _fused_fn(fs: FusedStructure, interpret: bool, block: int, num_warps: int):
         out = _kernel_call(rows_fn, ins, flags, n_out, dtype, interpret, block, num_warps)
         return out.T.reshape(lead + (n_out,))
 
-    def batching_rule(n_params_args, fn):
+    def batching_rule(n_params_args, fn, primal_args=None):
+        """``primal_args``: for the tangent kernel, the positions of the primal inputs: when none of
+        them is batched (a vmap over tangent directions only, as in ``jacfwd``) the primal output is
+        not batched either."""
         def rule(axis_size, in_batched, *args):
             params_unbatched = all(not b and x.ndim == 1 for b, x in zip(in_batched[:n_params_args], args))
             out = []
@@ -489,6 +492,8 @@ def _fused_fn(fs: FusedStructure, interpret: bool, block: int, num_warps: int):
                     x = jnp.broadcast_to(x, (axis_size,) + x.shape)
                 out.append(x)
             result = fn(*out)
+            if primal_args is not None and not any(in_batched[i] for i in primal_args):
+                return (result[0][0], result[1]), (False, True)
             return result, jax.tree_util.tree_map(lambda _: True, result)
         return rule
 
@@ -509,7 +514,7 @@ def _fused_fn(fs: FusedStructure, interpret: bool, block: int, num_warps: int):
         both = run([p, dp], [s, ds, a, da], tangent_rows, 2 * n_s)
         return both[..., :n_s], both[..., n_s:]
 
-    tangent.def_vmap(batching_rule(2, tangent))
+    tangent.def_vmap(batching_rule(2, tangent, primal_args=(0, 2, 4)))
 
     @jax.custom_jvp
     def fused(p, s, a):
