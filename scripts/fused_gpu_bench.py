@@ -155,25 +155,25 @@ def _variants(names, spec, prm, block, warps):
 def cmd_bench(a):
     spec, prm = _arm(a.segments, a.spring_layout)
     plants = _variants(a.variants, spec, prm, a.block, a.warps)
-    for per_env in a.per_env:
-        for batch in a.batches:
-            ref = None
-            for name, plant in plants.items():
-                try:
-                    rec, qpos, qvel = case(plant, prm, batch, a.steps, a.repeats, bool(per_env),
-                                           hlo=a.hlo and batch == a.batches[0])
-                except Exception as e:  # noqa: BLE001
-                    _emit(a.out, dict(variant=name, batch=batch, per_env_params=bool(per_env),
-                                      error=f"{type(e).__name__}: {str(e)[:3000]}"))
-                    continue
-                rec = dict(variant=name, substeps=plant.substeps, **rec)
-                if name == "chain":
-                    ref = (qpos, qvel)
-                elif ref is not None:
-                    rec["max_abs_dqpos_vs_chain"] = float(np.max(np.abs(qpos - ref[0])))
-                    rec["max_rel_dqvel_vs_chain"] = float(np.max(np.abs(qvel - ref[1])) / np.max(np.abs(ref[1])))
-                    rec["max_abs_qpos"] = float(np.max(np.abs(ref[0])))
-                _emit(a.out, rec)
+    cases = [tuple(int(x) for x in c.split(":")) for c in a.cases] if a.cases else \
+        [(b, e) for e in a.per_env for b in a.batches]
+    for n_case, (batch, per_env) in enumerate(cases):
+        ref = None
+        for name, plant in plants.items():
+            try:
+                rec, qpos, qvel = case(plant, prm, batch, a.steps, a.repeats, bool(per_env), hlo=a.hlo and n_case == 0)
+            except Exception as e:  # noqa: BLE001
+                _emit(a.out, dict(variant=name, batch=batch, per_env_params=bool(per_env),
+                                  error=f"{type(e).__name__}: {str(e)[:3000]}"))
+                continue
+            rec = dict(variant=name, substeps=plant.substeps, **rec)
+            if name == "chain":
+                ref = (qpos, qvel)
+            elif ref is not None:
+                rec["max_abs_dqpos_vs_chain"] = float(np.max(np.abs(qpos - ref[0])))
+                rec["max_rel_dqvel_vs_chain"] = float(np.max(np.abs(qvel - ref[1])) / np.max(np.abs(ref[1])))
+                rec["max_abs_qpos"] = float(np.max(np.abs(ref[0])))
+            _emit(a.out, rec)
 
 
 def cmd_probe(a):
@@ -279,6 +279,7 @@ def main(argv=None):
     ap.add_argument("--batches", type=int, nargs="+", default=[4096, 65536, 262144])
     ap.add_argument("--variants", nargs="+", default=["chain", "fused", "fused_xla"])
     ap.add_argument("--per-env", type=int, nargs="+", default=[0, 1])
+    ap.add_argument("--cases", nargs="+", default=[], help="bench: batch:per_env pairs, in this order")
     ap.add_argument("--steps", type=int, default=50)
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--configs", type=lambda s: tuple(int(x) for x in s.split(",")), nargs="+",
