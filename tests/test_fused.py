@@ -134,7 +134,7 @@ def test_tangents_equal_central_differences_and_batch_over_envs_and_directions()
     tangent = jnp.array([0.0, 1.0, 0.0])
     jv = jax.jit(jax.vmap(lambda th: jax.jvp(lambda x: final(x, actions), (th,), (tangent,))[1]))(thetas)
     np.testing.assert_allclose(np.asarray(jv[0]), np.asarray(j_theta[:, 1]), rtol=1e-10, atol=1e-12)
-    single = jax.jvp(lambda x: final(x, actions), (thetas[1],), (tangent,))[1]
+    single = jax.jit(lambda th: jax.jvp(lambda x: final(x, actions), (th,), (tangent,))[1])(thetas[1])
     np.testing.assert_allclose(np.asarray(jv[1]), np.asarray(single), rtol=1e-10, atol=1e-12)
     # reverse mode cannot transpose the kernel: it says so
     with pytest.raises(Exception):

@@ -334,7 +334,7 @@ def accelerations(fs: FusedStructure, prm, qpos, qvel, ctrl):
         v = _vadd(v, sqd)
         vels.append(v)
     # inward: articulated inertias and bias forces
-    u_vec, pivot, u_scalar = [None] * nv, [None] * nv, [None] * nv
+    u_vec, pivot, u_scalar = [None] * nv, [None] * nv, [None] * nv  # pivot: 1 / D
     ia_child = [[0.0] * 6 for _ in range(6)]
     pa_child = [0.0] * 6
     for k in reversed(range(nv)):
@@ -347,16 +347,17 @@ def accelerations(fs: FusedStructure, prm, qpos, qvel, ctrl):
         u = _mv(ia, axes[k])
         d = _add(_add(_dot(axes[k], u), armature[k]), _mul(h, damping[k]))
         us = _sub(force[k], _dot(axes[k], pa))
-        u_vec[k], pivot[k], u_scalar[k] = u, d, us
-        ud = [x / d for x in u]
+        inv_d = 1.0 / d  # one division per link (a GPU divides in a subroutine); the rest multiplies
+        u_vec[k], pivot[k], u_scalar[k] = u, inv_d, us
+        ud = [_mul(x, inv_d) for x in u]
         ia_child = _sym(lambda i, n: _sub(ia[i][n], _mul(u[i], ud[n])))
-        pa_child = _vadd(_vadd(pa, _mv(ia_child, bias_acc[k])), _scale(u, us / d))
+        pa_child = _vadd(_vadd(pa, _mv(ia_child, bias_acc[k])), _scale(u, us * inv_d))
     # outward: accelerations (gravity as an upward acceleration of the world)
     acc = [0.0, 0.0, 0.0] + [_neg(g) for g in prm["gravity"]]
     qacc = []
     for k in range(nv):
         acc = _vadd(acc, bias_acc[k])
-        qdd = _sub(u_scalar[k], _dot(u_vec[k], acc)) / pivot[k]
+        qdd = _sub(u_scalar[k], _dot(u_vec[k], acc)) * pivot[k]
         acc = _vadd(acc, _scale(axes[k], qdd))
         qacc.append(qdd)
     return qacc
