@@ -20,8 +20,12 @@ traced (:func:`_mul`, :func:`_add`). The same scalar program runs three ways
   * ``"interpret"``: the same kernel in Pallas' interpret mode (any backend;
     how the CPU tests run the kernel);
   * ``"xla"``: the scalar program as ordinary JAX ops on the env batch (no
-    Pallas): one while loop over the substeps whose body XLA fuses; the CPU
-    default, and differentiable in both modes.
+    Pallas): one while loop over the substeps whose body XLA may fuse; the
+    default off a GPU. Plain JAX, so ``jax.grad`` traces through it, but XLA's
+    CPU compile of the 22-hinge arm's step took over 5 minutes (killed), and of
+    a reverse-mode gradient of the smallest arm over 10 (killed): off a GPU the
+    chain step stays the one to use; this backend is the tests' second
+    reference and the route to try where Pallas does not lower.
 
 What a kernel call computes is the plant's chain-step control period exactly
 (``ArmPlant.step`` with ``dynamics="chain"``): the servo (``"target"``: PI on
@@ -35,8 +39,7 @@ Derivatives: for the kernel backends a ``custom_jvp`` runs a tangent kernel
 whose body is ``jax.jvp`` of the same scalar program (primal and tangent in one
 pass), so ``jax.jvp``, ``jax.jacfwd`` and forward-mode gradients run on the
 fused step. Reverse mode cannot transpose a kernel: ``jax.grad`` through a
-``"pallas"`` / ``"interpret"`` step raises; use ``backend="xla"`` or the chain
-step for it.
+``"pallas"`` / ``"interpret"`` step raises; use the chain step for it.
 
 Batching: the kernel functions are ``custom_vmap``'d, so the ``vmap`` over
 environments (and any further ``vmap``, e.g. over tangent directions) lands on
