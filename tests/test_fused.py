@@ -129,13 +129,13 @@ def test_tangents_equal_central_differences_and_batch_over_envs_and_directions()
     e = jnp.zeros_like(actions).at[1, 2].set(h)
     fd = (final(theta, actions + e) - final(theta, actions - e)) / (2 * h)
     np.testing.assert_allclose(np.asarray(j_actions[:, 1, 2]), np.asarray(fd), rtol=1e-5, atol=1e-7 * np.abs(fd).max())
-    # the same tangent for each env of a vmap (params per env), and per env as a single call
+    # a vmap over envs with their own params: env 0 as above, env 1 against its central difference
     thetas = jnp.stack([theta, theta * jnp.array([1.2, 0.8, 1.1])])
     tangent = jnp.array([0.0, 1.0, 0.0])
     jv = jax.jit(jax.vmap(lambda th: jax.jvp(lambda x: final(x, actions), (th,), (tangent,))[1]))(thetas)
     np.testing.assert_allclose(np.asarray(jv[0]), np.asarray(j_theta[:, 1]), rtol=1e-10, atol=1e-12)
-    single = jax.jit(lambda th: jax.jvp(lambda x: final(x, actions), (th,), (tangent,))[1])(thetas[1])
-    np.testing.assert_allclose(np.asarray(jv[1]), np.asarray(single), rtol=1e-10, atol=1e-12)
+    fd = (final(thetas[1] + h * tangent, actions) - final(thetas[1] - h * tangent, actions)) / (2 * h)
+    np.testing.assert_allclose(np.asarray(jv[1]), np.asarray(fd), rtol=1e-5, atol=1e-7 * np.abs(fd).max())
     # reverse mode cannot transpose the kernel: it says so
     with pytest.raises(Exception):
         jax.grad(lambda th: final(th, actions).sum())(theta)

@@ -22,8 +22,9 @@ traced (:func:`_mul`, :func:`_add`). The same scalar program runs three ways
   * ``"xla"``: the scalar program as ordinary JAX ops on the env batch (no
     Pallas): one while loop over the substeps whose body XLA may fuse; the
     default off a GPU. Plain JAX, so ``jax.grad`` traces through it, but XLA's
-    CPU compile of the 22-hinge arm's step took over 5 minutes (killed), and of
-    a reverse-mode gradient of the smallest arm over 10 (killed): off a GPU the
+    CPU compile of the 22-hinge arm's step took over 5 minutes (stopped), and a
+    script of reverse-mode gradients of the smallest arm (chain step, then this
+    backend) did not finish in 10 (benchmarks/results/fused): off a GPU the
     chain step stays the one to use; this backend is the tests' second
     reference and the route to try where Pallas does not lower.
 
