@@ -45,6 +45,9 @@ from flexjax.fit import optimize as T
 from flexjax.cli.experiments_registry import format_table
 from flexjax.plants.mjx_arm import ArmPlant
 
+# the spring layout these results were measured with (the presets default to 4 fitted segments)
+LAYOUT = "uniform"
+
 TRAIN_TIP = (0.05, 0.15, 0.25)  # kg
 HELD_OUT_TIP = (0.1, 0.2, 0.075, 0.175)  # kg: nominal, +100 g, two more; none in TRAIN_TIP
 TUNE_HOLD_S = 2.0  # tuning horizon after the first move
@@ -109,7 +112,7 @@ def run(out_dir, quick: bool = False, steps: int | None = None) -> dict:
     t0 = time.perf_counter()
     out = pathlib.Path(out_dir)
     steps = steps or (12 if quick else 25)
-    spec, prm = P.sasaki_two_link(segments=1, calibrated=True)
+    spec, prm = P.sasaki_two_link(segments=1, calibrated=True, spring_layout=LAYOUT)
     tune_plant = ArmPlant(spec, prm, action_mode="torque")
     print(f"tuning on 1 segment/link ({tune_plant.substeps} substeps), tip masses {TRAIN_TIP} kg, "
           f"{TUNE_HOLD_S} s after the move, {steps} Adam steps; compiling ...", flush=True)
@@ -121,7 +124,7 @@ def run(out_dir, quick: bool = False, steps: int | None = None) -> dict:
 
     segments = 1 if quick else 3
     hold, back = base.HOLD_BACK_S[quick]
-    spec_e, prm_e = P.sasaki_two_link(segments=segments, calibrated=True)
+    spec_e, prm_e = P.sasaki_two_link(segments=segments, calibrated=True, spring_layout=LAYOUT)
     eval_plant = tune_plant if segments == 1 else ArmPlant(spec_e, prm_e, action_mode="torque")
     cases = {
         "none": base.CASES["none"],

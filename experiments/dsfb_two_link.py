@@ -83,6 +83,9 @@ from flexjax.cli.experiments_registry import format_table
 from flexjax.model.params import section_moduli
 from flexjax.plants.mjx_arm import ArmPlant
 
+# the spring layout these results were measured with (the presets default to 4 fitted segments)
+LAYOUT = "uniform"
+
 MOVES = (0.0, float(np.deg2rad(10.0)), float(np.deg2rad(30.0)))
 T_MOVE = 0.1
 K_FIXED = 0.45  # N m of torque per N m of measured root moment (dimensionless)
@@ -223,7 +226,7 @@ def run(out_dir, quick: bool = False) -> dict:
     out = pathlib.Path(out_dir)
     segments = 1 if quick else 3
     hold, back = HOLD_BACK_S[quick]
-    spec, prm = P.sasaki_two_link(segments=segments, calibrated=True)
+    spec, prm = P.sasaki_two_link(segments=segments, calibrated=True, spring_layout=LAYOUT)
     plant = ArmPlant(spec, prm, action_mode="torque")
     dt = plant.control_dt
     T = int(round((T_MOVE + hold + back) / dt))

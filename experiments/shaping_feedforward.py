@@ -76,6 +76,9 @@ from flexjax.plants import modal
 from flexjax.control.references import min_jerk_derivs, step as step_ref, trapezoid
 from flexjax._util.xla_flags import compiler_options
 
+# the spring layout these results were measured with (the presets default to 4 fitted segments)
+LAYOUT = "uniform"
+
 COMMANDS = ("step", "trapezoid", "zv", "zvd", "feedforward")
 LOADS = {"tip x0.5": 0.5, "nominal": 1.0, "tip x1.5": 1.5}
 T_START = 0.1  # s
@@ -348,7 +351,7 @@ def run_mjx(quick: bool):
     from flexjax.plants.mjx_arm import ArmPlant
 
     segments = 1 if quick else 3
-    spec, prm0 = P.sasaki_two_link(segments=segments, calibrated=True)
+    spec, prm0 = P.sasaki_two_link(segments=segments, calibrated=True, spring_layout=LAYOUT)
     plant = ArmPlant(spec, prm0, action_mode="torque")
     dt = plant.control_dt
     w_d, z_d = mjx_design_mode(plant, prm0)

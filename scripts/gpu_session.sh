@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # One device call's worth of measurements (see BENCHMARKS.md). Usage, on the GPU machine:
-#   bash scripts/gpu_session.sh bench     # CARE check, physics vs C MuJoCo (5 and 8 segments)
+#   bash scripts/gpu_session.sh bench     # CARE check, physics vs C MuJoCo (5 and 8 uniform segments)
 #   bash scripts/gpu_session.sh fitted    # physics vs C MuJoCo, fitted spring layout (4 and 5 segments)
 #   REWARD="r12 r14" bash scripts/gpu_session.sh ppo    # PPO jobs alone on the card + evals (BUDGET s of
 #                                                       # training; 4 fitted segments, reach_episode)
@@ -80,9 +80,9 @@ gradfwd4() {  # gradfwd4 NAME [bench args...]: the 2 s (GRAD_STEPS) gradient in 
 case "${1:-bench}" in
 bench)
   stage care 60 python3 scripts/gpu_care_check.py
-  stage bench5 230 $FJ bench --sections mujoco,physics --segments 5 --batch-sizes 4096,16384,65536 \
+  stage bench5 230 $FJ bench --sections mujoco,physics --segments 5 --spring-layout uniform --batch-sizes 4096,16384,65536 \
     --mujoco-batch-sizes 1024,4096 --steps 50 --repeats 3 --compare-batch 4096 --time-budget 170 --out "$OUT/bench5.json"
-  stage bench8 100 $FJ bench --sections mujoco,physics --segments 8 --batch-sizes 4096,16384 \
+  stage bench8 100 $FJ bench --sections mujoco,physics --segments 8 --spring-layout uniform --batch-sizes 4096,16384 \
     --mujoco-batch-sizes 1024 --steps 20 --repeats 2 --compare-batch 0 --time-budget 60 --out "$OUT/bench8.json"
   ;;
 fitted)  # the fitted spring layout: 4 segments within 0.5 % on three modes (5: 0.2 %), PERF_NOTES entry 7
@@ -171,12 +171,12 @@ ppo|trpo|rl2)  # training jobs alone on the card (REWARD=r12, or REWARD="r12 r14
   rm -f "$OUT"/eval_*/trajectories.npz  # 3 MB each; the figures and eval.json are what is kept
   ;;
 grad)  # gradient of a 2 s closed-loop rollout x 1024; physics with CUDA-graph while loops; the largest batch
-  stage grad5 330 $FJ bench --sections grad --segments 5 --grad-batch-sizes 1024 --grad-steps 1000 \
+  stage grad5 330 $FJ bench --sections grad --segments 5 --spring-layout uniform --grad-batch-sizes 1024 --grad-steps 1000 \
     --repeats 1 --out "$OUT/grad5.json"
   XLA_FLAGS=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL \
-    stage cmdbuf 90 $FJ bench --sections physics --segments 5 --batch-sizes 4096,65536 --steps 50 --repeats 2 \
+    stage cmdbuf 90 $FJ bench --sections physics --segments 5 --spring-layout uniform --batch-sizes 4096,65536 --steps 50 --repeats 2 \
     --compare-batch 0 --out "$OUT/cmdbuf.json"
-  stage bigbatch 120 $FJ bench --sections physics --segments 5 --batch-sizes 131072,262144 --steps 20 --repeats 2 \
+  stage bigbatch 120 $FJ bench --sections physics --segments 5 --spring-layout uniform --batch-sizes 131072,262144 --steps 20 --repeats 2 \
     --compare-batch 0 --out "$OUT/bigbatch.json"
   ;;
 fixed)  # re-measure with full-precision physics (PERF_NOTES entry 11): is every state finite now?

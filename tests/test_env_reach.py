@@ -266,7 +266,8 @@ def test_reach_config_checks():
         ReachConfig(max_increment=0.0)
     with pytest.raises(ValueError, match="beta"):
         ReachConfig(reward=rw.RewardConfig(beta=1e6))
-    assert ReachConfig().arm.segments == 5 and ReachConfig().episode_length == 500
+    assert (ReachConfig().arm.segments, ReachConfig().arm.spring_layout) == (4, "fitted")
+    assert ReachConfig().episode_length == 500
     assert math.isclose(ReachConfig().target_high[1], math.radians(45))
 
 

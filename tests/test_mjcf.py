@@ -22,7 +22,7 @@ def test_assets_are_up_to_date_with_the_builder(name):
 
 
 def test_segment_springs_and_masses_follow_beam_properties():
-    spec, prm = P.sasaki_two_link(segments=4)
+    spec, prm = P.sasaki_two_link(segments=4, spring_layout="uniform")  # equal pieces, E I / l each
     m = build_model(spec, prm, timestep=1e-4)
     layout = Layout.of(spec)
     ei = 193e9 * math.pi * 0.010**4 / 64

@@ -58,7 +58,7 @@ def test_modes_cli_uses_the_calibrated_drives_by_default(tmp_path):
 def test_modes_cli_labels_each_mode_with_where_its_energy_is(tmp_path, capsys):
     import json
 
-    from flexjax.cli import main
+    from flexjax.cli.main import main
 
     assert main(["modes", "--convergence", "--out", str(tmp_path)]) == 0
     printed = capsys.readouterr().out

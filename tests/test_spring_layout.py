@@ -36,9 +36,31 @@ def test_fitted_layout_beats_uniform_at_equal_cost():
     fitted, uniform = _clamped_errors(1, 5, "fitted", 0.1), _clamped_errors(1, 5, "uniform", 0.1)
     assert np.max(np.abs(uniform)) > 0.04  # uniform 5 segments: +4.4 % on mode 3
     assert np.max(np.abs(fitted)) < 0.25 * np.max(np.abs(uniform))
-    spec_u, _ = P.sasaki_two_link(segments=5)
+    spec_u, _ = P.sasaki_two_link(segments=5, spring_layout="uniform")
     spec_f, _ = P.sasaki_two_link(segments=5, spring_layout="fitted")
     assert Layout.of(spec_u).nv == Layout.of(spec_f).nv  # same bodies and joints
+
+
+def test_presets_and_arm_config_default_to_four_fitted_segments_within_one_percent():
+    # every link of every preset clamped with its real tip load: link 1 of the two-link arm
+    # carries the joint-3 motor, link 2 and the payload; 3 fitted segments would be 7 % off
+    from flexjax.plants.arm_config import ArmConfig
+
+    assert (ArmConfig().segments, ArmConfig().spring_layout) == (4, "fitted")
+    assert ArmConfig().spec_params()[0] == P.sasaki_two_link()[0]
+    for name in P.PRESETS:
+        spec, prm = P.preset(name)
+        assert spec.spring_layout == "fitted" and set(spec.segments) == {4}, name
+        for link in range(spec.n_links):
+            loads = [None]  # the table's default: the payload on the last link, none elsewhere
+            if link < spec.n_links - 1:
+                loads.append(float(prm.elbow_mass[link]) + float(np.sum(prm.link_mass[link + 1:])) + float(prm.tip_mass))
+            for load in loads:
+                table = convergence.convergence_table(spec, prm, link, (3, 4), tip_mass=load)
+                three, four = (np.abs(r["rel_error"]) for r in table["rows"])
+                assert np.max(four) < 0.01 and np.max(three) > 0.05, (name, link, load, four, three)
+    spec, _ = P.sasaki_two_link(segments=11, spring_layout="uniform")  # uniform stays an option
+    assert spec.spring_layout == "uniform"
 
 
 @pytest.mark.parametrize("layout", ["uniform", "fitted"])

@@ -335,7 +335,7 @@ def environment() -> dict:
     }
 
 
-def _arm(segments: int, joint_type: str, spring_layout: str = "uniform"):
+def _arm(segments: int, joint_type: str, spring_layout: str = "fitted"):
     from flexjax.model.params import sasaki_two_link
 
     return sasaki_two_link(segments=segments, joint_type=joint_type, spring_layout=spring_layout)
@@ -488,7 +488,7 @@ def bench_physics(cfg: BenchConfig, log: Callable[[str], None], deadline: float 
 
 # ------------------------------------------------------------------ C MuJoCo
 
-def c_model(segments: int, joint_type: str, control: str = "torque", spring_layout: str = "uniform",
+def c_model(segments: int, joint_type: str, control: str = "torque", spring_layout: str = "fitted",
             margin: float = 0.5):
     """The MJX arm's MjModel (same physics step), sensors off as in the MJX substeps.
 
@@ -870,7 +870,7 @@ def bench_steps(cfg: BenchConfig, log: Callable[[str], None], deadline: float | 
 
 # ------------------------------------------------------------------ compile cache
 
-def _compile_probe(segments: int, joint_type: str, dynamics: str = "auto") -> dict:
+def _compile_probe(segments: int, joint_type: str, dynamics: str = "auto", spring_layout: str = "fitted") -> dict:
     """In this process: time to build the plant and compile one ``jit(plant.step)``."""
     t_import = time.perf_counter()
     import jax
@@ -880,7 +880,7 @@ def _compile_probe(segments: int, joint_type: str, dynamics: str = "auto") -> di
     from flexjax._util.xla_flags import compiler_options
 
     t0 = time.perf_counter()
-    spec, prm = _arm(segments, joint_type)
+    spec, prm = _arm(segments, joint_type, spring_layout)
     plant = ArmPlant(spec, prm, action_mode="target", dynamics=dynamics)
     params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.result_type(float)), prm)
     state = plant.init(params)
@@ -901,14 +901,16 @@ def _compile_probe(segments: int, joint_type: str, dynamics: str = "auto") -> di
 def bench_compile(cfg: BenchConfig, log: Callable[[str], None], deadline: float | None) -> dict:
     """Cold vs cached compile of one preset plant step, each in a fresh process."""
     segments = cfg.compile_segments or cfg.arm.segments
-    res: dict[str, Any] = {"segments": segments, "joint_type": cfg.arm.joint_type, "runs": []}
+    res: dict[str, Any] = {"segments": segments, "joint_type": cfg.arm.joint_type,
+                           "spring_layout": cfg.arm.spring_layout, "runs": []}
     with tempfile.TemporaryDirectory(prefix="flexjax-jax-cache-") as cache:
         env = dict(os.environ)
         env.update(JAX_COMPILATION_CACHE_DIR=cache, JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
                    JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0")
         if cfg.float64:
             env["JAX_ENABLE_X64"] = "1"
-        probe = json.dumps({"segments": segments, "joint_type": cfg.arm.joint_type, "dynamics": cfg.arm.dynamics})
+        probe = json.dumps({"segments": segments, "joint_type": cfg.arm.joint_type, "dynamics": cfg.arm.dynamics,
+                            "spring_layout": cfg.arm.spring_layout})
         for label in ("cold", "cached"):
             t0 = time.perf_counter()
             proc = subprocess.run([sys.executable, "-m", "flexjax.bench.bench", "--compile-probe", probe], env=env,

@@ -150,7 +150,8 @@ def make_dsfb_problem(cfg: DSFBTuneConfig, law: str = "leaky"):
         from flexjax.model.params import abduljabbar_one_link
         from flexjax.plants.mjx_arm import ArmPlant
 
-        spec, prm = abduljabbar_one_link(segments=cfg.segments)
+        # the layout the tuning figures were measured with (the preset defaults to 4 fitted segments)
+        spec, prm = abduljabbar_one_link(segments=cfg.segments, spring_layout="uniform")
         arm = ArmPlant(spec.replace(control_dt=cfg.dt), prm, action_mode="torque")
         plant = _FlatStrain(arm)
 

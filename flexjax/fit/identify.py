@@ -368,7 +368,7 @@ def calibrate_sasaki(spec=None, params=None, targets: dict | None = None, steps:
     from flexjax.model.params import sasaki_two_link
 
     if spec is None or params is None:
-        spec, params = sasaki_two_link(segments=3)
+        spec, params = sasaki_two_link()
     if spec.n_joints != 3 or not spec.drive_compliance:
         raise ValueError("spec: calibrate_sasaki needs the three-joint arm with drive_compliance=True")
     targets = dict(SASAKI_TARGETS, **(targets or {}))
@@ -403,7 +403,8 @@ def calibrate_sasaki(spec=None, params=None, targets: dict | None = None, steps:
         fitted=dict(drive_stiffness=np.asarray(best.drive_stiffness).tolist(),
                     drive_damping=np.asarray(best.drive_damping).tolist()),
         steady_strain="not fitted (gravity-loaded static strain is set by masses, not by the fitted springs)",
-        model=dict(segments=list(spec.segments), joint_type=spec.joint_type, motors="locked", gravity_stiffness=True),
+        model=dict(segments=list(spec.segments), spring_layout=spec.spring_layout, joint_type=spec.joint_type,
+                   motors="locked", gravity_stiffness=True),
         loss=float(res.best_cost),
     )
     return dict(params=best, report=report, result=res)

@@ -31,6 +31,7 @@ from flax import struct
 
 from flexjax._util import validate
 from flexjax.model.spec import ArmSpec
+from flexjax.model.spring_layout import body_lengths
 
 STEEL_DENSITY = 8000.0  # kg/m^3, stainless 304
 ALUMINIUM_DENSITY = 2700.0
@@ -183,21 +184,26 @@ def validate_params(spec: ArmSpec, params: ArmParams) -> None:
     validate.nonnegative("servo_kd", params.servo_kd)
     validate.in_range("strain_lever", params.strain_lever, 0.0, float(np.min(params.link_length)))
     for i, n in enumerate(spec.segments):
-        stub = float(params.link_length[i]) / (2 * n)
+        # the root stub: L/(2 n) with uniform springs, shorter with fitted ones (first spring nearer the root)
+        stub = float(params.link_length[i]) / n * float(body_lengths(spec.spring_layout, n)[0])
         if i == 0 and float(params.strain_lever) > stub + 1e-12:
             raise ValueError(
                 f"strain_lever: {float(params.strain_lever)} m lies beyond the root stub of link 0 "
-                f"({stub:.4f} m = L/(2 n) with n = {n}); use fewer segments or a smaller lever"
+                f"({stub:.4f} m with n = {n}, {spec.spring_layout} springs); use fewer segments or a smaller lever"
             )
 
 
 # --- presets -------------------------------------------------------------------
 
-# `flexjax identify calibrate --segments 5` (flexjax.fit.identify.calibrate_sasaki):
-# drive springs and a common drive damper fitted to the SPEC §1 modes (pitch
-# 3 and 10 Hz, yaw/torsion 20 Hz) and a 10 s decay of the first, with the motors
-# locked and gravity included. Achieved 3.000 / 10.000 / 20.000 Hz, 10.0 s
-# (from 1.46 / 6.31 / 138.0 Hz, 2.9 s with the uncalibrated defaults). The
+# `flexjax identify calibrate --segments 5 --spring-layout uniform`
+# (flexjax.fit.identify.calibrate_sasaki): drive springs and a common drive
+# damper fitted to the SPEC §1 modes (pitch 3 and 10 Hz, yaw/torsion 20 Hz) and
+# a 10 s decay of the first, with the motors locked and gravity included.
+# Achieved 3.000 / 10.000 / 20.000 Hz, 10.0 s (from 1.46 / 6.31 / 138.0 Hz,
+# 2.9 s with the uncalibrated defaults). On the default arm (4 fitted segments)
+# they give 3.004 / 10.001 / 20.000 Hz, 9.95 s; identified there (`flexjax
+# identify calibrate`) they would be 0.4831 / 103.15 / 79.62 N m/rad and
+# 0.1987 N m s/rad, under 0.6 % away, so they stay. The
 # yaw spring (0.48 N m/rad) contradicts the source's 23 N m/rad for joint 1:
 # the upright arm's inertia about the vertical is tiny, so a 20 Hz yaw mode
 # needs a very soft drive; pass calibrated=False and set drive_stiffness to
@@ -207,12 +213,12 @@ CALIBRATED_DRIVE_DAMPING = (0.1998814265533984,) * 3
 
 
 def sasaki_two_link(
-    segments: int | tuple[int, int] = 5,
+    segments: int | tuple[int, int] = 4,
     joint_type: str = "hinge2",
     link1_mass: str = "solid",
     drive_compliance: bool = True,
     calibrated: bool = False,
-    spring_layout: str = "uniform",
+    spring_layout: str = "fitted",
 ) -> tuple[ArmSpec, ArmParams]:
     """SPEC §1: two-link, three-joint flexible arm (steel link 1, aluminium link 2).
 
@@ -260,7 +266,8 @@ def sasaki_two_link(
     return spec, params
 
 
-def abduljabbar_one_link(segments: int = 8, hub_inertia: float = 3.2063e-4) -> tuple[ArmSpec, ArmParams]:
+def abduljabbar_one_link(segments: int = 4, hub_inertia: float = 3.2063e-4,
+                         spring_layout: str = "fitted") -> tuple[ArmSpec, ArmParams]:
     """SPEC §4 beam on a hub, horizontal (gravity off), as an MJX segment model.
 
     ``hub_inertia`` (kg m^2): the source's exponent is illegible; 3.2063e-4 is
@@ -268,7 +275,7 @@ def abduljabbar_one_link(segments: int = 8, hub_inertia: float = 3.2063e-4) -> t
     """
     spec = ArmSpec(
         name="abduljabbar_one_link", segments=(segments,), joint_axes=(("x",),), joint_type="hinge2",
-        drive_compliance=False, control_dt=0.002, sections=("rect",),
+        drive_compliance=False, control_dt=0.002, sections=("rect",), spring_layout=spring_layout,
     )
     params = make_params(
         link_length=[1.0],
@@ -284,7 +291,8 @@ def abduljabbar_one_link(segments: int = 8, hub_inertia: float = 3.2063e-4) -> t
     return spec, params
 
 
-def composite_one_link(segments: int = 6, joint_stiffness: float = 50.0) -> tuple[ArmSpec, ArmParams]:
+def composite_one_link(segments: int = 4, joint_stiffness: float = 50.0,
+                       spring_layout: str = "fitted") -> tuple[ArmSpec, ArmParams]:
     """SPEC §5 composite link (1 m) behind a geared servo with gearbox compliance.
 
     The link (CFRP strip, E = 40 GPa, 25 x 6 mm) is our choice of the same class
@@ -294,7 +302,7 @@ def composite_one_link(segments: int = 6, joint_stiffness: float = 50.0) -> tupl
     """
     spec = ArmSpec(
         name="composite_one_link", segments=(segments,), joint_axes=(("x",),), joint_type="hinge2",
-        drive_compliance=True, control_dt=0.002, sections=("rect",),
+        drive_compliance=True, control_dt=0.002, sections=("rect",), spring_layout=spring_layout,
     )
     params = make_params(
         link_length=[1.0], section_size=[[0.025, 0.006]], youngs_modulus=[40e9], shear_modulus=[5e9],

@@ -2,18 +2,19 @@
 
 Two layouts of the ``n`` springs of a link of length L (pitch l = L/n):
 
-* ``"uniform"`` (default, the source model's equal pieces): springs at the
+* ``"uniform"`` (the source model's equal pieces): springs at the
   midpoints x = (k + 1/2) l, each of stiffness E I / l. Converges to second
   order: 5 segments are +0.5 / +2.7 / +4.4 % off Euler-Bernoulli on link 2's
-  first three bending modes, and 8 segments are needed for 2 %.
-* ``"fitted"``: the n positions and n stiffness factors chosen (by
-  ``scripts/fit_spring_layout.py``) so that the chain's first min(n, 3)
-  bending frequencies match a converged rod over a family of boundary
-  conditions (clamped or pinned on a hub, tip masses 0 ... 5x the rod mass).
-  Same cost per physics step as uniform (same bodies and joints), but 4-5
-  segments are within 0.6 % on three modes, where uniform needs 11+. This is
-  the pseudo-rigid-body idea (characteristic pivot and stiffness factor)
-  applied to the first three modes instead of the static tip deflection.
+  first three bending modes, and 8 segments are needed for 2 %, 11 for 1 %.
+* ``"fitted"`` (the presets' default, with 4 segments per link): the n
+  positions and n stiffness factors chosen (by ``scripts/fit_spring_layout.py``)
+  so that the chain's first min(n, 3) bending frequencies match a converged
+  rod over a family of boundary conditions (clamped or pinned on a hub, tip
+  masses 0 ... 5x the rod mass). Same cost per physics step as uniform (same
+  bodies and joints), but 4 segments keep three modes of every preset link
+  within 0.7 % (5: 0.4 %), where uniform needs 11. This is the
+  pseudo-rigid-body idea (characteristic pivot and stiffness factor) applied
+  to the first three modes instead of the static tip deflection.
 
 Positions are in units of l from the link root, stiffness in units of E I / l,
 so one table serves every rod; bodies between the springs are rigid pieces of
@@ -54,7 +55,7 @@ def spring_layout(layout: str, n: int) -> tuple[np.ndarray, np.ndarray]:
     if layout == "fitted":
         if n not in FITTED:
             raise ValueError(f"spring_layout='fitted': tables exist for {min(FITTED)}..{max(FITTED)} segments per "
-                             f"link, got {n}; beyond, 'uniform' is within 2 % on three modes")
+                             f"link, got {n}; for more, spring_layout='uniform' (within 1 % on three modes from 11)")
         positions, factors = FITTED[n]
         return np.asarray(positions, float), np.asarray(factors, float)
     raise ValueError(f"spring_layout: expected one of {SPRING_LAYOUTS}, got {layout!r}")

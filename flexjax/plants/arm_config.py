@@ -24,9 +24,10 @@ def _field(default, help: str, **meta):
 class ArmConfig:
     """The ``sasaki_two_link`` arm as a plant: its segment model and how it is stepped."""
 
-    segments: int = _field(5, "rigid segments per link", low=1, high=64)
-    spring_layout: str = _field("uniform", "where the elastic joints sit (fitted: three bending modes within "
-                                "0.6%% from 4 segments)", choices=SPRING_LAYOUTS)
+    segments: int = _field(4, "rigid segments per link (fitted springs: 1-8)", low=1, high=64)
+    spring_layout: str = _field("fitted", "where the elastic joints sit (fitted: three bending modes within "
+                                "0.7%% from 4 segments; uniform: equal pieces, 11 segments for 1%%)",
+                                choices=SPRING_LAYOUTS)
     joint_type: str = _field("hinge2", "elastic joint between segments", choices=JOINT_TYPES)
     calibrated: bool = _field(False, "drive springs and dampers identified against the published (upright) "
                               "modes instead of the source's 23 N m/rad")

@@ -5,13 +5,17 @@ from __future__ import annotations
 import pathlib
 
 from flexjax.fit.autodiff import AD_CHOICES, resolve_mode
+from flexjax.model.spring_layout import SPRING_LAYOUTS
 
 
 def add_parser(p):
     p.add_argument("problem", choices=["synthetic", "calibrate"],
                    help="synthetic: recover E, m_tip of the modal beam from a tip/strain series; "
                         "calibrate: fit the sasaki arm's drive stiffness/damping to 3/10/20 Hz and 10 s decay")
-    p.add_argument("--segments", type=int, default=3, help="calibrate: segments per link (default 3)")
+    p.add_argument("--segments", type=int, default=None,
+                   help="calibrate: segments per link (default: the preset's, 4)")
+    p.add_argument("--spring-layout", default=None, choices=SPRING_LAYOUTS,
+                   help="calibrate: where the elastic joints sit (default: the preset's, fitted)")
     p.add_argument("--steps", type=int, default=60, help="optimiser iterations")
     p.add_argument("--ad-mode", choices=AD_CHOICES, default="auto",
                    help="synthetic: differentiate the rollout in reverse or forward mode (forward: one tangent per "
@@ -36,7 +40,9 @@ def run(args) -> int:
     if args.problem == "calibrate":
         from flexjax.model.params import sasaki_two_link
 
-        spec, prm = sasaki_two_link(segments=args.segments)
+        kwargs = {k: v for k, v in dict(segments=args.segments, spring_layout=args.spring_layout).items()
+                  if v is not None}
+        spec, prm = sasaki_two_link(**kwargs)
         res = idf.calibrate_sasaki(spec, prm, steps=args.steps)
         rep = res["report"]
         io.write_json(out / "calibrate.json", rep)

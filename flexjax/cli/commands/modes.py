@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import pathlib
 
-from flexjax.model.spring_layout import SPRING_LAYOUTS
+from flexjax.model.spring_layout import FITTED, SPRING_LAYOUTS
 
 
 def add_parser(p):
@@ -16,12 +15,13 @@ def add_parser(p):
                    help="sasaki_two_link's identified drive springs (default: on; as in flexjax simulate)")
     p.add_argument("--joint-type", default=None, choices=["hinge2", "hinge3", "ball"])
     p.add_argument("--spring-layout", default=None, choices=SPRING_LAYOUTS,
-                   help="where the elastic joints sit (default: the preset's, uniform); see flexjax.model.spring_layout")
+                   help="where the elastic joints sit (default: the preset's, fitted; uniform for more than 8 "
+                        "segments); see flexjax.model.spring_layout")
     p.add_argument("--posture", type=float, nargs="+", default=None, metavar="DEG",
                    help="also the modes about the static equilibrium at these motor angles (deg, one per joint): "
                         "motors held, gravity's stiffness and the springs' sag included")
     p.add_argument("--convergence", type=int, nargs="*", default=[2, 3, 4, 5, 6, 8, 11, 16, 24],
-                   help="segment counts for the clamped-link convergence table")
+                   help="segment counts for the clamped-link convergence table (fitted springs: those up to 8)")
     p.add_argument("--out", default=None, help="write modes.json here")
 
 
@@ -37,9 +37,9 @@ def run(args) -> int:
         kwargs["segments"] = args.segments
     if args.joint_type is not None:
         kwargs["joint_type"] = args.joint_type
-    spec, prm = params.preset(args.preset, **kwargs)
     if args.spring_layout is not None:
-        spec = dataclasses.replace(spec, spring_layout=args.spring_layout)
+        kwargs["spring_layout"] = args.spring_layout
+    spec, prm = params.preset(args.preset, **kwargs)
     energy = timestep.modal_energy(spec, prm, include_servo=True)
     freqs = energy["freqs_hz"]
     choice = timestep.choose_timestep(spec, prm)
@@ -60,9 +60,16 @@ def run(args) -> int:
         print(f"about the equilibrium at motor angles {tuple(args.posture)} deg (motors held, gravity included), Hz: "
               + ", ".join(f"{f:.2f} ({a})" for f, a in zip(at_posture["freqs_hz"][:8], at_posture["axes"][:8])))
         print(timestep.format_mode_energy(at_posture["energy"], n_modes=8))
+    counts = tuple(args.convergence)
+    if spec.spring_layout == "fitted":  # the fitted tables stop at 8 segments per link
+        skipped = [n for n in counts if n not in FITTED]
+        counts = tuple(n for n in counts if n in FITTED)
+        if skipped:
+            print(f"\n(convergence: no fitted table for {', '.join(map(str, skipped))} segments; "
+                  "--spring-layout uniform for those)")
     tables = []
     for link in range(spec.n_links):
-        table = convergence.convergence_table(spec, prm, link, tuple(args.convergence), joint_type=args.joint_type)
+        table = convergence.convergence_table(spec, prm, link, counts, joint_type=args.joint_type)
         print()
         print(convergence.format_table(table))
         tables.append(table)

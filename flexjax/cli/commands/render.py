@@ -96,6 +96,8 @@ def _spec_params(args, defaults: dict):
         kwargs["segments"] = segments if isinstance(segments, int) else tuple(segments)
         if preset != "sasaki_two_link":
             kwargs["segments"] = int(np.atleast_1d(segments)[0])
+    if defaults.get("spring_layout") is not None:  # the layout the series was simulated with
+        kwargs["spring_layout"] = defaults["spring_layout"]
     joint_type = args.joint_type or defaults.get("joint_type")
     if joint_type is not None and preset == "sasaki_two_link":
         kwargs["joint_type"] = joint_type

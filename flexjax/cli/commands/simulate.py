@@ -6,7 +6,6 @@ Example (CPU, a few minutes): ``flexjax simulate --out out/simulate``
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import math
 import pathlib
 
@@ -22,7 +21,8 @@ def add_parser(p):
                         "modes (default: on; --no-calibrated: the source's 23 N m/rad drives; see docs/physics.md)")
     p.add_argument("--joint-type", default=None, choices=["hinge2", "hinge3", "ball"])
     p.add_argument("--spring-layout", default=None, choices=SPRING_LAYOUTS,
-                   help="where the elastic joints sit (default: the preset's, uniform); see flexjax.model.spring_layout")
+                   help="where the elastic joints sit (default: the preset's, fitted; uniform for more than 8 "
+                        "segments); see flexjax.model.spring_layout")
     p.add_argument("--moves", type=float, nargs="+", default=None,
                    help="target angle per joint in degrees (default sasaki: 0 20 30)")
     p.add_argument("--hold", type=float, default=3.0, help="seconds to hold the move (paper: 10)")
@@ -63,9 +63,9 @@ def run(args) -> int:
         if args.preset != "sasaki_two_link":
             raise ValueError("--joint-type: only the sasaki_two_link preset takes a joint type")
         kwargs["joint_type"] = args.joint_type
-    spec, prm = params.preset(args.preset, **kwargs)
     if args.spring_layout is not None:
-        spec = dataclasses.replace(spec, spring_layout=args.spring_layout)
+        kwargs["spring_layout"] = args.spring_layout
+    spec, prm = params.preset(args.preset, **kwargs)
     if args.tip_mass is not None:
         prm = prm.replace(tip_mass=np.asarray(args.tip_mass))
     moves = args.moves if args.moves is not None else ([0.0, 20.0, 30.0] if spec.n_joints == 3 else [20.0] * spec.n_joints)
