@@ -11,7 +11,7 @@ from flexjax.bench import bench
 def test_bench_tiny_cpu_run_writes_expected_json(tmp_path):
     out = tmp_path / "bench.json"
     cfg = bench.BenchConfig(
-        sections=("physics", "mujoco", "mjwarp", "modal"), segments=1, batch_sizes=(2,), steps=5, repeats=1,
+        sections=("physics", "mujoco", "mjwarp", "modal"), arm=ArmConfig(segments=1), batch_sizes=(2,), steps=5, repeats=1,
         compare_batch=0, mujoco_batch_sizes=(1, 2), mujoco_threads=1, modal_segments=(2, 3),
         modal_reference_segments=8,
     )

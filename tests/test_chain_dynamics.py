@@ -175,7 +175,8 @@ def test_unsupported_model_names_what_is_missing():
 
 
 @pytest.mark.parametrize("joint_type", ["hinge2", "hinge3", "ball"])
-@pytest.mark.parametrize("variant", [dict(), dict(calibrated=True), dict(segments=4, spring_layout="fitted")])
+@pytest.mark.parametrize("variant", [dict(), dict(calibrated=True), dict(segments=4, spring_layout="fitted"),
+                                     dict(segments=5, spring_layout="uniform")])
 def test_auto_dynamics_takes_the_chain_exactly_where_it_models_the_arm(joint_type, variant):
     """resolve_dynamics decides from the spec (no JAX backend may start); the model decides what the chain
     step supports: the two must agree on every preset variant."""

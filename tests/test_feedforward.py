@@ -149,7 +149,8 @@ def test_rayleigh_torque_satisfies_forward_dynamics():
 def _stiff_arm(fac=50.0, physics_dt=None):
     from flexjax.plants.mjx_arm import ArmPlant
 
-    spec, prm = P.sasaki_two_link(segments=1, drive_compliance=False)
+    # the uniform layout (a centred spring): the tolerances below were set on it
+    spec, prm = P.sasaki_two_link(segments=1, drive_compliance=False, spring_layout="uniform")
     spec = spec.replace(physics_dt=physics_dt)
     prm = prm.replace(youngs_modulus=prm.youngs_modulus * fac)
     return ArmPlant(spec, prm, action_mode="torque"), prm

@@ -13,7 +13,8 @@ link's drive joints) and one at the tip. Each elastic joint gets the bending
 stiffness E·I/l. This lumped-spring layout converges to second order in 1/n.
 ``spring_layout="fitted"`` moves the springs and scales their stiffness by a
 fitted table (:mod:`flexjax.model.spring_layout`): same bodies and joints, so the
-same cost per step, but 4-5 segments match three bending modes within 0.6 %.
+same cost per step, but 4 segments match three bending modes within 0.7 %; the
+presets use it with 4 segments per link (``ArmSpec``'s own defaults stay uniform).
 """
 
 from __future__ import annotations
