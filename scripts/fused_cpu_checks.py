@@ -15,7 +15,9 @@ import time
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
-import flexjax  # noqa: E402,F401
+import flexjax  # noqa: E402
+
+flexjax.set_cpu_xla_flags()
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
