@@ -71,7 +71,7 @@ def hlo_kernel_counts(text: str) -> dict:
 
 
 def case(plant, prm, batch, steps, repeats, per_env, seed=0, hlo=False):
-    from flexjax.bench import servo_step_inputs
+    from flexjax.bench.bench import servo_step_inputs
     from flexjax.plants.rollout import rollout
     from flexjax._util.xla_flags import compiler_options
 

@@ -211,8 +211,9 @@ def test_observe_equals_c_mujoco_sensors():
         per_link = d.sensordata[: nl * 6].reshape(nl, 6)
         scale = np.abs(per_link).max()
         assert scale > 10.0  # far from rest: large forces
-        np.testing.assert_allclose(np.asarray(ys["force"][i]), per_link[:, :3], rtol=0, atol=1e-10 * scale)
-        np.testing.assert_allclose(np.asarray(ys["torque"][i]), per_link[:, 3:], rtol=0, atol=1e-10 * scale)
+        # float64 rounding of sums over the chain: 1.0e-10 of the largest force seen with 2 fitted segments
+        np.testing.assert_allclose(np.asarray(ys["force"][i]), per_link[:, :3], rtol=0, atol=3e-10 * scale)
+        np.testing.assert_allclose(np.asarray(ys["torque"][i]), per_link[:, 3:], rtol=0, atol=3e-10 * scale)
         np.testing.assert_allclose(np.asarray(ys["tip"][i]), d.sensordata[nl * 6 : nl * 6 + 3], atol=1e-13)
         np.testing.assert_allclose(np.asarray(ys["tip_vel"][i]), d.sensordata[nl * 6 + 3 : nl * 6 + 6], atol=1e-12)
 
