@@ -286,7 +286,7 @@ sums)  # PERF_NOTES entry 18: the chain step's small sums as reduce ops vs as ad
   wait
   gzip "$OUT"/*.hlo.txt 2>/dev/null
   ;;
-rl)  # SPEC §3 experiments: reward forms, beta sweep, TRPO vs PPO; PARALLEL (8) jobs share the GPU, BUDGET s each
+rl)  # RL experiments: reward forms, beta sweep, TRPO vs PPO; PARALLEL (8) jobs share the GPU, BUDGET s each
   # + 300 s: the evaluations (2026-12-20, H200: 150-180 s for 8 side by side) and the table / plots
   # JOBS: a subset of the jobs, comma-separated (e.g. JOBS=ppo_r14_b5e+04,ppo_r14_b3.5e+05 PARALLEL=2
   # PPO_ENVS=4096: a deeper sweep, a few jobs per call; copy each call's rl/ into one results folder and

@@ -7,7 +7,7 @@ from flexjax.model.mjcf import build_model
 
 
 def c_mujoco_servo_run(plant, prm, targets):
-    """C MuJoCo with the servo law written out in numpy (SPEC §1: PI on the motor angle with
+    """C MuJoCo with the servo law written out in numpy (the two-link arm, docs/physics.md: PI on the motor angle with
     velocity feedback; output clipped to the torque limit, integrator frozen while saturated),
     evaluated every physics step; sensordata before each control step (as ``rollout``'s ys)."""
     m = build_model(plant.spec, prm, timestep=plant.physics_dt)

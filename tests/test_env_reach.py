@@ -1,6 +1,6 @@
 """Reach env, rewards and randomisation.
 
-References: the SPEC §3 reward formulas evaluated by hand in numpy; C MuJoCo's
+References: the RL reward formulas evaluated by hand in numpy; C MuJoCo's
 ``mj_forward`` tip site for the rigid forward kinematics of the targets; the
 documented ranges / held-out bands for randomisation. The MJX part compiles
 one vmapped reset and one vmapped step (segments=1) and reuses them.
@@ -74,7 +74,7 @@ def test_reward_config_checks():
 
 
 def test_default_strain_channel_is_on_the_scale_of_eps_st():
-    """eps_st (-2.98e-6, SPEC §3) is the steady strain after a 20 deg move, measured with the
+    """eps_st (-2.98e-6, docs/train.md) is the steady strain after a 20 deg move, measured with the
     paper's force-sensor formula: the reward's default channel must give strains of that size
     there. The root-moment channel carries the gravity moment of the tilted arm, 20x more,
     which would make R14's strain term punish every tilted target."""

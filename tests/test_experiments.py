@@ -180,7 +180,7 @@ def test_cli_lists_and_rejects_unknown(capsys):
 
 @pytest.mark.slow  # ~2 min cold on 2 cores; the DSFB laws themselves: tests/test_servo_dsfb.py, tests/test_tune.py
 def test_dsfb_quick(tmp_path):
-    # the reduced SPEC §2 experiment (1 segment per link)
+    # the reduced DSFB experiment (1 segment per link)
     m = registry.run("dsfb_two_link", tmp_path, quick=True)
     rms = lambda c: m["cases"][c]["link1"]["strain_rms_after_move_ue"]  # noqa: E731
     for load in ("nominal", "+100g"):
@@ -204,11 +204,11 @@ def test_dsfb_quick(tmp_path):
 
 @pytest.mark.slow
 def test_dsfb_tune_loss_gradient_matches_finite_differences(monkeypatch):
-    """The tuning loss of experiments/dsfb_tune_two_link: d/d(alpha, beta, k0) vs central FD (float64)."""
+    """The tuning loss of flexjax.experiments.dsfb_tune_two_link: d/d(alpha, beta, k0) vs central FD (float64)."""
     import jax
     import jax.numpy as jnp
 
-    from experiments import dsfb_tune_two_link as E
+    from flexjax.experiments import dsfb_tune_two_link as E
     from flexjax.model import params as P
     from flexjax.plants.mjx_arm import ArmPlant
 

@@ -45,7 +45,8 @@ def _graph() -> dict[str, set[str]]:
 
 def _layer(module: str):
     parts = module.split(".")
-    return None if len(parts) < 2 else parts[1]
+    # the package itself and its top-level modules (__main__) belong to no layer
+    return None if len(parts) < 2 or parts[1] == "__main__" else parts[1]
 
 
 def test_every_subpackage_has_a_declared_layer():
@@ -56,7 +57,7 @@ def test_every_subpackage_has_a_declared_layer():
 def test_no_import_goes_up_or_sideways_across_layers():
     bad = []
     for module, imported in _graph().items():
-        if module == "flexjax":  # the public face re-exports from every layer, lazily
+        if _layer(module) is None:  # the public face re-exports from every layer, lazily; __main__ runs the cli
             continue
         own = _layer(module)
         for target in imported:

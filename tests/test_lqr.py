@@ -78,7 +78,7 @@ def test_dlqr_matches_python_control(cross):
 
 
 def test_lqr_scalar_r_and_gradient():
-    # Scalar R (SPEC §4: R = p) and d(trace S)/dp vs central differences.
+    # Scalar R (the modal beam, docs/physics.md: R = p) and d(trace S)/dp vs central differences.
     A, B, Q, _, _ = _system(4, 2, 1)
     K, S, _ = lqr(A, B[:, 0], Q, 0.1)
     Kc, Sc, _ = control.lqr(A, B, Q, 0.1)

@@ -101,9 +101,9 @@ def test_zoh_matches_scipy():
 
 
 def _beam():
-    """Rigid mode + three flexible modes, x = [θ, θ̇, q1, q̇1, q2, q̇2, q3, q̇3] (SPEC §4 shape).
+    """Rigid mode + three flexible modes, x = [θ, θ̇, q1, q̇1, q2, q̇2, q3, q̇3] (the modal beam's shape).
 
-    Measurements (SPEC §4): tip position, hub rate, root strain.
+    Measurements (the modal beam, docs/physics.md): tip position, hub rate, root strain.
     """
     w = 2 * np.pi * np.array([3.0, 10.0, 25.0])
     zeta = 0.05
@@ -215,7 +215,7 @@ def test_reduced_order_error_decays_at_designed_rate():
 
 
 def test_observer_based_lqr_regulates_beam():
-    # SPEC §4 case: q1(0) = 0.15, LQR on tip output, reduced observer.
+    # the published modal-beam case: q1(0) = 0.15, LQR on tip output, reduced observer.
     A, B, C = _beam()
     dt = 0.002
     G = np.array([0, 1, 0, 0.9, 0, -0.7, 0, 0.5])  # tip velocity row

@@ -64,7 +64,7 @@ def test_undamped_link_mode_frequencies(kc):
     ev = np.linalg.eigvals(np.asarray(linear_system(p.replace(J_eq=1e12))[0]))
     np.testing.assert_allclose(np.sort(np.abs(ev.imag))[-1], np.sqrt(K / 0.06751), rtol=1e-8)
     if kc == 0.0:
-        # SPEC's 3.2 Hz is the free-hub mode (3.145 Hz with J_eq = 2.08e-3); clamped 0.544 Hz
+        # The source's 3.2 Hz is the free-hub mode (3.145 Hz with J_eq = 2.08e-3); clamped 0.544 Hz
         np.testing.assert_allclose(w_free / (2 * np.pi), 3.145, atol=1e-3)
         np.testing.assert_allclose(float(link_frequencies(p)[0]), 0.5439, atol=1e-4)
 

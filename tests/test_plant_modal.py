@@ -177,7 +177,7 @@ def test_pinned_frequencies_are_pinned_free_tip_mass_roots_for_any_hub_inertia(m
         np.testing.assert_allclose(modes.lam, ref, rtol=1e-10)
         np.testing.assert_allclose(modes.omega, ref**2 * scale, rtol=1e-10)
         np.testing.assert_allclose(modes.J_total, J_hub + pf["rho"] * pf["length"] ** 3 / 3 + m_tip * pf["length"] ** 2)
-    if m_tip == 2.453e-2:  # the SPEC beam: 15.88, 55.30, 120.00 rad/s
+    if m_tip == 2.453e-2:  # the published beam: 15.88, 55.30, 120.00 rad/s
         np.testing.assert_allclose(ref**2 * scale, [15.8806, 55.3005, 120.0018], rtol=2e-5)
     # the flexible frequencies carry no gradient in J_hub
     g = jax.grad(lambda j: jnp.sum(modal_analysis(P.replace(m_tip=m_tip, J_hub=j), 3).omega))(jnp.asarray(3.2063e-4))
@@ -196,7 +196,7 @@ def test_coupled_tends_to_pinned_as_hub_inertia_vanishes_and_to_clamped_as_it_gr
     err_clamped = np.max(np.abs(lam / clamped - 1), axis=1)
     assert np.all(np.diff(err_pinned) > 0) and np.all(np.diff(err_clamped) < 0)
     assert err_pinned[0] < 1e-6 and err_clamped[-1] < 1e-5, (err_pinned, err_clamped)
-    # the SPEC hub (mu_h = 3.3e-3) sits well between: 15.31, 47.24, 87.00 rad/s
+    # the published hub (mu_h = 3.3e-3) sits well between: 15.31, 47.24, 87.00 rad/s
     np.testing.assert_allclose(modal_analysis(PC, 3).omega, [15.3086, 47.2393, 86.9955], rtol=2e-5)
 
 
@@ -304,7 +304,7 @@ def test_rollout_matches_solve_ivp():
     t = np.arange(n) * dt
     us = (1e-3 * (t < 0.1) + 5e-4 * np.sin(40 * t))[:, None]
     x0 = np.zeros(8)
-    x0[2] = 0.15  # first mode excited (SPEC section 4 initial condition)
+    x0[2] = 0.15  # first mode excited (the published initial condition)
     roll = jax.jit(lambda u: _rollout(plant, P, u, jnp.asarray(x0)), compiler_options=FUSION_ON)
     xs = np.asarray(roll(jnp.asarray(us)))
     ref, x = [], x0

@@ -34,7 +34,7 @@ def test_shape_end_conditions_and_elastic_energy():
     for _ in range(5):
         l, EI = rng.uniform(0.2, 2.0), rng.uniform(0.1, 100.0)
         phi, psi = rng.normal(size=2) * 0.1
-        # independent: numpy polynomial of the SPEC cubic, differentiated and integrated exactly
+        # independent: numpy polynomial of the published cubic, differentiated and integrated exactly
         y = np.polynomial.Polynomial([0, 1]) * np.polynomial.Polynomial([-l, 1]) * np.polynomial.Polynomial([-phi * l, phi + psi]) / l**2
         d1, d2 = y.deriv(1), y.deriv(2)
         assert abs(y(0)) < 1e-15 and abs(y(l)) < 1e-14

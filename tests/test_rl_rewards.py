@@ -1,4 +1,4 @@
-"""experiments.rl_rewards: job list, commands, aggregation and plots (no training: that is the GPU run)."""
+"""flexjax.experiments.rl_rewards: job list, commands, aggregation and plots (no training: that is the GPU run)."""
 
 import csv
 import json
@@ -11,7 +11,7 @@ from flexjax.cli import main as cli
 from flexjax.cli import experiments_registry as registry
 from flexjax.cli.commands.experiment import parse_options
 
-rl = pytest.importorskip("experiments.rl_rewards")
+rl = pytest.importorskip("flexjax.experiments.rl_rewards")
 
 
 def test_full_job_list_covers_reward_forms_beta_sweep_and_trpo():

@@ -15,7 +15,7 @@ import scipy.signal
 from flexjax.control import references as R
 from flexjax.control import shaping as S
 
-W3 = 2.0 * math.pi * 3.0  # the arm's first bending mode, rad/s (SPEC §1)
+W3 = 2.0 * math.pi * 3.0  # the arm's first bending mode, rad/s (the two-link arm, docs/physics.md)
 DT = 0.002  # the paper's control period, s
 
 

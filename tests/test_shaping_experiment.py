@@ -1,8 +1,6 @@
 """Shaping / feed-forward experiment: differentiable residual vibration, and the modal-arm run."""
 
-import importlib
 import json
-import sys
 
 import jax
 import jax.numpy as jnp
@@ -10,12 +8,9 @@ import numpy as np
 import pytest
 
 from flexjax.control import shaping
-from flexjax.cli.experiments_registry import REPO_ROOT
 from flexjax.control.references import step, trapezoid
 
-if str(REPO_ROOT) not in sys.path:  # experiments/ sits next to the package, not inside it
-    sys.path.insert(0, str(REPO_ROOT))
-E = importlib.import_module("experiments.shaping_feedforward")
+from flexjax.experiments import shaping_feedforward as E
 
 DT = 0.002
 T = 1500

@@ -25,7 +25,7 @@ def test_cli_rejects_calibrated_for_presets_without_one(capsys):
 
 
 def test_default_step_experiment_shows_the_published_first_mode():
-    # SPEC §1: link-1 strain oscillates at about 3 Hz. The default 3 s hold resolves 1/3 Hz.
+    # The two-link arm (docs/physics.md): link-1 strain oscillates at about 3 Hz. The default 3 s hold resolves 1/3 Hz.
     # C MuJoCo runs the same model and servo as the MJX plant (tests/test_render.py checks 1e-10).
     experiment = StepExperiment(moves=tuple(np.deg2rad([0.0, 20.0, 30.0])), hold=3.0, back=0.0)
     first_peak = {}
@@ -49,7 +49,7 @@ def test_modes_cli_uses_the_calibrated_drives_by_default(tmp_path):
         saved = json.loads((out / "modes.json").read_text())
         f = np.asarray(saved["freqs_hz"])
         lowest[saved["calibrated"]] = f[f > 1e-6]
-    # the calibration's targets (SPEC §1: 3, 10, 20 Hz) vs the source's 23 N m/rad drives (1.59 Hz first)
+    # the calibration's targets (the two-link arm, docs/physics.md: 3, 10, 20 Hz) vs the source's 23 N m/rad drives (1.59 Hz first)
     for target in (3.0, 10.0, 20.0):
         assert np.min(np.abs(lowest[True] - target)) < 0.05 * target, lowest[True][:8]
     assert abs(lowest[False][0] - 1.59) < 0.02, lowest[False][:8]

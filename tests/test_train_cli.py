@@ -368,7 +368,7 @@ def test_eval_reach_nominal_and_held_out_tiny(tmp_path):
         assert r["episodes"] == 2 and r["diverged"] == 0
         assert 0.0 < r["final_tip_error"] < 2.0 and np.isfinite(r["strain_rms"]) and r["strain_rms"] > 0
     assert (out / "strain_held_out.png").exists() and (out / "tip_nominal.png").exists()
-    # the episode means of the reward's terms equal SPEC §3's formulas on the recorded tip, target and strain
+    # the episode means of the reward's terms equal the published formulas on the recorded tip, target and strain
     traj = np.load(out / "trajectories.npz")
     for name in ("nominal", "held_out", "baseline"):
         r_pos = 1.0 / (1.0 + np.linalg.norm(traj[f"{name}_tip"] - traj[f"{name}_target"][:, None], axis=-1))

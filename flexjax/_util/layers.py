@@ -12,4 +12,5 @@ LAYERS = {
     "rl": 5,      # envs, agents, training, evaluation, export
     "bench": 6,   # benchmarks
     "cli": 7,     # the flexjax command
+    "experiments": 8,  # the experiments `flexjax experiment` runs (they format tables with cli's registry)
 }

@@ -1,16 +1,9 @@
-"""Registry of the controller experiments in the top-level ``experiments/`` folder.
+"""Registry of the controller experiments in the ``flexjax.experiments`` package.
 
-Each experiment is a module ``experiments.<name>`` with a function
+Each experiment is a module ``flexjax.experiments.<name>`` with a function
 ``run(out_dir, quick: bool) -> dict`` that writes PNG plots, a ``metrics.json``
 and (where useful) a ``timeseries.npz`` into ``out_dir``, prints a table and
-returns the metrics. ``quick=True`` is the reduced CI version.
-
-``experiments/`` lives next to ``flexjax/`` in the repository, not inside the
-package, so ``import experiments.<name>`` works when Python runs from the
-repository root (the current directory is on ``sys.path``). For an installed
-``flexjax`` (``pip install -e .``, or run from elsewhere) :func:`load` adds the
-repository root, i.e. the parent folder of the ``flexjax`` package, to
-``sys.path`` when ``experiments`` cannot be imported otherwise. Modules are
+returns the metrics. ``quick=True`` is the reduced CI version. Modules are
 imported only when an experiment runs, so listing them needs no JAX.
 """
 
@@ -18,20 +11,17 @@ from __future__ import annotations
 
 import importlib
 import pathlib
-import sys
 from typing import Callable
 
-# name -> one-line description (module: experiments.<name>)
+# name -> one-line description (module: flexjax.experiments.<name>)
 EXPERIMENTS: dict[str, str] = {
-    "modal_lqr": "SPEC §4 modal beam: uncontrolled vs LQR, LQ tracking of r1(t), observer-based LQR",
-    "flexjoint_compare": "SPEC §5 flexible-joint link: PID vs pole placement vs LQR for kc = 0, 1, 5",
-    "dsfb_two_link": "SPEC §2 MJX two-link arm: PI servo with no / fixed / adaptive direct strain feedback",
-    "dsfb_tune_two_link": "SPEC §2 MJX arm: adaptive DSFB alpha, beta, k0 tuned by gradient, scored on held-out tip masses",
+    "modal_lqr": "Pinned modal beam with tip mass: uncontrolled vs LQR, LQ tracking of r1(t), observer-based LQR",
+    "flexjoint_compare": "Flexible-joint link: PID vs pole placement vs LQR for kc = 0, 1, 5",
+    "dsfb_two_link": "MJX two-link arm: PI servo with no / fixed / adaptive direct strain feedback",
+    "dsfb_tune_two_link": "MJX two-link arm: adaptive DSFB alpha, beta, k0 tuned by gradient, scored on held-out tip masses",
     "shaping_feedforward": "Point-to-point moves: step vs trapezoid vs ZV/ZVD shaping vs feed-forward, ± DSFB, tip mass ±50%",
-    "rl_rewards": "SPEC §3 RL: reward forms R12/R13/R14, the R14 beta sweep, TRPO vs PPO on one wall-clock budget",
+    "rl_rewards": "RL on the reach-and-settle task: reward forms R12/R13/R14, the R14 beta sweep, TRPO vs PPO on one wall-clock budget",
 }
-
-REPO_ROOT = pathlib.Path(__file__).resolve().parents[2]  # flexjax/cli/ -> the repository root
 
 
 def names() -> list[str]:
@@ -51,23 +41,7 @@ def load(name: str) -> Callable[..., dict]:
       ValueError: unknown name (the message lists the known ones).
     """
     _check(name)
-    module = f"experiments.{name}"
-    try:
-        mod = importlib.import_module(module)
-    except ModuleNotFoundError as exc:
-        if exc.name not in ("experiments", module):
-            raise
-        # Installed package / other working directory: experiments/ sits next
-        # to the flexjax package folder in the source tree.
-        if not (REPO_ROOT / "experiments" / f"{name}.py").exists():
-            raise ValueError(
-                f"experiment: module {module} not found (looked in the current directory and {REPO_ROOT}); "
-                "run from the flexjax repository root"
-            ) from exc
-        sys.path.insert(0, str(REPO_ROOT))
-        sys.modules.pop("experiments", None)
-        mod = importlib.import_module(module)
-    return mod.run
+    return importlib.import_module(f"flexjax.experiments.{name}").run
 
 
 def run(name: str, out_dir, quick: bool = False, **options) -> dict:

@@ -13,9 +13,9 @@ import sys
 
 # name -> (module, one-line help)
 COMMANDS = {
-    "simulate": ("flexjax.cli.commands.simulate", "SPEC §1 step experiment on an arm preset: time series, plots, spectrum"),
+    "simulate": ("flexjax.cli.commands.simulate", "step experiment on an arm preset: time series, plots, spectrum"),
     "modes": ("flexjax.cli.commands.modes", "modal frequencies of a preset and segment-convergence table"),
-    "experiment": ("flexjax.cli.commands.experiment", "run a controller / feed-forward experiment from experiments/"),
+    "experiment": ("flexjax.cli.commands.experiment", "run a controller / feed-forward / RL experiment (flexjax.experiments)"),
     "train": ("flexjax.cli.commands.train", "train a reach-and-settle policy (PPO or TRPO)"),
     "eval": ("flexjax.cli.commands.evaluate", "evaluate a trained policy on nominal and held-out arms"),
     "export": ("flexjax.cli.commands.export", "export a policy checkpoint to a numpy .npz"),

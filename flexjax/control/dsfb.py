@@ -1,4 +1,4 @@
-"""Direct strain feedback (DSFB) with fixed or adaptive gain (SPEC §2).
+"""Direct strain feedback (DSFB) with fixed or adaptive gain (docs/control.md).
 
 Joint torque term u_j = -k_j(t) ε_j, where ε_j is the root strain of the link
 joint j drives (a static selection from the strain channels, with a sign).
@@ -32,7 +32,7 @@ updated exactly for a held sample (ω_c = 2π f_c):
     ε_lp,{n+1} = ε_lp,n + (1 - e^{-ω_c dt}) (ε_n - ε_lp,n),   ε_lp,0 = ε_0
 
 (primed with the first sample, so a strain already present at start-up is not
-treated as a step). The SPEC law -k ε is the ``highpass_hz=None`` case; with
+treated as a step). The published law -k ε is the ``highpass_hz=None`` case; with
 the filter the law is -k ε_hp and dk/dt = α ε_hp² - β k. The cstate is then a
 :class:`DSFBState` (gain, low-pass, primed flag) instead of the bare gain.
 """
@@ -67,7 +67,7 @@ class DSFBConfig:
         number of joints (the action size).
       strain_sign: per joint +1/-1 (or any scale), default all +1.
       strain_key: observation key of the strain vector.
-      highpass_hz: None (default: feed back the raw strain, the SPEC law) or
+      highpass_hz: None (default: feed back the raw strain, the published law) or
         the corner frequency f_c [Hz] (> 0) of a first-order high-pass that
         removes the static strain before feedback (see module docstring).
     """

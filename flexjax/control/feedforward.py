@@ -7,7 +7,7 @@ missed (:func:`with_feedforward`).
 
 Three inversions, from the cheapest model to the richest:
 
-* **Rigid/flexible partition** (:func:`partition_torque`, SPEC section 5 via
+* **Rigid/flexible partition** (:func:`partition_torque`, the flexible-joint link via
   :func:`flexjoint_feedforward`). Split the coordinates into rigid ``q_r`` (hub)
   and flexible ``q_f`` (deflection); the rigid rows of the equations of motion
 
@@ -17,7 +17,7 @@ Three inversions, from the cheapest model to the richest:
   planning time, as in the source) or supplied. For the flexible-joint link the
   output torque is then converted to motor voltage by inverting the DC-motor
   model ``tau = g (V - K_g k_m theta')``, ``g = eta_g K_g eta_m k_t / R_m``.
-* **Rayleigh chord model** (:func:`rayleigh_feedforward`, SPEC section 6). The
+* **Rayleigh chord model** (:func:`rayleigh_feedforward`, the Rayleigh chord model, docs/physics.md). The
   joint angles ``q_j = S q`` are prescribed; with complementary flexible
   coordinates ``f = [phi_i, psi_i]`` the configuration is ``q = P q_j + R f``
   (``S P = I``, ``S R = 0``) and, because the joint torques do no work on ``f``
@@ -181,7 +181,7 @@ def flexjoint_voltage(params: fj.FlexJointParams, tau, theta_dot):
 
 def flexjoint_feedforward(params: fj.FlexJointParams, plan: Plan, dt: float, T: int, t0: float = 0.0,
                           voltage: bool = True, n_nodes: int = 4):
-    """Rigid-partition feed-forward of the SPEC section 5 link from a planned hub path.
+    """Rigid-partition feed-forward of the flexible-joint link from a planned hub path.
 
     ``tau = (J_eq + J_link) theta_d'' + B_eq theta_d'`` (deflection terms set to
     zero), converted to volts by :func:`flexjoint_voltage` when ``voltage``.
@@ -208,7 +208,7 @@ def flexjoint_feedforward(params: fj.FlexJointParams, plan: Plan, dt: float, T: 
 
 
 def modal_feedforward(J_total, plan: Plan, dt: float, T: int, t0: float = 0.0, n_nodes: int = 4):
-    """Rigid-mode feed-forward of the modal beam (SPEC section 4): ``tau = J_total theta_d''``.
+    """Rigid-mode feed-forward of the modal beam (docs/physics.md): ``tau = J_total theta_d''``.
 
     The modal coordinates decouple (M_rf = 0), so the rigid row of the
     partition is just the rigid-mode inertia

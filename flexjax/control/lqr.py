@@ -82,7 +82,7 @@ def dlqr(A, B, Q, R, N=None, *, eigs: bool = True):
 
 
 def output_weights(C, G, a) -> jax.Array:
-    """State weight for an output cost ∫ y² + a·ẏ² dt (SPEC §4).
+    """State weight for an output cost ∫ y² + a·ẏ² dt (the modal beam, docs/physics.md).
 
     Args:
       C: [n] or [p, n] output row(s) (tip position). G: [n] or [p, n] rate

@@ -165,7 +165,7 @@ def design_reduced_order(A, B, C, dt, poles=None, x0=None, *, factor: float = 5.
 
     Args:
       A [n, n], B [n, m], C [p, n] with independent rows (e.g. tip position,
-      hub rate and root strain rows, SPEC §4); dt: control period [s].
+      hub rate and root strain rows of the modal beam); dt: control period [s].
       poles: [n - p] continuous-time poles [rad/s] (default
         :func:`default_observer_poles`). x0: [n] initial estimate (default 0;
         only its unmeasured part is used).

@@ -190,7 +190,7 @@ def min_jerk(t: Any, start: Any, goal: Any, t0: Any, duration: Any) -> jax.Array
 def r1_derivs(
     t: Any, amplitude: Any = 0.4, duration: Any = 1.0
 ) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """The SPEC §4 tracking path r1 with its velocity and acceleration.
+    """The modal-beam tracking path r1 with its velocity and acceleration.
 
     Constant acceleration for the first half of ``duration``, constant
     deceleration for the second half, rest afterwards.  With the defaults
@@ -223,7 +223,7 @@ def _r1_derivs(t, amplitude, duration) -> tuple[jax.Array, jax.Array, jax.Array]
 
 
 def r1(t: Any, amplitude: Any = 0.4, duration: Any = 1.0) -> jax.Array:
-    """SPEC §4 tip tracking path (m); see ``r1_derivs``.  Returns ``t.shape + P``."""
+    """Modal-beam tip tracking path (m); see ``r1_derivs``.  Returns ``t.shape + P``."""
     return r1_derivs(t, amplitude, duration)[0]
 
 

@@ -1,4 +1,4 @@
-"""Finite-horizon LQ tracking (SPEC §4).
+"""Finite-horizon LQ tracking (the modal beam, docs/physics.md).
 
 For dx/dt = Ax + Bu, output y = Cx and reference r(t), minimise
 
@@ -30,7 +30,7 @@ __all__ = ["lq_tracking", "TrackingSolution", "tracking_controller", "reference_
 
 
 def reference_r1(t):
-    """SPEC §4 tip reference path r1(t) [m] for t [s] (scalar or array).
+    """Modal-beam tip reference path r1(t) [m] for t [s] (scalar or array).
 
     r1 = 0.8 t² (t < 0.5); 0.4 - 0.8 (1 - t)² (0.5 <= t < 1); 0.4 (t >= 1).
     (For t < 0 the quadratic branch is used as written.)

@@ -47,14 +47,14 @@ class _FlatStrain:
 
 @dataclasses.dataclass(frozen=True)
 class DSFBTuneConfig:
-    """Adaptive-DSFB tuning problem (SPEC §2) on a one-joint arm.
+    """Adaptive-DSFB tuning problem (docs/control.md) on a one-joint arm.
 
     Each scenario: from rest, a step of the hub reference to ``move`` [rad]
     with tip mass ``m`` [kg]; ``T`` control steps. Cost per scenario =
     ``cost(ys, u, dt)``; scenarios are combined by ``aggregate``.
 
     Attributes:
-      plant: ``"modal"`` (SPEC §4 beam, 3 modes) or ``"mjx"``
+      plant: ``"modal"`` (the modal beam, 3 modes) or ``"mjx"``
         (abduljabbar_one_link with ``segments`` segments, torque mode).
       tip_masses, moves: scenario grid (all pairs) [kg], [rad].
       T: horizon in control steps; dt: control period [s].

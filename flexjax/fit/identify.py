@@ -14,7 +14,7 @@
   damping (drive stiffness/damping, E, structural damping). The mass matrix
   comes from C MuJoCo (``mj_fullM``) at the nominal params and is held fixed
   (so masses are not identified this way). :func:`calibrate_sasaki` fits the
-  SPEC §1 arm's drive stiffnesses and damping to its measured 3 / 10 / 20 Hz
+  two-link arm's drive stiffnesses and damping to its measured 3 / 10 / 20 Hz
   peaks and ~10 s decay.
 
 Linearisation used by :func:`arm_modes` (documented approximation):
@@ -104,7 +104,7 @@ def pulse_torque(T: int, dt: float, amplitude: float, width: float = 0.1):
 def modal_timeseries_problem(fields=("E", "m_tip"), T: int = 500, dt: float = 0.002, amplitude: float = 0.05, base=None):
     """``simulate(fields_dict) -> ys`` for the modal beam under :func:`pulse_torque`.
 
-    Unlisted params stay at ``base`` (default SPEC §4). Observed: tip [m],
+    Unlisted params stay at ``base`` (default: the modal beam, docs/physics.md). Observed: tip [m],
     strain [-], hub_angle [rad].
     """
     from flexjax.plants.modal import ModalBeamParams
@@ -352,7 +352,7 @@ SASAKI_TARGETS = dict(freqs_hz=(3.0, 10.0, 20.0), decay_s=10.0, steady_strain=-2
 
 
 def calibrate_sasaki(spec=None, params=None, targets: dict | None = None, steps: int = 100, progress=print):
-    """Fit the SPEC §1 arm's drive stiffnesses (3) and a common drive-damping
+    """Fit the two-link arm's drive stiffnesses (3) and a common drive-damping
     scale to its measured modes: first two pitch modes 3 and 10 Hz, the yaw
     (torsion, joint 1) mode 20 Hz, and a 10 s 5 % decay of the first mode.
 

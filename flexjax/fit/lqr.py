@@ -20,9 +20,9 @@ from flexjax.fit.optimize import tune
 
 @dataclasses.dataclass(frozen=True)
 class LQRTuneConfig:
-    """Closed-loop metric for tuning the SPEC §4 LQR weights (a, p).
+    """Closed-loop metric for tuning the modal beam's LQR weights (a, p).
 
-    From x(0) with q1(0) = ``q1_0`` (first flexible mode excited, as SPEC §4)
+    From x(0) with q1(0) = ``q1_0`` (first flexible mode excited, as published)
     the continuous closed loop u = -K(a, p) x is sampled exactly every ``dt``
     for ``T`` s and scored by
 
@@ -62,7 +62,7 @@ def lqr_metric(weights, cfg: LQRTuneConfig = LQRTuneConfig(), beam=None):
 
     Args:
       weights: dict with ``a`` (s^2) and ``p`` (1/(N m)^2 scale), scalars > 0.
-      beam: :class:`ModalBeamParams` (default SPEC §4).
+      beam: :class:`ModalBeamParams` (default: the modal beam, docs/physics.md).
 
     Differentiable in a, p (implicit CARE VJP) and in the beam params.
     """
@@ -81,7 +81,7 @@ def lqr_metric(weights, cfg: LQRTuneConfig = LQRTuneConfig(), beam=None):
     return integral + cfg.lam * costs.peak_torque(ys, u, cfg.dt, cfg.temperature) ** 2
 
 
-LQR_REFERENCE = dict(a=0.01, p=0.1)  # SPEC §4 reference weights
+LQR_REFERENCE = dict(a=0.01, p=0.1)  # modal-beam reference weights
 
 
 def tune_lqr(cfg: LQRTuneConfig = LQRTuneConfig(), init=None, steps: int = 60, progress=print):

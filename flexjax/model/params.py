@@ -6,18 +6,18 @@ identification). Shapes: ``nl`` links, ``nj`` actuated joints.
 
 Presets (each returns ``(spec, params)``):
 
-* :func:`sasaki_two_link` — SPEC §1, the two-link three-joint laboratory arm.
+* :func:`sasaki_two_link` — the two-link three-joint laboratory arm (docs/physics.md).
   **Link-1 mass choice.** The paper's table gives 0.027 kg for link 1, but a
   solid stainless rod of 10 mm x 0.44 m weighs 0.276 kg (the link-2 entry,
   0.059 kg, *does* match a solid aluminium rod). We take the table's link-1
   entry to be a decimal slip and default to the solid-rod mass
   (``link1_mass="solid"``); ``link1_mass="paper"`` gives 0.027 kg.
-* :func:`abduljabbar_one_link` — SPEC §4 beam (2.5 x 5 mm, 1 m) on a hub, as
+* :func:`abduljabbar_one_link` — the modal beam (2.5 x 5 mm, 1 m) on a hub, as
   an MJX segment model (the hub's armature turns with the beam's root, so
   its analytic reference is the modal plant's ``formulation="coupled"`` in
   :mod:`flexjax.plants.modal`; the modal plant's default, ``"pinned"``, is the
   source's model, with the hub inertia in the rigid-body mode only).
-* :func:`composite_one_link` — SPEC §5 composite link behind a compliant gearbox.
+* :func:`composite_one_link` — the composite link behind a compliant gearbox.
 """
 
 from __future__ import annotations
@@ -194,7 +194,7 @@ def validate_params(spec: ArmSpec, params: ArmParams) -> None:
 # --- presets -------------------------------------------------------------------
 
 # `flexjax identify calibrate --segments 5` (flexjax.fit.identify.calibrate_sasaki):
-# drive springs and a common drive damper fitted to the SPEC §1 modes (pitch
+# drive springs and a common drive damper fitted to the two-link arm's modes (pitch
 # 3 and 10 Hz, yaw/torsion 20 Hz) and a 10 s decay of the first, with the motors
 # locked and gravity included. Achieved 3.000 / 10.000 / 20.000 Hz, 10.0 s
 # (from 1.46 / 6.31 / 138.0 Hz, 2.9 s with the uncalibrated defaults). The
@@ -214,7 +214,7 @@ def sasaki_two_link(
     calibrated: bool = False,
     spring_layout: str = "uniform",
 ) -> tuple[ArmSpec, ArmParams]:
-    """SPEC §1: two-link, three-joint flexible arm (steel link 1, aluminium link 2).
+    """Two-link, three-joint flexible arm, docs/physics.md (steel link 1, aluminium link 2).
 
     Motor data are reflected through the 1:100 harmonic drives: armature =
     (rotor [+ drive]) inertia x 100^2, torque limit = rated torque x 100. The
@@ -261,7 +261,7 @@ def sasaki_two_link(
 
 
 def abduljabbar_one_link(segments: int = 8, hub_inertia: float = 3.2063e-4) -> tuple[ArmSpec, ArmParams]:
-    """SPEC §4 beam on a hub, horizontal (gravity off), as an MJX segment model.
+    """The modal beam on a hub, horizontal (gravity off), as an MJX segment model.
 
     ``hub_inertia`` (kg m^2): the source's exponent is illegible; 3.2063e-4 is
     our default, override it freely.
@@ -285,7 +285,7 @@ def abduljabbar_one_link(segments: int = 8, hub_inertia: float = 3.2063e-4) -> t
 
 
 def composite_one_link(segments: int = 6, joint_stiffness: float = 50.0) -> tuple[ArmSpec, ArmParams]:
-    """SPEC §5 composite link (1 m) behind a geared servo with gearbox compliance.
+    """Composite link (1 m) behind a geared servo with gearbox compliance.
 
     The link (CFRP strip, E = 40 GPa, 25 x 6 mm) is our choice of the same class
     as the lab rig: the source gives only lumped values, which the analytic

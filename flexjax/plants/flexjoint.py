@@ -1,4 +1,4 @@
-r"""One-link composite arm behind a compliant geared servo (SPEC section 5).
+r"""One-link composite arm behind a compliant geared servo (the flexible-joint link, docs/physics.md).
 
 Quanser-style rotary flexible link/joint, linear model. States
 ``x = [theta, alpha, theta_dot, alpha_dot]``: servo (hub) output angle ``theta``
@@ -17,7 +17,7 @@ so that, with ``B_eff = B_eq + eta_g K_g^2 eta_m k_t k_m / R_m`` (viscous + back
 
 with ``tau_V = eta_g K_g eta_m k_t V / R_m``.
 
-Joint compliance ``kc`` (SPEC cases 0 = rigid joint, 1, 5): the gearbox is a
+Joint compliance ``kc`` (the published cases 0 = rigid joint, 1, 5): the gearbox is a
 torsional spring ``K_joint = K_stiff / kc`` in series with the link stiffness
 ``K_stiff`` (``kc`` is the gearbox compliance in units of the link compliance).
 With no inertia between gearbox output and link root the two springs act as one,
@@ -27,14 +27,14 @@ With no inertia between gearbox output and link root the two springs act as one,
 and ``alpha`` is the total (gearbox + link) deflection. ``kc = 0`` recovers the rigid
 joint; the state dimension does not change.
 
-Consistency of the SPEC numbers (documented choice): with ``K_stiff = 0.7883``
+Consistency of the published numbers (documented choice): with ``K_stiff = 0.7883``
 N m/rad and payload inertia ``J_link = 0.06751`` kg m^2 the link mode with the hub
 held fixed is ``sqrt(K/J_link) / 2 pi = 0.544`` Hz, not the quoted 3.2 Hz. The
 quoted 3.2 Hz matches the free-hub two-inertia mode
 ``sqrt(K (1/J_eq + 1/J_link)) / 2 pi``: 3.145 Hz with the default (Quanser SRV02,
 high gear) ``J_eq = 2.08e-3`` kg m^2, exactly 3.2 Hz for ``J_eq = 2.008e-3``. Both
 values are kept as given; :func:`link_frequencies` returns both frequencies.
-``B_eq = 0.199`` is taken as N m s/rad at the output shaft (SPEC: units unclear).
+``B_eq = 0.199`` is taken as N m s/rad at the output shaft (units unclear in the source).
 """
 
 from __future__ import annotations
@@ -179,7 +179,7 @@ class FlexJointPlant:
         return 1
 
     def default_params(self) -> FlexJointParams:
-        """Lab-rig class values of SPEC section 5 (see module docstring)."""
+        """Lab-rig class values of the flexible-joint link (see module docstring)."""
         return FlexJointParams()
 
     @exact_matmuls

@@ -1,4 +1,4 @@
-r"""Truncated modal model of a one-link flexible arm (SPEC section 4).
+r"""Truncated modal model of a one-link flexible arm (the modal beam, docs/physics.md).
 
 A uniform Euler-Bernoulli beam of length ``L``, bending stiffness ``EI`` and
 linear density ``rho`` is clamped to a hub of inertia ``J_hub`` that turns on a
@@ -31,7 +31,7 @@ inertia enters:
 
 Both share the rigid mode. Their flexible modes agree while ``mu_h lam_i^3 << 1``
 (``mu_h = J_hub / (rho L^3)``: the hub's inertia small against the beam's at the
-mode's wavelength), so they part first in the higher modes. For the SPEC beam
+mode's wavelength), so they part first in the higher modes. For the published beam
 (``mu_h = 3.27e-3``, ``mu_t = 0.25``) the pinned model's first three flexible
 frequencies are 15.88, 55.30, 120.00 rad/s and the coupled model's 15.31, 47.24,
 87.00 rad/s (3.6, 14.6, 27.5 % lower).
@@ -83,7 +83,7 @@ lowers the flexible roots, so the n-th root lies below the pinned-free one
 (about (n + 1/4) pi) and the scan stops at (n + 1/2) pi.
 
 Default hub inertia ``J_hub = 3.2063e-4`` kg m^2: the exponent is illegible in the
-source (SPEC section 4); 3.2063e-4 was chosen; keep it a parameter to identify.
+source (docs/physics.md); 3.2063e-4 was chosen; keep it a parameter to identify.
 """
 
 from __future__ import annotations
@@ -428,7 +428,7 @@ class ModalBeamPlant:
     """One-link flexible arm, truncated modal model, on the plant API.
 
     Args:
-      n_modes: flexible modes kept (1..10; SPEC uses 3 -> 8 states).
+      n_modes: flexible modes kept (1..10; the source uses 3 -> 8 states).
       control_dt: control period [s].
       integrator: 'exact' (zero-order-hold matrix exponential; the only one,
         since it is exact and unconditionally stable for this LTI model).
@@ -458,7 +458,7 @@ class ModalBeamPlant:
         return 2 + 2 * self.n_modes
 
     def default_params(self) -> ModalBeamParams:
-        """SPEC section 4 values (see :class:`ModalBeamParams`)."""
+        """The published values (see :class:`ModalBeamParams`)."""
         return ModalBeamParams()
 
     @exact_matmuls

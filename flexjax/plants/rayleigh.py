@@ -1,4 +1,4 @@
-r"""Rayleigh chord model of planar flexible-link arms (SPEC section 6).
+r"""Rayleigh chord model of planar flexible-link arms (docs/physics.md).
 
 Each link ``i`` of length ``l`` is described by its chord (the line from its root
 to its tip) at absolute angle ``theta_i`` and by the end rotations ``phi_i`` (root)
@@ -120,9 +120,9 @@ class RayleighParams:
 def default_params(n_links: int = 1) -> RayleighParams:
     """Nominal parameters.
 
-    ``n_links = 1``: the SPEC section 4 beam (L = 1 m, EI = 0.1667 N m^2, rho =
+    ``n_links = 1``: the modal beam (L = 1 m, EI = 0.1667 N m^2, rho =
     9.812e-2 kg/m, tip 2.453e-2 kg, hub 3.2063e-4 kg m^2), so it can be compared with
-    the modal model. ``n_links = 2``: links 1 and 2 of the SPEC section 1 arm as solid
+    the modal model. ``n_links = 2``: links 1 and 2 of the two-link arm as solid
     rods (steel 7900 kg/m^3, d = 10 mm; aluminium 2700 kg/m^3, d = 8 mm; 0.44 m each):
     link 2 then weighs 0.060 kg as in the paper's table, link 1 0.27 kg (the table's
     0.027 kg is inconsistent with a solid steel rod); joints 2 and 3 of that arm with

@@ -1,4 +1,4 @@
-"""The SPEC §1 step experiment on an MJX arm: move, hold, return.
+"""The step experiment on an MJX arm: move, hold, return.
 
 Joint targets (motor side, built-in PI servo) step from the vertical posture to
 ``moves`` (rad per actuated joint), are held for ``hold`` s, then step back to

@@ -35,7 +35,7 @@ Reported per set (means over episodes, plus per-episode arrays):
 ``tip_error_episode_mean``
     ‖e − g‖ averaged over the episode, m: how fast the tip got there.
 ``r_pos_episode_mean``, ``r_strain_episode_mean``
-    the reward's two terms (SPEC §3) averaged over the episode (reach env):
+    the reward's two terms (docs/train.md) averaged over the episode (reach env):
     which of them a return comes from. R14 multiplies them, so a policy can
     out-earn the baseline by holding ε near ε_st while it approaches slowly.
 

@@ -78,10 +78,10 @@ class TrainJobConfig:
     Attributes:
       algo: ``'trpo'`` (the published trainer) or ``'ppo'`` (Brax).
       env: ``'reach'`` (MJX arm) or ``'toy'`` (point mass; reward/beta/segments unused).
-      reward: ``'r12'`` | ``'r13'`` | ``'r14'`` (SPEC §3).
+      reward: ``'r12'`` | ``'r13'`` | ``'r14'`` (docs/train.md).
       beta: strain weight of R13/R14, in [1e4, 3.5e5].
       strain_source: the strain R13/R14 (and the eval's strain figures) use:
-        ``'paper'`` (SPEC §1's force-sensor formula, the channel of eps_st) or
+        ``'paper'`` (the paper's force-sensor formula, the channel of eps_st) or
         ``'torque'`` (root bending moment); see :mod:`flexjax.rl.envs.rewards`.
       num_envs: parallel envs; None: the algorithm's default (TRPO 10, the
         published update interval of 5000 steps with 500-step rollouts; PPO 1024).

@@ -1,4 +1,4 @@
-"""``flexjax experiment``: run a controller experiment from ``experiments/``.
+"""``flexjax experiment``: run a controller experiment from ``flexjax.experiments``.
 
 Examples::
 

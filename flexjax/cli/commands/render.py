@@ -6,7 +6,7 @@ Examples::
     flexjax render --from simulate --engine mujoco --compare tip_mass=0.1,0.2 --out out/compare.mp4
     flexjax render --npz out/render.npz --out out/again.gif
 
-``--from simulate`` runs a short SPEC §1 step experiment (``--hold``/``--back``
+``--from simulate`` runs a short step experiment (``--hold``/``--back``
 seconds) and renders it; ``--engine mjx`` (default) uses the MJX plant (on a
 CPU the first compile takes minutes), ``--engine mujoco`` the fast C-MuJoCo
 preview with the same servo law. ``--npz`` renders a saved file that holds

@@ -1,4 +1,4 @@
-"""``flexjax simulate``: the SPEC §1 step experiment on an arm preset.
+"""``flexjax simulate``: the step experiment on an arm preset.
 
 Example (CPU, a few minutes): ``flexjax simulate --out out/simulate``
 """

@@ -70,7 +70,7 @@ def add_parser(p: argparse.ArgumentParser):
     a("--reward", default=None, help="r12 | r13 | r14 (default r14)")
     a("--beta", type=float, default=None, help="strain weight of R13/R14, in [1e4, 3.5e5] (default 2.5e5)")
     a("--strain-source", choices=STRAIN_SOURCES, default=None,
-      help="strain of R13/R14: paper (SPEC's force-sensor formula, the channel of eps_st; default) or torque "
+      help="strain of R13/R14: paper (the paper's force-sensor formula, the channel of eps_st; default) or torque "
            "(root bending moment)")
     a("--num-envs", type=int, default=None, help="parallel envs (default: TRPO 10, PPO 1024)")
     a("--timesteps", type=int, default=None, help="total env steps (default 1e6)")

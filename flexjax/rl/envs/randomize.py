@@ -1,6 +1,6 @@
 """Domain randomisation of the arm and a held-out evaluation set.
 
-The published reach policy failed on the real arm (SPEC §3: unmodelled
+The published reach policy failed on the real arm (docs/train.md: unmodelled
 dynamics, actuator limits, sensor noise). :func:`randomize` draws one arm per
 episode from the *training ranges* of a :class:`RandomizationConfig`;
 :func:`held_out_set` draws arms from *outside* them, so robustness is measured

@@ -1,4 +1,4 @@
-"""Reach-and-settle env on the MJX two-link flexible arm (SPEC §3).
+"""Reach-and-settle env on the MJX two-link flexible arm (docs/train.md).
 
 Each episode the arm starts at rest in the vertical posture (or, with
 ``start_low`` / ``start_high``, at joint angles drawn from that box) and must bring its

@@ -1,4 +1,4 @@
-"""Rewards of the reach-and-settle task (SPEC §3).
+"""Rewards of the reach-and-settle task (docs/train.md).
 
 With tip position e [3] (m), target g [3] (m) and root strain eps [] (the
 strain channel chosen in :class:`RewardConfig`)::
@@ -12,7 +12,7 @@ strain channel chosen in :class:`RewardConfig`)::
 
 ``eps_st = -2.982e-6`` is the steady strain of the reference arm after a move,
 so R13/R14 reward a settled link, not a straight one. That value is the
-paper's force-sensor strain (SPEC §1: ``Fy * 0.02 / (Z E)``), so eps defaults
+paper's force-sensor strain (the two-link arm, docs/physics.md: ``Fy * 0.02 / (Z E)``), so eps defaults
 to that channel (``strain_source='paper'``): held 20 deg off vertical, our arm
 gives 3.6e-6 there but 7.9e-5 as root bending moment (``'torque'``), whose
 gravity share alone would make r_strain about 0.05 at a 20 deg pitch target and

@@ -1,11 +1,11 @@
-"""Tune the adaptive DSFB of SPEC §2 by gradient descent on the MJX arm; judge it on held-out tip masses.
+"""Tune the published adaptive DSFB by gradient descent on the MJX arm; judge it on held-out tip masses.
 
-The plant, servo, strain units, sign and move are those of :mod:`experiments.dsfb_two_link`
+The plant, servo, strain units, sign and move are those of :mod:`flexjax.experiments.dsfb_two_link`
 (``sasaki_two_link(calibrated=True)``, torque mode, joints 2/3 to 10°/30° at 0.1 s).
 
 Tuning. ``flexjax.fit.optimize.tune`` (Adam in log space, so every gain stays > 0) over
 ``alpha`` [2] (joints 2, 3), ``beta`` and ``k0`` of the leaky law, from the hand
-choice of SPEC §2 (alpha = (0.03, 0.05), beta = 0.5, k0 = 0.45). The gradient flows
+published choice (alpha = (0.03, 0.05), beta = 0.5, k0 = 0.45). The gradient flows
 through the jit-compiled closed-loop MJX rollout (``jax.value_and_grad``), batched
 over the training tip masses by ``vmap``. Cost per scenario (mean over scenarios):
 
@@ -16,10 +16,10 @@ i.e. the residual vibration after the first move (the §2 metric), with a small
 tracking term so the tuner cannot buy quiet strain with a lazy joint.
 
 Held-out evaluation. Training tip masses ``TRAIN_TIP`` never include the ones scored:
-``HELD_OUT_TIP`` holds the nominal 0.1 kg and +100 g (0.2 kg) of SPEC §2 and two
+``HELD_OUT_TIP`` holds the nominal 0.1 kg and +100 g (0.2 kg) of the published experiment and two
 masses in between. Each held-out mass runs the whole §2 sequence (move, hold, back)
 with no feedback, the fixed 0.45, the untuned adaptive law and the tuned one, scored
-by :func:`experiments.dsfb_two_link._metrics` (strain RMS after each move, settling,
+by :func:`flexjax.experiments.dsfb_two_link._metrics` (strain RMS after each move, settling,
 joint errors). Quick: tune and score on 1 segment per link; full: tune on 1 segment,
 score on 3 (so the tuned gains are also checked on a finer model than they were tuned on).
 
@@ -37,7 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from experiments import dsfb_two_link as base
+from flexjax.experiments import dsfb_two_link as base
 from flexjax._util import io
 from flexjax.model import params as P
 from flexjax.viz import plots
@@ -126,7 +126,7 @@ def run(out_dir, quick: bool = False, steps: int | None = None) -> dict:
     cases = {
         "none": base.CASES["none"],
         "fixed 0.45": base.CASES["fixed"],
-        "adaptive (SPEC)": base.CASES["adaptive"],
+        "adaptive (paper)": base.CASES["adaptive"],
         "adaptive (tuned)": (float(tuned["k0"]), tuned["alpha"], float(tuned["beta"])),
     }
     print(f"scoring on {segments} segment(s)/link, held-out tip masses {HELD_OUT_TIP} kg ...", flush=True)
@@ -141,10 +141,10 @@ def run(out_dir, quick: bool = False, steps: int | None = None) -> dict:
     for m in HELD_OUT_TIP:
         tuned_sum = sum(res[("adaptive (tuned)", m)][f"link{i}"]["strain_rms_after_move_ue"] for i in (1, 2))
         wins[str(m)] = {c: tuned_sum < sum(res[(c, m)][f"link{i}"]["strain_rms_after_move_ue"] for i in (1, 2))
-                        for c in ("fixed 0.45", "adaptive (SPEC)")}
+                        for c in ("fixed 0.45", "adaptive (paper)")}
     plots.lines(out / "strains.png", t, {
         f"{c} link {li + 1}": strain[(c, 0.2)][:, li] * 1e6
-        for c in ("fixed 0.45", "adaptive (SPEC)", "adaptive (tuned)") for li in (0, 1)
+        for c in ("fixed 0.45", "adaptive (paper)", "adaptive (tuned)") for li in (0, 1)
     }, "time [s]", "root strain [µε]", "held-out +100 g (0.2 kg): root strains")
     metrics = dict(
         experiment="dsfb_tune_two_link", quick=quick, tune_segments=1, eval_segments=segments,
@@ -159,6 +159,6 @@ def run(out_dir, quick: bool = False, steps: int | None = None) -> dict:
                         "joint RMS err [deg]", "final k"], rows))
     print(f"\ntuned: alpha {np.round(tuned['alpha'], 4)}, beta {float(tuned['beta']):.4g}, k0 {float(tuned['k0']):.4g} "
           f"(cost {result.history[0]['cost']:.4g} -> {result.best_cost:.4g}); "
-          f"tuned beats (fixed, SPEC adaptive) on held-out link-strain sum: {wins}")
+          f"tuned beats (fixed, paper's adaptive) on held-out link-strain sum: {wins}")
     print(f"wrote {out}/: tune.json, tune_cost.png, strains.png, metrics.json  ({metrics['wall_s']:.0f} s)")
     return metrics

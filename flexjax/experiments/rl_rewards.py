@@ -1,4 +1,4 @@
-"""SPEC §3 RL experiments: reward forms R12 / R13 / R14, the β sweep, TRPO vs PPO on one budget.
+"""RL experiments (docs/train.md): reward forms R12 / R13 / R14, the β sweep, TRPO vs PPO on one budget.
 
 Jobs (full version):
 

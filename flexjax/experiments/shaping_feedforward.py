@@ -2,10 +2,10 @@
 
 Two plants, the same comparison on each:
 
-* **modal arm** (SPEC §4, :class:`flexjax.plants.modal.ModalBeamPlant`, 3 modes,
+* **modal arm** (docs/physics.md, :class:`flexjax.plants.modal.ModalBeamPlant`, 3 modes,
   analytic and cheap): hub angle 0 -> 20°;
-* **MJX two-link arm** (SPEC §1, ``sasaki_two_link(calibrated=True)``, the drive
-  springs experiments/dsfb_two_link validated its DSFB gain on; torque mode;
+* **MJX two-link arm** (docs/physics.md, ``sasaki_two_link(calibrated=True)``, the drive
+  springs flexjax/experiments/dsfb_two_link validated its DSFB gain on; torque mode;
   quick: 1 segment per link, full: 3): joints 2 and 3 by 20° each.
 
 Feedback is a PI servo with velocity feedback (``control.servo.pid_servo``) on
@@ -13,7 +13,7 @@ the hub / motor angles, gains from a bandwidth ``w`` on the rigid inertia
 (MJX: kp = J w², kd = 1.4 J w, ki = kp w / 10 on the
 reflected motor inertia; modal arm: fixed gains, see MODAL_KP), optionally plus direct strain feedback
 (``control.dsfb``, fixed gain; MJX: 0.45 N m per N m of measured root moment
-ε·Z·E on joints 2 / 3, sign and units of experiments/dsfb_two_link). Commands (all reach the same goal):
+ε·Z·E on joints 2 / 3, sign and units of flexjax/experiments/dsfb_two_link). Commands (all reach the same goal):
 
 * ``step``: the goal as a step at ``T_START``;
 * ``trapezoid``: a linear ramp over ``T_MOVE``;
@@ -93,7 +93,7 @@ MODAL_DSFB_GRID = (-300.0, -100.0, -30.0, -10.0, 10.0, 30.0, 100.0)
 
 MJX_GOAL = (0.0, float(np.deg2rad(20.0)), float(np.deg2rad(20.0)))  # joints 1..3 [rad]
 MJX_SERVO_W = 40.0  # rad/s
-# the paper's fixed gain in experiments/dsfb_two_link's units: N m of torque per N m of
+# the paper's fixed gain in flexjax/experiments/dsfb_two_link's units: N m of torque per N m of
 # measured root moment ε·Z·E (dimensionless), on joints 2 / 3 from links 1 / 2
 MJX_DSFB_K = 0.45
 

@@ -1,4 +1,4 @@
-"""SPEC §2 on the MJX arm: PI(D) joint servo plus direct strain feedback (DSFB).
+"""DSFB on the MJX arm: PI(D) joint servo plus direct strain feedback (DSFB).
 
 Plant: :class:`flexjax.plants.mjx_arm.ArmPlant` of the ``sasaki_two_link``
 preset in ``action_mode="torque"`` (quick: 1 segment per link; full: 3).
@@ -32,7 +32,7 @@ saturates, one joint at a time, k = 0.1 and 0.45): +1 lowers the strain RMS
 after the move and -1 raises it, on both joints (e.g. joint 2 k=0.45: 32.5 vs
 38.4 µε, none 34.7). The run repeats this as ``fixed_wrong_sign``.
 
-Static strain: fed back raw (the SPEC law -k ε). The servo's integral acts on
+Static strain: fed back raw (the published law -k ε). The servo's integral acts on
 the motor angle, so the constant torque -k ε_static is integrated out and does
 not bias the joints (final errors < 1.1°); the gravity strain adds only
 α ε_static²/β ≈ 0.03 to k. ``HIGHPASS_HZ`` (``DSFBConfig.highpass_hz``) can
@@ -90,7 +90,7 @@ K0 = 0.45  # k(0) of the adaptive law, same units
 ALPHA = (0.03, 0.05)  # joints 2, 3 [1/((N m)² s)]
 BETA = 0.5  # 1/s
 STRAIN_SIGN = (1.0, 1.0)  # sign applied to (link 1, link 2) pitch strain: +1 damps (small-gain test)
-HIGHPASS_HZ = None  # raw strain (SPEC law); e.g. 0.5 feeds back the high-passed (dynamic) strain [Hz]
+HIGHPASS_HZ = None  # raw strain (published law); e.g. 0.5 feeds back the high-passed (dynamic) strain [Hz]
 OFFSET_UE = 50.0  # strain-sensor offset for the drift demo [µε]
 SERVO_W = 40.0  # servo design bandwidth [rad/s]
 EXTRA_TIP = 0.1  # kg
@@ -154,7 +154,7 @@ def _closed_loop(plant, highpass_hz):
 def make_rollout(plant, highpass_hz=HIGHPASS_HZ):
     """jit-compiled closed loop: (prm, dsfb_params, offset [µε], sign [2], targets [T, 3]) -> time series.
 
-    ``highpass_hz`` None feeds back the raw strain (the SPEC law -k ε)."""
+    ``highpass_hz`` None feeds back the raw strain (the published law -k ε)."""
     return jax.jit(_closed_loop(plant, highpass_hz))
 
 
@@ -251,7 +251,7 @@ def run(out_dir, quick: bool = False) -> dict:
     cases = [(case, load, p_load, _dp(*CASES[case]), 0.0, sign) for load, p_load in loads.items() for case in CASES]
     # Sign check (small-gain test, nominal load): the wrong sign must do worse than none.
     cases.append(("fixed_wrong_sign", "nominal", prm, _dp(K_FIXED, 0.0, 0.0), 0.0, -sign))
-    # The SPEC law on the raw strain (no high-pass): fixed gain, and the drift demo under a sensor offset.
+    # The published law on the raw strain (no high-pass): fixed gain, and the drift demo under a sensor offset.
     raw = [("integral", "drift", prm, _dp(K0, ALPHA, 0.0), OFFSET_UE, sign),
            ("leaky", "drift", prm, _dp(K0, ALPHA, BETA), OFFSET_UE, sign)]
     if HIGHPASS_HZ is None:

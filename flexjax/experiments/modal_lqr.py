@@ -1,4 +1,4 @@
-"""SPEC §4: one-link modal beam — LQR, finite-horizon LQ tracking, observer-based LQR.
+"""One-link modal beam (docs/physics.md) — LQR, finite-horizon LQ tracking, observer-based LQR.
 
 Plant: :class:`flexjax.plants.modal.ModalBeamPlant` (rigid mode + 3 flexible
 modes of the pinned beam with tip mass, 8 states, modal damping 0.05), stepped

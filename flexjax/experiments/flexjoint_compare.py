@@ -1,4 +1,4 @@
-"""SPEC §5: flexible-joint composite link — PID vs pole placement vs LQR, kc = 0, 1, 5.
+"""Flexible-joint composite link (docs/physics.md) — PID vs pole placement vs LQR, kc = 0, 1, 5.
 
 Plant: :class:`flexjax.plants.flexjoint.FlexJointPlant` (x = [θ, α, θ̇, α̇], input
 motor voltage, exact 2 ms zero-order hold), default lab-rig parameters.
