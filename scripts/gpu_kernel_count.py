@@ -4,7 +4,7 @@
     CHAIN_SUMS=unrolled ... python3 scripts/gpu_kernel_count.py              # $OUT/kernels_chain_unrolled.json
 
 Why: the chain step is straight-line elementwise code, yet a substep of the 4-fitted-segment
-arm took ~0.3 ms at batch 4096 on an H200 (PERF_NOTES entry 13), which is launch-bound
+arm took ~0.3 ms at batch 4096 on an H200 (docs/design.md, "the chain step"), which is launch-bound
 territory. The compiled program's fusions per substep tell whether fewer, larger kernels are
 the next lever for the step and its gradient. Writes the optimised HLO next to the JSON.
 """
@@ -26,7 +26,7 @@ layout = os.environ.get("LAYOUT", "fitted")
 out_dir = os.environ.get("OUT", "/tmp")
 os.makedirs(out_dir, exist_ok=True)
 spec, prm = P.sasaki_two_link(segments=seg, spring_layout=layout)
-sums = os.environ.get("CHAIN_SUMS", "reduce")  # PERF_NOTES entry 18
+sums = os.environ.get("CHAIN_SUMS", "reduce")  # docs/design.md, "the chain step's small sums"
 tag = "" if sums == "reduce" else f"_{sums}"
 plant = ArmPlant(spec, prm, action_mode="target", dynamics="chain", chain_sums=sums)
 params = jax.tree_util.tree_map(jnp.asarray, prm)

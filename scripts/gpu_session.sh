@@ -63,7 +63,7 @@ stage() {  # stage NAME SECONDS CMD...: run with a timeout, log to $OUT/NAME.log
   echo "=== $name rc=$rc $(date +%T)"
 }
 
-# XLA command buffers that capture while loops and conditionals too (CUDA graphs for the scans; PERF_NOTES 19)
+# XLA command buffers that capture while loops and conditionals too (CUDA graphs for the scans; docs/design.md, "no CUDA graphs for the loops")
 LOOPS_FLAG="--xla_gpu_enable_command_buffer=${GRAPH_CMDS:-FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE}"
 # the arm of the gradient / small-sums / graphs sets: 4 fitted segments, the chain step; NAME's JSON in $OUT
 physics4() {  # physics4 NAME [bench args...]: physics at PHYS_BATCHES, no C MuJoCo baseline; limit $lim
@@ -85,7 +85,7 @@ bench)
   stage bench8 100 $FJ bench --sections mujoco,physics --segments 8 --batch-sizes 4096,16384 \
     --mujoco-batch-sizes 1024 --steps 20 --repeats 2 --compare-batch 0 --time-budget 60 --out "$OUT/bench8.json"
   ;;
-fitted)  # the fitted spring layout: 4 segments within 0.5 % on three modes (5: 0.2 %), PERF_NOTES entry 7
+fitted)  # the fitted spring layout: 4 segments within 0.5 % on three modes (5: 0.2 %), docs/design.md, "the fitted spring layout"
   stage fitted4 170 $FJ bench --sections mujoco,physics --segments 4 --spring-layout fitted \
     --batch-sizes 4096,16384,65536 --mujoco-batch-sizes 4096 --steps 50 --repeats 3 --compare-batch 0 \
     --time-budget 150 --out "$OUT/fitted4.json"
@@ -179,7 +179,7 @@ grad)  # gradient of a 2 s closed-loop rollout x 1024; physics with CUDA-graph w
   stage bigbatch 120 $FJ bench --sections physics --segments 5 --batch-sizes 131072,262144 --steps 20 --repeats 2 \
     --compare-batch 0 --out "$OUT/bigbatch.json"
   ;;
-fixed)  # re-measure with full-precision physics (PERF_NOTES entry 11): is every state finite now?
+fixed)  # re-measure with full-precision physics (docs/design.md, "full-precision physics matmuls"): is every state finite now?
   stage tf32 120 python3 scripts/tf32_probe.py --segments 4 --spring-layout fitted --batch 1024 --steps 50 \
     --out "$OUT/tf32_probe.json"
   stage fitted4 170 $FJ bench --sections mujoco,physics --segments 4 --spring-layout fitted \
@@ -262,7 +262,7 @@ fastest)  # the accurate cheap arm (4 fitted, 0.6 %) against C MuJoCo, up to the
     --compare-batch 0 --time-budget 220 --out "$OUT/fitted4.json"
   SEG=4 LAYOUT=fitted BATCH=16384 stage stages4f 120 python3 scripts/gpu_stage_profile.py
   ;;
-forward)  # the 2 s gradient x 1024 in forward mode (flexjax.fit.autodiff; PERF_NOTES entry 17): the six servo gains
+forward)  # the 2 s gradient x 1024 in forward mode (flexjax.fit.autodiff; docs/design.md, "forward-mode gradients"): the six servo gains
   # (batch 1024 and 4096) and the tip mass (one tangent); compiles side by side, timed parts under the lock
   export FLEXJAX_BENCH_LOCK=/tmp/flexjax_bench.lock XLA_PYTHON_CLIENT_PREALLOCATE=false
   lim=${LIMIT:-300}
@@ -273,7 +273,7 @@ forward)  # the 2 s gradient x 1024 in forward mode (flexjax.fit.autodiff; PERF_
   gradfwd4 gradfwd_tipmass --grad-batch-sizes "${GRAD_BATCH:-1024}" --grad-wrt tip_mass --repeats "${REPEATS:-2}" &
   wait
   ;;
-sums)  # PERF_NOTES entry 18: the chain step's small sums as reduce ops vs as adds of slices, same call: kernels per
+sums)  # docs/design.md, "the chain step's small sums": the chain step's small sums as reduce ops vs as adds of slices, same call: kernels per
   # substep, physics at 4096 / 65536 vs C MuJoCo, and the 2 s x 1024 gradient in forward mode (entry 17) for each
   export FLEXJAX_BENCH_LOCK=/tmp/flexjax_bench.lock XLA_PYTHON_CLIENT_PREALLOCATE=false
   lim=${LIMIT:-300}
@@ -305,7 +305,7 @@ rl)  # RL experiments: reward forms, beta sweep, TRPO vs PPO; PARALLEL (8) jobs 
     cp "$d"eval/eval.json "$d"eval/*.png "$OUT/rl/$n/eval/" 2>/dev/null
   done
   ;;
-graphs)  # CUDA graphs for while loops (XLA command buffers with WHILE / CONDITIONAL; PERF_NOTES entry 19): the
+graphs)  # CUDA graphs for while loops (XLA command buffers with WHILE / CONDITIONAL; docs/design.md, "no CUDA graphs for the loops"): the
   # chain step is launch-bound (183 kernels per substep, ~2.4 us each), so the physics at 4096 and the 2 s x 1024
   # forward-mode gradient (tip mass) with XLA's default command buffers and with the loops captured too
   export FLEXJAX_BENCH_LOCK=/tmp/flexjax_bench.lock XLA_PYTHON_CLIENT_PREALLOCATE=false
@@ -332,7 +332,7 @@ issue6)  # issue #6's GPU targets in one call (for a card they were never measur
     flags=""; [ $mode = loops ] && flags=$LOOPS_FLAG
     XLA_FLAGS="$flags" gradfwd4 "gradfwd_gains_$mode" --grad-wrt servo_gains --grad-batch-sizes 1024 --repeats "${REPEATS:-2}" &
   done
-  for margin in ${MARGINS-0.7 0.85}; do  # fewer substeps (PERF_NOTES entry 20): 0.7 -> 12, 0.85 -> 10 (default 0.5: 17)
+  for margin in ${MARGINS-0.7 0.85}; do  # fewer substeps (docs/design.md, "the step margin"): 0.7 -> 12, 0.85 -> 10 (default 0.5: 17)
     gradfwd4 "gradfwd_gains_margin$margin" --grad-wrt servo_gains --grad-batch-sizes 1024 --repeats "${REPEATS:-2}" --margin "$margin" &
   done
   [ "${TIP_MASS:-0}" = 1 ] && { gradfwd4 gradfwd_tipmass --grad-wrt tip_mass --grad-batch-sizes 1024 --repeats 2 & }

@@ -1,4 +1,4 @@
-"""The benchmark gradient at larger physics-step margins against a fine step (PERF_NOTES entry 20).
+"""The benchmark gradient at larger physics-step margins against a fine step (docs/design.md, "the step margin").
 
 The cost of ``flexjax bench --sections grad`` (servo steps to random held targets, mean over envs
 of sum_t (1e6 strain)^2 dt, 4 fitted segments, chain step) and its forward-mode gradient w.r.t. the

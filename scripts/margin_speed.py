@@ -1,5 +1,5 @@
 """Physics and forward-mode gradient time at several physics-step margins, side by side in one
-process (round-robin timed runs, so drifting host load hits every margin alike; PERF_NOTES entry 20).
+process (round-robin timed runs, so drifting host load hits every margin alike; docs/design.md, "the step margin").
 
     python scripts/margin_speed.py --margins 0.5,0.7,0.85 --batch 64 --steps 100 --grad-batch 8 --out speed.json
 """
@@ -33,7 +33,7 @@ def programs(margin: float, batch: int, grad_batch: int, steps: int):
                                        jnp.result_type(float))
     theta = {"servo_kp": p0.servo_kp, "servo_kd": p0.servo_kd}
 
-    # the physics section's compiler options (CPU: fusion off for the chain step, PERF_NOTES entry 5); the
+    # the physics section's compiler options (CPU: fusion off for the chain step, docs/design.md, "CPU fusion off for MJX"); the
     # gradient as the grad section compiles it (XLA's defaults)
     physics = jax.jit(jax.vmap(lambda s, a: rollout(plant, p0, s, a)), compiler_options=compiler_options(plant))
 

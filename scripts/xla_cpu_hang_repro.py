@@ -1,4 +1,4 @@
-"""Reproducer of the XLA:CPU deadlock of PERF_NOTES entry 14 (jax 0.10.2, 2-core CPU).
+"""Reproducer of the XLA:CPU deadlock of docs/design.md, "the XLA:CPU scheduler off" (jax 0.10.2, 2-core CPU).
 
     XLA_FLAGS=--xla_cpu_enable_concurrency_optimized_scheduler=true python3 scripts/xla_cpu_hang_repro.py 64 0 4
 

@@ -217,7 +217,7 @@ def test_observe_equals_c_mujoco_sensors():
 
 
 def test_unrolled_small_sums_give_the_same_step_and_sensors():
-    """chain_sums="unrolled" (adds of slices instead of reduce ops, PERF_NOTES entry 18) is the same
+    """chain_sums="unrolled" (adds of slices instead of reduce ops, docs/design.md, "the chain step's small sums") is the same
     physics: a control step from a state far from rest and the sensors after it, float64."""
     spec, prm = P.sasaki_two_link(segments=2, spring_layout="fitted")
     plants = {m: ArmPlant(spec, prm, action_mode="target", dynamics="chain", chain_sums=m)

@@ -32,7 +32,7 @@ def test_error_shrinks_with_the_step_first_order_and_stays_sub_millimetre(fitted
     dt = np.array([rows[m]["physics_dt"] for m in (0.25, 0.85)]) - 0.002 / 65
     growth = tip[2] / tip[0]
     assert 0.4 * dt[1] / dt[0] < growth < 2.0 * dt[1] / dt[0]
-    assert tip[2] < 1e-3 and moment[2] < 0.01  # the claim in PERF_NOTES entry 20
+    assert tip[2] < 1e-3 and moment[2] < 0.01  # the claim in docs/design.md, "the step margin"
 
 
 def test_the_servo_step_moves_the_arm_and_a_diverging_step_is_reported(fitted4):

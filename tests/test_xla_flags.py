@@ -86,7 +86,7 @@ def test_fusion_on_for_analytic_plants_and_the_chain_step_and_it_fuses():
     from flexjax.model.params import sasaki_two_link
 
     spec, prm = sasaki_two_link(segments=1)
-    assert xla_flags.compiler_options(ArmPlant(spec, prm, dynamics="mjx")) is None  # mjx.step keeps fusion off (PERF_NOTES entry 5)
+    assert xla_flags.compiler_options(ArmPlant(spec, prm, dynamics="mjx")) is None  # mjx.step keeps fusion off (docs/design.md, "CPU fusion off for MJX")
     assert xla_flags.compiler_options(ArmPlant(spec, prm, dynamics="chain")) == xla_flags.FUSION_ON  # entry 13
 
     # The session runs with fusion disabled (conftest sets the flags first); FUSION_ON brings it back.

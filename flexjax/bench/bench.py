@@ -672,7 +672,7 @@ def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
         return jnp.mean(jax.vmap(one)(states, actions))
 
     # no CPU fusion here even for the chain step: its reverse pass compiled 3x slower fused (345 vs 114 s,
-    # 4 fitted segments) and ran no faster (PERF_NOTES entry 13)
+    # 4 fitted segments) and ran no faster (docs/design.md, "the chain step")
     grad_fn = jax.jit(autodiff.value_and_grad(cost, cfg.grad_mode))
     res: dict[str, Any] = {
         "segments": cfg.arm.segments, "joint_type": cfg.arm.joint_type, "dynamics": plant.dynamics,

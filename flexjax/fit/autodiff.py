@@ -8,14 +8,14 @@ no transpose, memory O(state x n_params), and the tangent arithmetic lands in
 the same loops as the primal. For the handful of parameters that tuning and
 identification fit (alpha, beta, gains, stiffnesses) over long horizons it is
 the cheaper one, above all on a GPU where the reverse pass of a long scan is
-bound by kernel launches (PERF_NOTES entry 17).
+bound by kernel launches (docs/design.md, "forward-mode gradients").
 
 Forward mode cannot go through a ``jax.custom_vjp`` (e.g. the Riccati solvers
 of :mod:`flexjax.control.riccati`); JAX then raises at trace time.
 
 ``"auto"`` (:func:`resolve_mode`) picks forward mode on a GPU or TPU for up to
 :data:`FORWARD_MAX_PARAMS` parameters and reverse mode otherwise. Measured
-(PERF_NOTES entry 17): on one H200 the 2 s x 1024 arm gradient takes 40.0 s in
+(docs/design.md, "forward-mode gradients"): on one H200 the 2 s x 1024 arm gradient takes 40.0 s in
 reverse mode and 11.6 s forward for six parameters, 9.75 s for one, so a
 tangent costs ~0.37 s there and forward stays ahead up to ~80 parameters; on
 a 2-core CPU, which is bound by arithmetic, reverse mode ran the six-parameter

@@ -9,7 +9,7 @@ its motors as position servos with the plant's kp / kd, steps to random joint
 targets for ``duration`` seconds, at each margin and at a fine ``reference_margin``;
 the deviation of the tip and of the link-root bending moments (the strain gauges'
 signal) from the fine-step run is what the margin costs. ``flexjax bench --sections
-steps`` prints it beside the substep counts (PERF_NOTES entry 20).
+steps`` prints it beside the substep counts (docs/design.md, "the step margin").
 """
 
 from __future__ import annotations

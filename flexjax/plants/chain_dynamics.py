@@ -3,7 +3,7 @@
 Why: ``mjx.step`` is written for any kinematic tree. It walks the arm's body
 chain level by level several times per substep (kinematics, com_pos, crb,
 com_vel, rne), forms the dense mass matrix and factors it; on a GPU each level
-is a handful of small kernels with gathers between them (PERF_NOTES entry 6:
+is a handful of small kernels with gathers between them (docs/design.md, "the chain step":
 those passes are 70 % of the measured substep). The segment arm is a single
 chain of hinges with no contacts, limits or constraints, for which Featherstone's
 articulated-body algorithm computes the same accelerations in three sweeps of
@@ -34,8 +34,8 @@ Small products are written as broadcast multiplies and sums, never
 its own on a GPU, while elementwise code fuses. How their sums over 3 or 6 terms
 are written is the structure's ``sums`` field (:class:`ChainStructure`): ``"reduce"`` (default, a ``reduce``
 op; fastest on a CPU) or ``"unrolled"`` (adds of slices, all elementwise: on a
-GPU a reduction ends a kernel, so this lets XLA fuse across products; PERF_NOTES
-entry 18).
+GPU a reduction ends a kernel, so this lets XLA fuse across products; docs/design.md,
+"the chain step's small sums").
 """
 
 from __future__ import annotations

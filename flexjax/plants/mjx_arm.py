@@ -60,7 +60,7 @@ ACTION_MODES = ("torque", "target")
 
 def resolve_dynamics(dynamics: str, spec: ArmSpec) -> str:
     """``"mjx"`` or ``"chain"`` for ``dynamics`` on the arm of ``spec``. ``"auto"`` takes the chain
-    step, the faster one (PERF_NOTES entries 13 and 16), for hinge joints: the segment model that
+    step, the faster one (docs/design.md, "the chain step"), for hinge joints: the segment model that
     :func:`flexjax.model.mjcf.build_model` writes is then a serial hinge chain with nothing else
     :func:`flexjax.plants.chain_dynamics.unsupported` names (tests/test_chain_dynamics.py checks it
     for every joint type). Decided from the spec alone, so that no JAX backend starts (``flexjax
@@ -103,7 +103,7 @@ class ArmPlant:
         the one it resolves to.
       chain_sums: how the chain step writes its 3- and 6-term sums
         (:attr:`flexjax.plants.chain_dynamics.ChainStructure.sums`: ``"reduce"`` or ``"unrolled"``); same
-        physics, a different program for XLA (PERF_NOTES entry 18).
+        physics, a different program for XLA (docs/design.md, "the chain step's small sums").
     """
 
     spec: ArmSpec
