@@ -5,13 +5,8 @@ On NVIDIA GPUs since Ampere (the H100 and H200 included), XLA runs a float32
 a 10-bit mantissa (relative error ~5e-4) before the multiply. That is the usual
 trade for neural networks; for the segment arm it is fatal. Its stiff segment
 springs are integrated near the explicit step's stability limit, and an
-inertia or Jacobian product wrong by 5e-4 of a large term injects energy:
-measured on the CPU with :func:`emulated_tf32` (``scripts/tf32_probe.py``: 4
-fitted segments per link, batch 16, a servo step to random targets), all 16
-envs were NaN from the first 2 ms control step, against 16 of 16 finite with
-exact products. The GPU benchmark runs before this module (H100 2026-12-13:
-every MJX physics row non-finite; H200 2026-12-17: a NaN gradient) fit that
-diagnosis; ``scripts/gpu_session.sh fixed`` checks it on the card.
+inertia or Jacobian product wrong by 5e-4 of a large term injects energy
+(the evidence: docs/design.md, "full-precision physics matmuls").
 
 So every plant's ``init`` / ``step`` / ``observe`` is traced under
 :func:`exact_matmuls`, which asks for the plant's ``matmul_precision``, a

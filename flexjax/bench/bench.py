@@ -354,7 +354,7 @@ def strain_cost(strain, control_dt: float):
 def servo_step_inputs(s0, batch: int, steps: int, action_size: int, key, dtype):
     """``(states, actions)``: ``s0`` for ``batch`` envs and, per env, a step to a random target in
     [-0.3, 0.3] rad held for ``steps`` control steps (the arm moves and rings). The benchmarks'
-    and probes' common workload (``scripts/tf32_probe.py``, ``scripts/gpu_compile_probe.py``)."""
+    common workload."""
     import jax
     import jax.numpy as jnp
 
