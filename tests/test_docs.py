@@ -1,8 +1,11 @@
-"""Run the doc examples marked ``<!-- test -->`` in docs/*.md.
+"""Run the doc examples marked ``<!-- test -->`` in docs/*.md and README.md, and every Python block.
 
 A marked ```python block runs in a fresh interpreter; a marked ```bash block
 runs line by line, and only ``flexjax ...`` lines are allowed (short commands).
-Each runs in a temporary folder, so ``out/...`` paths land there.
+``<!-- test slow -->`` marks a block that trains or fits for minutes on a CPU: it runs with
+``-m slow``. Each runs in a temporary folder, so ``out/...`` paths land there. Every ```python
+block of docs/ and README.md must be marked (``test_every_python_block_is_tested``), except the
+rendering example, which needs an OpenGL backend (``<!-- needs opengl -->``).
 """
 
 import os
@@ -14,17 +17,36 @@ import sys
 
 import pytest
 
-DOCS = pathlib.Path(__file__).resolve().parent.parent / "docs"
-_BLOCK = re.compile(r"<!--\s*test\s*-->\s*\n```(python|bash)\n(.*?)```", re.S)
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+DOCS = ROOT / "docs"
+_BLOCK = re.compile(r"<!--\s*test(\s+slow)?\s*-->\s*\n```(python|bash)\n(.*?)```", re.S)
+_PYTHON = re.compile(r"(<!--[^>]*-->\s*\n)?```python\n", re.S)  # every python block, with its marker
+
+
+def _pages():
+    return [*sorted(DOCS.glob("*.md")), ROOT / "README.md"]
 _BASH = re.compile(r"```bash\n(.*?)```", re.S)  # every bash block, tested or not
 
 
 def examples():
     out = []
-    for page in sorted(DOCS.glob("*.md")):
+    for page in _pages():
         for n, match in enumerate(_BLOCK.finditer(page.read_text())):
-            out.append(pytest.param(match.group(1), match.group(2), id=f"{page.stem}-{n}-{match.group(1)}"))
+            slow, lang, code = match.groups()
+            marks = [pytest.mark.slow] if slow else []
+            out.append(pytest.param(lang, code, id=f"{page.stem}-{n}-{lang}", marks=marks))
     return out
+
+
+def test_every_python_block_is_tested():
+    untested = []
+    for page in _pages():
+        for match in _PYTHON.finditer(page.read_text()):
+            marker = match.group(1) or ""
+            if "test" not in marker and "needs opengl" not in marker:
+                line = page.read_text()[: match.start()].count("\n") + 1
+                untested.append(f"{page.name}:{line}")
+    assert not untested, f"python blocks without a <!-- test --> marker: {untested}"
 
 
 def test_docs_have_tested_examples():
@@ -35,6 +57,9 @@ def _env():
     env = dict(os.environ)
     env["PATH"] = str(pathlib.Path(sys.executable).parent) + os.pathsep + env.get("PATH", "")
     env.setdefault("JAX_PLATFORMS", "cpu")
+    # the suite's persistent compile cache (tests/conftest.py), so that a second run is fast
+    env.setdefault("JAX_COMPILATION_CACHE_DIR", str(ROOT / ".jax_cache"))
+    env.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
     return env
 
 
@@ -47,7 +72,7 @@ def test_doc_example_runs(lang, code, tmp_path):
         assert all(ln.startswith("flexjax ") for ln in lines), f"only short flexjax commands are tested: {lines}"
         cmds = [[sys.executable, "-m", "flexjax.cli.main"] + shlex.split(ln)[1:] for ln in lines]
     for cmd in cmds:
-        out = subprocess.run(cmd, cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=180)
+        out = subprocess.run(cmd, cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=900)
         assert out.returncode == 0, f"{cmd[-1][:200]}\n--- stdout\n{out.stdout[-2000:]}\n--- stderr\n{out.stderr[-4000:]}"
 
 

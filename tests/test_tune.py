@@ -121,7 +121,7 @@ def test_lqr_tuning_gradient_beats_reference_and_matches_nelder_mead_and_grid():
 
 
 def test_mjx_dsfb_gradient_matches_finite_differences():
-    # issue #4's check on the MuJoCo arm; in the CI set since the chain step became the default (36 s here)
+    # the DSFB gradient through the MuJoCo arm (the chain step) against finite differences; ~36 s on 2 CPU cores
     cfg = tn.DSFBTuneConfig(plant="mjx", tip_masses=(0.02453,), moves=(0.3,), T=5, segments=2)
     loss, _ = tn.make_dsfb_problem(cfg)
     m, mv = cfg.scenarios()
