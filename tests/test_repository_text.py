@@ -26,14 +26,17 @@ HISTORY = {
     "a figure still to be measured": r"\bto be measured\b",
 }
 # paths outside the repository: everywhere, and /tmp/ in the docs
-OUTSIDE = {"../shared": r"\.\./shared", "/work/": r"(?<![\w.])/work/"}
+OUTSIDE = {"../shared": r"\.\./shared", "/work/": r"(?<![\w.])/work/",
+           "a section of a specification outside the repository": r"\bSPEC (?:§|section )\d"}
 OUTSIDE_IN_DOCS = {"/tmp/": r"(?<![\w.])/tmp/"}
 
 # Files other people are rewriting at the moment, with the hits they still hold; each entry is
 # to be removed when that file is cleaned (the test fails on a stale entry too).
+SPEC = "a section of a specification outside the repository"
 ALLOWED: dict[str, set[str]] = {
-    "docs/train.md": {"a dated session"},
-    "docs/control.md": {"/tmp/"},
+    "docs/train.md": {"a dated session", SPEC},
+    "docs/control.md": {"/tmp/", SPEC},
+    "docs/physics.md": {SPEC},
 }
 
 
@@ -84,5 +87,6 @@ def test_the_patterns_catch_what_they_name():
         "an earlier try", "struck-through text", "../shared", "/tmp/"}
     assert _hits("x.py", "OUT=/tmp/out") == set()
     assert _hits("x.md", "Session of 2026-12-18 (evening)") == {"a dated session"}
+    assert _hits("x.py", "the SPEC §4 beam") == {"a section of a specification outside the repository"}
     assert _hits("x.md", "two device calls; Open items; GPU: to be measured") == {
         "a device call", "open items", "a figure still to be measured"}
