@@ -12,6 +12,8 @@
 #   rl       PPO and TRPO env steps/s on the reach env (flexjax bench --sections ppo,trpo)
 #   train    PPO R12, PPO R14 and TRPO R14 training runs (BUDGET s each, one after another) and their evaluation
 #   care     the differentiable CARE on the device, float64, against scipy
+#   fused    dynamics="fused" (the Pallas control-step kernel) beside the chain step: scripts/fused_gpu_bench.py
+#            probe and bench (benchmarks/results/fused/README.md)
 #
 # Every process writes OUT_DIR/NAME.json (or a folder) and OUT_DIR/NAME.log. The MJX-model processes of a
 # set compile side by side and time one at a time (FLEXJAX_BENCH_LOCK). LIMIT: seconds per process (600).
@@ -94,6 +96,9 @@ print(res)
 json.dump(res, open(sys.argv[1], "w"))
 EOF
     ;;
-  *) echo "unknown set $set (physics grad margins sums graphs rl train care)"; exit 2 ;;
+  fused)
+    run fused_probe $PY scripts/fused_gpu_bench.py probe --segments 4 --out "$OUT/fused"
+    run fused_bench $PY scripts/fused_gpu_bench.py bench --batches 4096 65536 262144 --out "$OUT/fused" ;;
+  *) echo "unknown set $set (physics grad margins sums graphs rl train care fused)"; exit 2 ;;
   esac
 done

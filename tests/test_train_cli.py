@@ -84,6 +84,22 @@ def test_export_numpy_policy_matches_jax_action(toy_run, tmp_path, capsys):
     assert np.max(np.abs(want)) > 0.1  # a trained, non-trivial policy
 
 
+@pytest.mark.xdist_group("trpo_toy_learn")
+def test_export_onnx_runs_the_trained_policy_under_onnxruntime(toy_run, tmp_path):
+    onnxruntime = pytest.importorskip("onnxruntime")
+    out = tmp_path / "policy.onnx"
+    assert cli.main(["export", "--checkpoint", str(toy_run), "--format", "onnx", "--out", str(out)]) == 0
+    session = onnxruntime.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+    obs = np.random.default_rng(1).normal(scale=2.0, size=(32, 6))
+    got = session.run(["action"], {"obs": obs.astype(np.float32)})[0]
+    np.testing.assert_allclose(got, NumpyPolicy(toy_run / "policy.npz")(obs), atol=1e-5, rtol=0)
+    with pytest.raises(ValueError, match="--out: must end in .onnx"):
+        from flexjax.cli.commands import export as export_cmd
+
+        export_cmd.run(cli.build_parser(load="export").parse_args(
+            ["export", "--checkpoint", str(toy_run), "--format", "onnx", "--out", str(tmp_path / "p.npz")]))
+
+
 @pytest.mark.xdist_group("trpo_toy_cli")  # same programs as the time-budget test: one worker compiles once
 def test_resume_gives_the_uninterrupted_params(tmp_path):
     base = ["train", "--algo", "trpo", "--env", "toy", "--num-envs", "4", "--unroll-length", "10",
@@ -455,3 +471,22 @@ def test_time_budget_must_be_positive(tmp_path, capsys):
     rc = cli.main(["train", "--env", "toy", "--time-budget", "0", "--out", str(tmp_path / "x")])
     err = capsys.readouterr().err
     assert rc == 2 and "--time-budget" in err and "Traceback" not in err, err
+
+
+def test_job_settings_are_read_flat_from_nested_and_flat_config_files(tmp_path):
+    """eval and --resume read a run's arm from config.json: nested under "arm" (as written now) and
+    flat (older runs) give the same settings."""
+    from flexjax.rl.train import TrainJobConfig, read_job_settings
+
+    job = TrainJobConfig.from_dict(dict(segments=2, spring_layout="fitted", env="reach"))
+    nested = tmp_path / "nested.json"
+    nested.write_text(json.dumps({"job": job.to_dict()}))
+    flat = tmp_path / "flat.json"
+    flat.write_text(json.dumps({"job": {"env": "reach", "segments": 2, "spring_layout": "fitted"}}))
+    for path in (nested, flat):
+        got = read_job_settings(path, "policy")
+        assert (got["env"], got["segments"], got["spring_layout"]) == ("reach", 2, "fitted")
+    assert TrainJobConfig.from_dict(read_job_settings(nested, "policy")) == job
+    (tmp_path / "bad.json").write_text("{")
+    with pytest.raises(ValueError, match="policy: .*bad.json is not a valid config.json"):
+        read_job_settings(tmp_path / "bad.json", "policy")

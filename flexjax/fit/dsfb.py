@@ -61,7 +61,7 @@ class DSFBTuneConfig:
       kp, ki, kd, u_max: hub PI servo (N m/rad, N m/(rad s), N m s/rad, N m).
         The hub (3.2e-4 kg m^2) is light against the beam, so the hub angle
         follows the root slope almost instantly; rate feedback kd must stay
-        small (kd dt / J_hub < ~2) or the sampled loop chatters.
+        small (kd dt / hub_inertia < ~2) or the sampled loop chatters.
       strain_sign: sign making ``u = -k * sign * eps`` damp the first mode
         (the modal strain is tensile-positive on the trailing face, so a
         positive hub torque first produces negative strain: sign = -1 damps;
@@ -105,6 +105,8 @@ class DSFBTuneConfig:
         validate.positive("u_max", self.u_max)
         validate.choice("aggregate", self.aggregate, ("mean", "worst"))
         validate.choice("gradient", self.gradient, GRADIENTS)
+        if self.window is not None:
+            validate.integer("window", self.window, 1, self.T)
         if self.gradient == "truncated" and (self.window is None or self.T % self.window):
             raise ValueError(f"window: gradient='truncated' needs a window dividing T = {self.T}, got {self.window!r}")
         validate.integer("segments", self.segments, 1, 16)
@@ -144,13 +146,14 @@ def make_dsfb_problem(cfg: DSFBTuneConfig, law: str = "leaky"):
         base = ModalBeamParams()
 
         def one(dp, m, move):
-            mats = plant.prepare(base.replace(m_tip=m))
+            mats = plant.prepare(base.replace(tip_mass=m))
             return _scenario_cost(cfg, plant, mats, plant.init(mats), ctrl, dp, base_servo, move)
     else:
         from flexjax.model.params import abduljabbar_one_link
         from flexjax.plants.mjx_arm import ArmPlant
 
-        spec, prm = abduljabbar_one_link(segments=cfg.segments)
+        # the layout the tuning figures were measured with (the preset defaults to 4 fitted segments)
+        spec, prm = abduljabbar_one_link(segments=cfg.segments, spring_layout="uniform")
         arm = ArmPlant(spec.replace(control_dt=cfg.dt), prm, action_mode="torque")
         plant = _FlatStrain(arm)
 
@@ -183,6 +186,8 @@ def tune_dsfb(cfg: DSFBTuneConfig, init=None, steps: int = 40, learning_rate: fl
 
     Returns :class:`TuneResult` (params: dict of the tuned keys).
     """
+    validate.integer("steps", steps, 1)
+    validate.in_range("learning_rate", learning_rate, 0.0, 10.0, lo_open=True)  # a step in log space
     init = dict(alpha=1e6, beta=1.0, k0=5.0) if init is None else dict(init)
     loss, _ = make_dsfb_problem(cfg)
     m, mv = cfg.scenarios()

@@ -91,7 +91,7 @@ def make_optimizer(name: str = "adam", learning_rate: float = 0.05):
     import optax
 
     validate.choice("optimizer", name, ("adam", "lbfgs"))
-    validate.positive("learning_rate", learning_rate)
+    validate.in_range("learning_rate", learning_rate, 0.0, 10.0, lo_open=True)
     return optax.adam(learning_rate) if name == "adam" else optax.lbfgs()
 
 

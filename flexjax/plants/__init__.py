@@ -3,13 +3,14 @@
 
 # how :class:`flexjax.plants.mjx_arm.ArmPlant` may step the arm; here, not in mjx_arm, so that the
 # CLI's parsers offer the same choices without importing the plant (and flax) at start-up
-DYNAMICS = ("auto", "mjx", "chain")
+DYNAMICS = ("auto", "mjx", "chain", "fused")
 
 
 def dynamics_for(dynamics: str, joint_type: str) -> str:
     """``"mjx"`` or ``"chain"`` for ``dynamics`` on an arm with elastic joints ``joint_type``:
     ``"auto"`` takes the chain step for hinge joints (every segment model the builder writes with
-    them is a serial hinge chain it models) and ``mjx.step`` for ball joints."""
+    them is a serial hinge chain it models) and ``mjx.step`` for ball joints; ``"fused"`` (the
+    whole control step as one kernel) is asked for explicitly."""
     if dynamics not in DYNAMICS:
         raise ValueError(f"dynamics: must be one of {DYNAMICS}, got {dynamics!r}")
     if dynamics != "auto":

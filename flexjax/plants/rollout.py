@@ -13,6 +13,20 @@ every substep; ``"remat"`` (:class:`~flexjax.plants.adjoint.CheckpointAdjoint`)
 wraps each control step (observation included) in ``jax.checkpoint`` so the
 backward pass stores only the plant's minimal state between control steps and
 recomputes the rest; ``"forward"`` is built for forward-mode AD.
+
+Params are checked where they enter a rollout, when they are concrete
+(:func:`check_rollout_params`): every float leaf finite, and the plant's own
+``check_params`` (the MJX arm: ranges of every field and a physics step stable
+for these params). Under ``jit`` / ``grad`` the params are traced and the check
+is skipped: call :func:`check_rollout_params` on the concrete params before
+tracing, or opt in to a traced check with ``rollout(..., check_traced=True)``
+inside a function wrapped by :func:`jax.experimental.checkify.checkify`
+(:func:`checkify_params`)::
+
+    from jax.experimental import checkify
+    f = checkify.checkify(jax.jit(lambda p: rollout(plant, p, s0, actions, check_traced=True)))
+    err, (final, ys) = f(params)
+    err.throw()   # raises, naming the non-finite field
 """
 
 from __future__ import annotations
@@ -26,6 +40,42 @@ import numpy as np
 from flexjax._util import validate
 from flexjax.plants.adjoint import Adjoint, as_adjoint
 
+
+def check_rollout_params(plant, params: Any, batched: bool = False) -> None:
+    """Refuse non-finite params and (via ``plant.check_params``, where the plant has one) params out
+    of range or needing a smaller physics step; ``ValueError`` naming the field. No-op when traced."""
+    if not validate.is_concrete(params):
+        return
+    flat, _ = jax.tree_util.tree_flatten_with_path(params)
+    for path, leaf in flat:
+        x = np.asarray(leaf)
+        if x.dtype.kind in "fc" and not np.all(np.isfinite(x)):
+            name = jax.tree_util.keystr(path).lstrip(".")
+            raise ValueError(f"params.{name}: must be finite, got {x.tolist()}")
+    check = getattr(plant, "check_params", None)
+    if check is None:
+        return
+    if not batched:
+        check(params)
+        return
+    n = len(np.asarray(jax.tree_util.tree_leaves(params)[0]))
+    for i in range(n):
+        check(jax.tree_util.tree_map(lambda x: np.asarray(x)[i], params), what=f"params[{i}]")
+
+
+def checkify_params(params: Any) -> None:
+    """``checkify.check`` that every float leaf of ``params`` is finite, naming the leaf; for traced
+    params inside a :func:`jax.experimental.checkify.checkify`-wrapped function (concrete ones:
+    :func:`check_rollout_params`)."""
+    from jax.experimental import checkify
+
+    flat, _ = jax.tree_util.tree_flatten_with_path(params)
+    for path, leaf in flat:
+        if jnp.issubdtype(jnp.result_type(leaf), jnp.inexact):
+            name = jax.tree_util.keystr(path).lstrip(".")
+            checkify.check(jnp.all(jnp.isfinite(leaf)), f"params.{name}: must be finite")
+
+
 def rollout(
     plant,
     params: Any,
@@ -34,6 +84,7 @@ def rollout(
     T: int | None = None,
     adjoint: Adjoint | str = "full",
     observe: bool = True,
+    check_traced: bool = False,
 ):
     """Roll a plant forward for ``T`` control steps.
 
@@ -48,11 +99,16 @@ def rollout(
         (``"full"``, ``"remat"``: ``jax.checkpoint`` per control step, ``"forward"``).
       observe: record observations (else ``ys`` is ``None`` and only the final
         state is returned; cheaper).
+      check_traced: also check traced params with ``checkify`` (:func:`checkify_params`; the
+        caller wraps the function in ``checkify.checkify``). Concrete params are always checked.
 
     Returns:
       ``(final_state, ys)`` with ``ys`` a dict of arrays ``[T, ...]``.
     """
     adjoint = as_adjoint(adjoint)
+    check_rollout_params(plant, params)
+    if check_traced and not validate.is_concrete(params):
+        checkify_params(params)
     if callable(actions_or_policy):
         if T is None:
             raise ValueError("T: required when a policy is given")
@@ -92,6 +148,7 @@ def rollout_batch(plant, params, states, actions, adjoint: Adjoint | str = "full
     than the unbatched step (measured: batch 4 took 30-50x one env's time).
     """
     validate.choice("method", method, BATCH_METHODS)
+    check_rollout_params(plant, params, batched=params_batched)
     fn = lambda p, s, a: rollout(plant, p, s, a, adjoint=adjoint)  # noqa: E731
     if method == "vmap":
         return jax.vmap(fn, in_axes=(0 if params_batched else None, 0, 0))(params, states, actions)

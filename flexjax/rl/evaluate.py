@@ -50,7 +50,6 @@ non-finite termination) count as failures with NaN errors.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import pathlib
 from typing import Any
@@ -105,25 +104,30 @@ class EvalConfig:
 
 
 def _read_leaves(ckpt_path: pathlib.Path) -> tuple[dict[str, np.ndarray], dict]:
-    with open(ckpt_path / "paths.json") as f:
-        paths = json.load(f)
-    with np.load(ckpt_path / "state.npz", allow_pickle=False) as data:
-        leaves = {p: data[f"leaf_{i:05d}"] for i, p in enumerate(paths)}
-    with open(ckpt_path / "meta.json") as f:
-        meta = json.load(f)
-    return leaves, meta
+    from flexjax.rl.agents import checkpoint as ckpt
+
+    paths, leaves, meta = ckpt.read_leaves(ckpt_path)  # verified against its manifest
+    return dict(zip(paths, leaves)), meta
 
 
 def _resolve_checkpoint(path: pathlib.Path) -> pathlib.Path:
-    """A ``ckpt_*`` folder from a checkpoint, a folder of checkpoints or a training output folder."""
+    """A ``ckpt_*`` folder from a checkpoint, a folder of checkpoints or a training output folder
+    (the newest intact one; damaged newer ones are skipped with a warning)."""
     from flexjax.rl.agents import checkpoint as ckpt
 
-    if (path / "meta.json").is_file() and (path / "state.npz").is_file():
+    if (path / "meta.json").is_file():
         return path
+    errors = []
     for root in (path, path / "policy", path / "checkpoints"):
-        latest = ckpt.latest_checkpoint(root)
+        try:
+            latest = ckpt.latest_checkpoint(root)
+        except ckpt.CheckpointError as exc:  # all damaged here: try the next place
+            errors.append(exc)
+            continue
         if latest is not None:
             return pathlib.Path(latest)
+    if errors:
+        raise errors[0]
     raise ValueError(f"checkpoint: no checkpoint under {path} (expected ckpt_*/ with meta.json, or a "
                      "training folder with policy/ or checkpoints/)")
 
@@ -133,7 +137,9 @@ def _run_meta(ckpt_path: pathlib.Path) -> dict:
     for parent in (ckpt_path.parent.parent, ckpt_path.parent):
         cfg = parent / "config.json"
         if cfg.is_file():
-            job = json.loads(cfg.read_text()).get("job", {})
+            from flexjax.rl.train import read_job_settings
+
+            job = read_job_settings(cfg, "policy")
             keys = ("env", "reward", "beta", "segments", "spring_layout", "calibrated", "episode_length", "action_mode",
                     "randomize", "seed")
             return {"trainer": job.get("algo"), **{k: job[k] for k in keys if k in job and job[k] is not None}}
@@ -389,6 +395,32 @@ def _nanmean(x) -> float:
     return float(np.nanmean(x)) if np.any(np.isfinite(x)) else math.nan
 
 
+def _check_held_out_step(env, arms) -> None:
+    """Warn (naming the arms) when held-out arms, which lie beyond the training ranges, need a smaller
+    physics step than the eval env takes: their results then carry the step's error."""
+    import warnings
+
+    check = getattr(getattr(env, "plant", None), "check_params", None)
+    if check is None:
+        return
+    bad = []
+    n = len(np.asarray(arms.tip_mass))
+    for i in range(n):
+        try:
+            check(jax_tree_index(arms, i), what=f"held-out arm {i}")
+        except ValueError as exc:
+            bad.append(str(exc))
+    if bad:
+        warnings.warn(f"{len(bad)} of {n} held-out arms need a smaller physics step than the eval env takes; their "
+                      f"scores carry that error ({bad[0]})", RuntimeWarning, stacklevel=3)
+
+
+def jax_tree_index(tree, i):
+    import jax
+
+    return jax.tree_util.tree_map(lambda x: np.asarray(x)[i], tree)
+
+
 def evaluate_policy(snapshot, env, config: EvalConfig | None = None) -> dict:
     """Nominal and held-out evaluation. Returns ``{'nominal': summary, 'held_out': summary | None,
     'baseline': summary | None, 'trajectories': {'nominal': traj, 'held_out': traj | None}, 'dt': s,
@@ -427,6 +459,7 @@ def evaluate_policy(snapshot, env, config: EvalConfig | None = None) -> dict:
         rcfg = env.config.randomization
         arms = rnd.held_out_set(env.params, rcfg, config.held_out, seed=config.seed)
         noise = rnd.held_out_noise(rcfg) if config.held_out_noise else None
+        _check_held_out_step(env, arms)
         traj_h = rollout(env, snapshot, jax.random.split(k_held, config.held_out), params=arms, noise=noise,
                          action_repeat=config.action_repeat, sample=sample)
         results["held_out"] = summarize(traj_h, config, eps_st)
@@ -496,6 +529,10 @@ def plot_tip_error(out: pathlib.Path, results: dict) -> pathlib.Path:
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=7)
     return save_figure(fig, out / "tip_error.png")
+
+
+# what write_report writes (flexjax eval refuses to replace them without --overwrite)
+RESULTS = ("eval.json", "trajectories.npz", "tip_error.png")
 
 
 def write_report(results: dict, out, meta: dict | None = None) -> list:

@@ -5,13 +5,17 @@ from __future__ import annotations
 import pathlib
 
 from flexjax.fit.autodiff import AD_CHOICES, resolve_mode
+from flexjax.model.spring_layout import SPRING_LAYOUTS
 
 
 def add_parser(p):
     p.add_argument("problem", choices=["synthetic", "calibrate"],
-                   help="synthetic: recover E, m_tip of the modal beam from a tip/strain series; "
+                   help="synthetic: recover E, tip_mass of the modal beam from a tip/strain series; "
                         "calibrate: fit the sasaki arm's drive stiffness/damping to 3/10/20 Hz and 10 s decay")
-    p.add_argument("--segments", type=int, default=3, help="calibrate: segments per link (default 3)")
+    p.add_argument("--segments", type=int, default=None,
+                   help="calibrate: segments per link (default: the preset's, 4)")
+    p.add_argument("--spring-layout", default=None, choices=SPRING_LAYOUTS,
+                   help="calibrate: where the elastic joints sit (default: the preset's, fitted)")
     p.add_argument("--steps", type=int, default=60, help="optimiser iterations")
     p.add_argument("--ad-mode", choices=AD_CHOICES, default="auto",
                    help="synthetic: differentiate the rollout in reverse or forward mode (forward: one tangent per "
@@ -36,7 +40,9 @@ def run(args) -> int:
     if args.problem == "calibrate":
         from flexjax.model.params import sasaki_two_link
 
-        spec, prm = sasaki_two_link(segments=args.segments)
+        kwargs = {k: v for k, v in dict(segments=args.segments, spring_layout=args.spring_layout).items()
+                  if v is not None}
+        spec, prm = sasaki_two_link(**kwargs)
         res = idf.calibrate_sasaki(spec, prm, steps=args.steps)
         rep = res["report"]
         io.write_json(out / "calibrate.json", rep)
@@ -47,8 +53,8 @@ def run(args) -> int:
               f"drive damping {np.round(rep['fitted']['drive_damping'], 4)} N m s/rad")
         print(f"wrote {out}/calibrate.json")
         return 0
-    truth = dict(E=6.4e9, m_tip=2.453e-2)
-    start = dict(E=5.5e9, m_tip=3.0e-2)
+    truth = dict(youngs_modulus=6.4e9, tip_mass=2.453e-2)
+    start = dict(youngs_modulus=5.5e9, tip_mass=3.0e-2)
     sim = idf.modal_timeseries_problem(tuple(truth))
     target = jax.tree_util.tree_map(np.asarray, sim({k: np.float64(v) for k, v in truth.items()}))
     ad_mode = resolve_mode(args.ad_mode, start)  # what "auto" means here, for the record

@@ -6,12 +6,15 @@ Example (CPU, a few minutes): ``flexjax simulate --out out/simulate``
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import math
 import pathlib
+import sys
 
 from flexjax.plants import DYNAMICS
 from flexjax.model.spring_layout import SPRING_LAYOUTS
+
+
+RESULTS = ("timeseries.npz", "timeseries.csv", "angles.png", "strains.png", "spectrum.png", "summary.json")
 
 
 def add_parser(p):
@@ -22,7 +25,8 @@ def add_parser(p):
                         "modes (default: on; --no-calibrated: the source's 23 N m/rad drives; see docs/physics.md)")
     p.add_argument("--joint-type", default=None, choices=["hinge2", "hinge3", "ball"])
     p.add_argument("--spring-layout", default=None, choices=SPRING_LAYOUTS,
-                   help="where the elastic joints sit (default: the preset's, uniform); see flexjax.model.spring_layout")
+                   help="where the elastic joints sit (default: the preset's, fitted; uniform for more than 8 "
+                        "segments); see flexjax.model.spring_layout")
     p.add_argument("--moves", type=float, nargs="+", default=None,
                    help="target angle per joint in degrees (default sasaki: 0 20 30)")
     p.add_argument("--hold", type=float, default=3.0, help="seconds to hold the move (paper: 10)")
@@ -31,8 +35,26 @@ def add_parser(p):
     p.add_argument("--dynamics", default="auto", choices=DYNAMICS,
                    help="how the arm is stepped: auto (default: flexjax's articulated-body chain step for hinge "
                         "arms, else mjx.step), mjx (mjx.step) or chain (same physics, checked against C MuJoCo)")
-    p.add_argument("--out", default="out/simulate", help="output folder")
+    p.add_argument("--out", default="out/simulate", help="output folder (checked writable before anything compiles)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the results of a previous simulate in --out (without it: refused)")
     p.add_argument("--float64", action="store_true", help="simulate in float64")
+
+
+HOLD_WARN_DEG = 10.0  # simulate warns when a joint ends the hold further than this from its target
+
+
+def hold_error_deg(result: dict, experiment) -> "np.ndarray":
+    """Per joint, |mean angle - target| in degrees over the last quarter of the hold (the mean, so
+    that the arm's own vibration about the target does not count)."""
+    import numpy as np
+
+    t, target = result["t"], result["target"]
+    moved = np.all(np.isclose(target, np.asarray(experiment.moves)[None, :]), axis=1)
+    late = (t >= experiment.t_move + 0.75 * experiment.hold) & moved
+    if not np.any(late):
+        return np.zeros(np.shape(result["q"])[-1])
+    return np.rad2deg(np.abs(np.mean(result["q"][late], axis=0) - np.asarray(experiment.moves)))
 
 
 def calibration_kwargs(preset: str, calibrated: bool | None) -> dict:
@@ -56,6 +78,7 @@ def run(args) -> int:
     from flexjax.viz import plots
     from flexjax.plants.simulate import StepExperiment, run_step_experiment, summarize
 
+    out = io.check_output_dir(args.out, RESULTS, args.overwrite)  # before any compile
     kwargs = calibration_kwargs(args.preset, args.calibrated)
     if args.segments is not None:
         kwargs["segments"] = args.segments
@@ -63,9 +86,9 @@ def run(args) -> int:
         if args.preset != "sasaki_two_link":
             raise ValueError("--joint-type: only the sasaki_two_link preset takes a joint type")
         kwargs["joint_type"] = args.joint_type
-    spec, prm = params.preset(args.preset, **kwargs)
     if args.spring_layout is not None:
-        spec = dataclasses.replace(spec, spring_layout=args.spring_layout)
+        kwargs["spring_layout"] = args.spring_layout
+    spec, prm = params.preset(args.preset, **kwargs)
     if args.tip_mass is not None:
         prm = prm.replace(tip_mass=np.asarray(args.tip_mass))
     moves = args.moves if args.moves is not None else ([0.0, 20.0, 30.0] if spec.n_joints == 3 else [20.0] * spec.n_joints)
@@ -74,7 +97,6 @@ def run(args) -> int:
         print("drives: " + ("calibrated to the published modes (--no-calibrated: the source's)" if kwargs["calibrated"]
                             else "the source's 23 N m/rad, uncalibrated"), flush=True)
     result = run_step_experiment(spec, prm, experiment, dynamics=args.dynamics)
-    out = pathlib.Path(args.out)
     series = {k: v for k, v in result.items() if k != "timing"}
     io.write_npz(out / "timeseries.npz", **series)
     cols = ["t"] + [f"q{j}" for j in range(spec.n_joints)] + [
@@ -85,12 +107,18 @@ def run(args) -> int:
     plots.joint_angles(out / "angles.png", result["t"], result["q"], result["target"])
     plots.strains(out / "strains.png", result["t"], result["strain"], result["strain_paper"])
     hold = (result["t"] >= experiment.t_move) & (result["t"] < experiment.t_move + experiment.hold)
+    hold_error = hold_error_deg(result, experiment)
     plots.spectrum(out / "spectrum.png", result["strain"][hold, 0, 0], spec.control_dt)
     summary = dict(preset=args.preset, calibrated=kwargs.get("calibrated"), segments=spec.segments,
                    joint_type=spec.joint_type, spring_layout=spec.spring_layout,
                    moves_deg=moves, hold_s=args.hold, back_s=args.back, **summarize(result, experiment, spec.control_dt),
-                   timing=result["timing"])
+                   timing=result["timing"], hold_error_deg=hold_error.tolist())
     io.write_json(out / "summary.json", summary)
+    if np.max(hold_error) > HOLD_WARN_DEG:
+        j = int(np.argmax(hold_error))
+        print(f"warning: the arm does not hold the move: joint {j} ends the hold {hold_error[j]:.0f} deg from its "
+              f"target (tip mass {float(np.asarray(prm.tip_mass)):g} kg; the drives' torque limits "
+              f"{np.asarray(prm.torque_limit).tolist()} N m may not carry it)", file=sys.stderr, flush=True)
     print(f"strain spectrum peaks (Hz): {', '.join(f'{f:.2f}' for f in summary['strain_peaks_hz'])}")
     decay = summary["decay_time_s"]
     decay_text = (f"{decay:.2f} s" if math.isfinite(decay)
