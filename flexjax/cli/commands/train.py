@@ -73,7 +73,7 @@ def add_parser(p: argparse.ArgumentParser):
     a("--reward", default=None, help="r12 | r13 | r14 (default r14)")
     a("--beta", type=float, default=None, help="strain weight of R13/R14, in [1e4, 3.5e5] (default 2.5e5)")
     a("--strain-source", choices=STRAIN_SOURCES, default=None,
-      help="strain of R13/R14: paper (SPEC's force-sensor formula, the channel of eps_st; default) or torque "
+      help="strain of R13/R14: paper (the paper's force-sensor formula, the channel of eps_st; default) or torque "
            "(root bending moment)")
     a("--strain-target", choices=STRAIN_TARGETS, default=None,
       help="what R13/R14's strain term is centred on: pose (default: each episode's static strain at rest with "

@@ -1,4 +1,4 @@
-"""Rewards of the reach-and-settle task (SPEC §3).
+"""Rewards of the reach-and-settle task (docs/train.md).
 
 With tip position e [3] (m), target g [3] (m) and root strain eps [] (the
 strain channel chosen in :class:`RewardConfig`)::
@@ -35,8 +35,8 @@ the model counts tension on the link's +y face (the upper face of an arm so
 leaned) positive, the source's gauge reads that bend negative (sign
 conventions: :meth:`flexjax.plants.mjx_arm.ArmPlant.observe`).
 
-The strain is the paper's force-sensor strain by default (SPEC §1: ``Fy *
-0.02 / (Z E)``, ``strain_source='paper'``): held 20 deg off vertical, our arm
+The strain is the paper's force-sensor strain by default (the two-link arm, docs/physics.md:
+``Fy * 0.02 / (Z E)``, ``strain_source='paper'``): held 20 deg off vertical, our arm
 gives 3.6e-6 there but 7.9e-5 as root bending moment (``'torque'``), whose
 gravity share alone would make r_strain about 0.05 at a 20 deg pitch target
 with the constant target. All functions are pure and work on jnp arrays with
