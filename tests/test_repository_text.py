@@ -30,14 +30,9 @@ OUTSIDE = {"../shared": r"\.\./shared", "/work/": r"(?<![\w.])/work/",
            "a section of a specification outside the repository": r"\bSPEC (?:§|section )\d"}
 OUTSIDE_IN_DOCS = {"/tmp/": r"(?<![\w.])/tmp/"}
 
-# Files other people are rewriting at the moment, with the hits they still hold; each entry is
-# to be removed when that file is cleaned (the test fails on a stale entry too).
+# Files allowed a hit, with the reason in a comment; none today (the test fails on a stale entry too).
 SPEC = "a section of a specification outside the repository"
-ALLOWED: dict[str, set[str]] = {
-    "docs/train.md": {"a dated session", SPEC},
-    "docs/control.md": {"/tmp/", SPEC},
-    "docs/physics.md": {SPEC},
-}
+ALLOWED: dict[str, set[str]] = {}
 
 
 def _tracked_text_files():

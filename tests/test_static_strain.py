@@ -2,7 +2,7 @@
 target and the evaluation's strain deviation.
 
 References: a long simulated hold of the closed-loop plant (float64) for the static solve; the geometry of
-the first segment spring (which face of link 1 opens) for the signs; the SPEC §3 formulas for the reward.
+the first segment spring (which face of link 1 opens) for the signs; the published formulas for the reward.
 One segment per link throughout (the chain step compiles in seconds on a CPU).
 """
 
