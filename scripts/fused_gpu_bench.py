@@ -70,26 +70,34 @@ def hlo_kernel_counts(text: str) -> dict:
     return counts
 
 
+
+def _timed_compile_and_calls(fn, rec: dict, batch: int, *args):
+    """Lower, compile, call once and five more times; the times and control steps/s into ``rec``.
+    Returns the compiled function and its last output."""
+    t0 = time.perf_counter()
+    lo = fn.lower(*args)
+    t1 = time.perf_counter()
+    c = lo.compile()
+    t2 = time.perf_counter()
+    out = jax.block_until_ready(c(*args))
+    t3 = time.perf_counter()
+    for _ in range(5):
+        out = c(*args)
+    jax.block_until_ready(out)
+    t4 = time.perf_counter()
+    rec.update(lower_s=t1 - t0, compile_s=t2 - t1, first_call_s=t3 - t2, call_s=(t4 - t3) / 5,
+               control_steps_per_s=batch / ((t4 - t3) / 5))
+    return c, out
+
 def case(plant, prm, batch, steps, repeats, per_env, seed=0, hlo=False):
-    from flexjax.bench.bench import servo_step_inputs
+    from flexjax.bench.bench import physics_inputs
     from flexjax.plants.rollout import rollout
     from flexjax._util.xla_flags import compiler_options
 
     dtype = jnp.result_type(float)
     params_j = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), prm)
     s0 = plant.init(params_j)
-
-    @jax.jit
-    def make_inputs(key, s0):
-        k_act, k_mass = jax.random.split(key)
-        states, actions = servo_step_inputs(s0, batch, steps, plant.action_size, k_act, dtype)
-        if per_env:
-            scale = jax.random.uniform(k_mass, (batch,), dtype, 0.5, 1.5)
-            p = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (batch,) + x.shape), params_j)
-            p = p.replace(tip_mass=p.tip_mass * scale)
-        else:
-            p = params_j
-        return p, states, actions
+    make_inputs = physics_inputs(params_j, batch, steps, plant.action_size, per_env, dtype)
 
     fn = jax.jit(jax.vmap(lambda p, s, a: rollout(plant, p, s, a, observe=False)[0],
                           in_axes=(0 if per_env else None, 0, 0)), donate_argnums=(1,),
@@ -205,19 +213,7 @@ def cmd_probe(a):
                                                   (dp, jnp.ones_like(s)))))
         rec = dict(probe="jvp", block=block, num_warps=warps, batch=B)
         try:
-            t0 = time.perf_counter()
-            lo = g.lower(st, act)
-            t1 = time.perf_counter()
-            c = lo.compile()
-            t2 = time.perf_counter()
-            out = c(st, act)
-            jax.block_until_ready(out)
-            t3 = time.perf_counter()
-            for _ in range(5):
-                out = c(st, act)
-            jax.block_until_ready(out)
-            t4 = time.perf_counter()
-            rec.update(lower_s=t1 - t0, compile_s=t2 - t1, call_s=(t4 - t3) / 5, control_steps_per_s=B / ((t4 - t3) / 5))
+            c, out = _timed_compile_and_calls(g, rec, B, st, act)
             gx = jax.jit(jax.vmap(lambda s, u: jax.jvp(lambda p, s: F.control_step(fs, p, s, u, backend="xla"), (p, s),
                                                        (dp, jnp.ones_like(s)))))
             ox = gx(st, act)
@@ -234,20 +230,7 @@ def cmd_probe(a):
                                                            num_warps=warps)))
         rec = dict(probe="primal", block=block, num_warps=warps, batch=B)
         try:
-            t0 = time.perf_counter()
-            lo = f.lower(st, act)
-            t1 = time.perf_counter()
-            c = lo.compile()
-            t2 = time.perf_counter()
-            out = c(st, act)
-            jax.block_until_ready(out)
-            t3 = time.perf_counter()
-            for _ in range(5):
-                out = c(st, act)
-            jax.block_until_ready(out)
-            t4 = time.perf_counter()
-            rec.update(lower_s=t1 - t0, compile_s=t2 - t1, first_call_s=t3 - t2, call_s=(t4 - t3) / 5,
-                       control_steps_per_s=B / ((t4 - t3) / 5))
+            c, out = _timed_compile_and_calls(f, rec, B, st, act)
             # the chain step on the same states
             ref = jax.jit(jax.vmap(lambda s, u: F.pack_state(*_chain_step(chain, prm_j, fs, s, u))))(st, act)
             scale = np.max(np.abs(np.asarray(ref) - np.asarray(st)), axis=0)

@@ -6,17 +6,18 @@ import importlib
 from typing import Callable
 
 
-def lazy_exports(package: str, modules: dict[str, str]) -> tuple[dict[str, str], Callable[[str], object],
-                                                                  Callable[[], list[str]]]:
+def lazy_exports(package: str, modules: str) -> tuple[dict[str, str], Callable[[str], object],
+                                                     Callable[[], list[str]]]:
     """``(exports, __getattr__, __dir__)`` for ``package``, whose public names live in other modules.
 
-    ``modules`` maps a module to the names it provides, separated by spaces; ``name=attribute``
-    exports the module's ``attribute`` as ``name``. ``exports`` maps each public name to
-    ``"module"`` or ``"module:attribute"``. A name is imported the first time it is read and then
-    cached in the package's namespace.
+    ``modules`` has one line per module, ``module: name name ...``; ``name=attribute`` exports
+    the module's ``attribute`` as ``name``. ``exports`` maps each public name to ``"module"`` or
+    ``"module:attribute"``. A name is imported the first time it is read and then cached in the
+    package's namespace.
     """
     exports = {}
-    for module, names in modules.items():
+    pairs = (line.split(":", 1) for line in modules.strip().splitlines())
+    for module, names in ((m.strip(), n) for m, n in pairs):
         for item in names.split():
             name, _, attribute = item.partition("=")
             exports[name] = f"{module}:{attribute}" if attribute else module

@@ -50,7 +50,7 @@ from flexjax.fit.autodiff import AD_MODES as GRAD_MODES
 from flexjax._util.mjx_import import import_mjx
 from flexjax.model.spring_layout import SPRING_LAYOUTS
 from flexjax.model.stability import MAX_FORCED_FRACTION
-from flexjax.plants import SMALL_SUMS as CHAIN_SUMS
+from flexjax.plants import SMALL_SUMS as CHAIN_SUMS  # noqa: F401  (the choices, for the CLI)
 from flexjax.plants.arm_config import ArmConfig
 
 SECTIONS = ("modal", "steps", "mujoco", "mjwarp", "physics", "grad", "trpo", "ppo", "compile")
@@ -363,6 +363,26 @@ def servo_step_inputs(s0, batch: int, steps: int, action_size: int, key, dtype):
     return states, jnp.broadcast_to(targets, (batch, steps, action_size))
 
 
+def physics_inputs(params, batch: int, steps: int, action_size: int, per_env: bool, dtype):
+    """A jitted ``(key, s0) -> (params, states, actions)`` of the physics workload: ``batch`` copies
+    of the state ``s0``, each env's held servo target (:func:`servo_step_inputs`), and with
+    ``per_env`` each env's own tip mass (0.5-1.5x the nominal) on params with a batch axis."""
+    import jax
+    import jax.numpy as jnp
+
+    @jax.jit
+    def make(key, s0):
+        k_act, k_mass = jax.random.split(key)
+        states, actions = servo_step_inputs(s0, batch, steps, action_size, k_act, dtype)
+        if not per_env:
+            return params, states, actions
+        scale = jax.random.uniform(k_mass, (batch,), dtype, 0.5, 1.5)
+        p = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (batch,) + x.shape), params)
+        return p.replace(tip_mass=p.tip_mass * scale), states, actions
+
+    return make
+
+
 def _physics_case(plant, params, batch: int, steps: int, repeats: int, observe: bool, per_env: bool,
                   seed: int = 0) -> dict:
     """jit(vmap(rollout)) of ``steps`` control steps for ``batch`` envs in target mode."""
@@ -377,18 +397,7 @@ def _physics_case(plant, params, batch: int, steps: int, repeats: int, observe: 
     nj = plant.action_size
 
     s0 = plant.init(params_j)
-
-    @jax.jit
-    def make_inputs(key, s0):
-        k_act, k_mass = jax.random.split(key)
-        states, actions = servo_step_inputs(s0, batch, steps, nj, k_act, dtype)
-        if per_env:
-            scale = jax.random.uniform(k_mass, (batch,), dtype, 0.5, 1.5)
-            p = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (batch,) + x.shape), params_j)
-            p = p.replace(tip_mass=p.tip_mass * scale)
-        else:
-            p = params_j
-        return p, states, actions
+    make_inputs = physics_inputs(params_j, batch, steps, nj, per_env, dtype)
 
     def one(p, s, a):
         return rollout(plant, p, s, a, observe=observe)

@@ -23,16 +23,16 @@ SMALL_SUMS = ("reduce", "unrolled")
 
 from flexjax._util.lazy import lazy_exports
 
-_MODULES = {
-    "flexjax.plants.mjx_arm": "ArmPlant ArmState",
-    "flexjax.plants.modal": "ModalBeamPlant ModalBeamParams",
-    "flexjax.plants.modal_prepared": "PreparedModalPlant",
-    "flexjax.plants.rayleigh": "RayleighChordPlant RayleighParams",
-    "flexjax.plants.flexjoint": "FlexJointPlant FlexJointParams",
-    "flexjax.plants.rollout": "rollout_batch rollout_in_chunks stack_params",
-    "flexjax.plants.arm_config": "ArmConfig",
-    "flexjax.plants.adjoint": "Adjoint FullAdjoint CheckpointAdjoint TruncatedAdjoint ForwardAdjoint as_adjoint",
-}
+_MODULES = """
+flexjax.plants.mjx_arm: ArmPlant ArmState
+flexjax.plants.modal: ModalBeamPlant ModalBeamParams
+flexjax.plants.modal_prepared: PreparedModalPlant
+flexjax.plants.rayleigh: RayleighChordPlant RayleighParams
+flexjax.plants.flexjoint: FlexJointPlant FlexJointParams
+flexjax.plants.rollout: rollout_batch rollout_in_chunks stack_params
+flexjax.plants.arm_config: ArmConfig
+flexjax.plants.adjoint: Adjoint FullAdjoint CheckpointAdjoint TruncatedAdjoint ForwardAdjoint as_adjoint
+"""
 
 _EXPORTS, __getattr__, __dir__ = lazy_exports(__name__, _MODULES)
 __all__ = ['DYNAMICS', 'SMALL_SUMS', 'dynamics_for', *_EXPORTS]

@@ -82,17 +82,17 @@ def _write_file(path: str, write) -> None:
     os.chmod(path, io.file_mode())
 
 
+def _entries(directory: str | os.PathLike) -> list[tuple[str, str]]:
+    """``(name, path)`` of everything in ``directory`` (none when it is not a folder)."""
+    root = os.fspath(directory)
+    return [(n, os.path.join(root, n)) for n in os.listdir(root)] if os.path.isdir(root) else []
+
+
 def remove_orphans(directory: str | os.PathLike) -> list[str]:
     """Delete the temp folders a killed checkpoint write left in ``directory``; returns their paths."""
-    root = os.fspath(directory)
-    if not os.path.isdir(root):
-        return []
-    gone = []
-    for name in os.listdir(root):
-        if name.startswith(_TEMP_PREFIXES):
-            path = os.path.join(root, name)
-            shutil.rmtree(path, ignore_errors=True)
-            gone.append(path)
+    gone = [path for name, path in _entries(directory) if name.startswith(_TEMP_PREFIXES)]
+    for path in gone:
+        shutil.rmtree(path, ignore_errors=True)
     return gone
 
 
@@ -158,14 +158,8 @@ def _json_default(x):
 
 def list_checkpoints(directory: str | os.PathLike) -> list[str]:
     """Checkpoint folders under ``directory`` (with a ``meta.json``), oldest first; not verified."""
-    root = os.fspath(directory)
-    if not os.path.isdir(root):
-        return []
-    found = []
-    for name in os.listdir(root):
-        m = _NAME.match(name)
-        if m and os.path.isfile(os.path.join(root, name, "meta.json")):
-            found.append((int(m.group(1)), os.path.join(root, name)))
+    found = [(int(m.group(1)), path) for name, path in _entries(directory)
+             if (m := _NAME.match(name)) and os.path.isfile(os.path.join(path, "meta.json"))]
     return [p for _, p in sorted(found)]
 
 
