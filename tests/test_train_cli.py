@@ -514,3 +514,19 @@ def test_job_settings_are_read_flat_from_nested_and_flat_config_files(tmp_path):
     (tmp_path / "bad.json").write_text("{")
     with pytest.raises(ValueError, match="policy: .*bad.json is not a valid config.json"):
         read_job_settings(tmp_path / "bad.json", "policy")
+
+
+def test_set_overrides_any_setting_by_its_dotted_name():
+    from flexjax.cli.commands import train as train_cmd
+    from flexjax.cli.config_args import apply_overrides
+    from flexjax.rl.train import TrainJobConfig
+
+    parse = cli.build_parser(load="train").parse_args
+    job = train_cmd.resolve(parse(["train", "--segments", "2", "--set", "arm.margin=0.7", "--set", "seed=3",
+                                   "--set", "arm.calibrated=true"]))
+    assert (job.arm.segments, job.arm.margin, job.seed, job.arm.calibrated) == (2, 0.7, 3, True)
+    for bad, match in (("arm.margin=abc", "arm.margin: cannot read 'abc' as float"),
+                       ("arm.nope=1", "arm.nope: unknown setting"), ("seed", "expected KEY=VALUE"),
+                       ("arm.margin=2.0", "margin: must be in")):
+        with pytest.raises(ValueError, match=match):
+            apply_overrides(TrainJobConfig(), [bad])

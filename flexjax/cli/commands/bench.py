@@ -11,7 +11,7 @@ Examples:
 from __future__ import annotations
 
 from flexjax.bench.bench import GRAD_MODES, GRAD_WRT, SECTIONS
-from flexjax.cli.config_args import add_config_flags, config_from_args
+from flexjax.cli.config_args import add_config_flags, apply_overrides, config_from_args
 from flexjax.plants.arm_config import ArmConfig
 
 
@@ -40,6 +40,9 @@ def add_parser(p):
     )
     p.add_argument("--sections", default=d["sections"],
                    help=f"comma-separated: {','.join(SECTIONS)} (default {d['sections']})")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one BenchConfig setting by its dotted name, e.g. --set arm.chain_sums=unrolled "
+                        "(repeatable)")
     add_config_flags(p, ArmConfig)  # the arm: --segments, --joint-type, --spring-layout, --dynamics, ...
     p.add_argument("--step-margins", default="0.5,0.7,0.85",
                    help="steps section: margins whose closed-loop error vs a fine step is measured in C MuJoCo")
@@ -93,6 +96,7 @@ def run(args) -> int:
         modal_reference_segments=args.modal_reference_segments, compile_segments=args.compile_segments,
         float64=args.float64, time_budget_s=args.time_budget,
     )
+    cfg = apply_overrides(cfg, args.overrides)
     result = bench.run_bench(cfg, out=args.out)
     print()
     print(bench.format_table(result))

@@ -86,6 +86,8 @@ def add_parser(p: argparse.ArgumentParser):
     a("--unroll-length", type=int, default=None, help="rollout steps per iteration (TRPO) / per unroll (PPO)")
     a("--seed", type=int, default=None, help="PRNG seed (default 0)")
     a("--config", default=None, metavar="FILE.json", help="settings file (keys = flag names)")
+    a("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+      help="override one setting by its dotted name, after the flags, e.g. --set arm.margin=0.7 (repeatable)")
     a("--out", default=None, help="output folder (default out/train)")
     a("--resume", action="store_true", default=None,
       help="continue from the newest intact checkpoint in OUT/checkpoints (refused when there is none, or "
@@ -147,8 +149,10 @@ def resolve(args) -> "TrainJobConfig":  # noqa: F821
                                                                     "time_budget_s", "overwrite")})
     settings.update(file_settings)
     settings.update(given)
+    from flexjax.cli.config_args import apply_overrides
+
     try:
-        return TrainJobConfig.from_dict(settings)
+        return apply_overrides(TrainJobConfig.from_dict(settings), args.overrides)
     except ValueError as exc:
         raise ValueError(_name_flag(str(exc))) from exc
 
