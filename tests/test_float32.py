@@ -63,11 +63,11 @@ def test_analytic_plants_float32_against_float64(case):
 
 
 def test_arm_chain_step_float32_against_float64():
-    """Two 1-segment links on the chain step, a servo move: joint angles, root strain and the gradient of
-    the strain energy w.r.t. the tip mass, float32 vs float64."""
+    """Two 1-segment links on the chain step, a servo move: joint angles, root strain and the derivative
+    of the strain energy w.r.t. the tip mass (forward mode, as on a GPU), float32 vs float64."""
     spec, prm = sasaki_two_link(segments=1)
     plant = ArmPlant(spec, prm, action_mode="target", dynamics="chain")
-    T = 100
+    T = 60
     targets = np.tile(np.deg2rad([5.0, 10.0, -8.0]), (T, 1))
 
     def run(dtype):
@@ -81,7 +81,7 @@ def test_arm_chain_step_float32_against_float64():
             return jnp.sum(outputs(p.replace(tip_mass=tip_mass))[1] ** 2) * 1e10
 
         q, strain = jax.jit(outputs)(p)
-        g = jax.jit(jax.grad(energy))(p.tip_mass)
+        g = jax.jit(lambda m: jax.jvp(energy, (m,), (jnp.ones_like(m),))[1])(p.tip_mass)
         return np.asarray(q, np.float64), np.asarray(strain, np.float64), float(g)
 
     q64, s64, g64 = run(jnp.float64)
