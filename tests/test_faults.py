@@ -504,7 +504,7 @@ def test_a_non_finite_observation_raises_or_gives_the_safe_action(tmp_path):
 
 
 def test_rl_rewards_exits_non_zero_naming_the_failed_jobs(tmp_path, monkeypatch, capsys):
-    import experiments.rl_rewards as rl
+    import flexjax.experiments.rl_rewards as rl
 
     monkeypatch.setattr(rl, "run_parallel", lambda commands, logs, parallel: {n: 1 for n in commands})
     assert cli.main(["experiment", "rl_rewards", "--quick", "--out", str(tmp_path)]) == 1
