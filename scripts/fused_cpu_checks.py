@@ -1,4 +1,4 @@
-"""CPU-side checks of the fused kernel, no GPU needed (benchmarks/results/fused/README.md).
+"""CPU-side checks of the fused kernel, no GPU needed (benchmarks/results/h100-2026-12-22/fused/README.md).
 
     JAX_PLATFORMS=cpu python scripts/fused_cpu_checks.py [--segments 4]
 

@@ -1,4 +1,4 @@
-"""GPU probe and benchmark of dynamics="fused" beside the chain step (benchmarks/results/fused/README.md).
+"""GPU probe and benchmark of dynamics="fused" beside the chain step (benchmarks/results/h100-2026-12-22/fused/README.md).
 
     python scripts/fused_gpu_bench.py probe --segments 1 --out DIR
     python scripts/fused_gpu_bench.py bench --batches 4096 65536 262144 --out DIR
