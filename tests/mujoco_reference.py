@@ -28,3 +28,24 @@ def c_mujoco_servo_run(plant, prm, targets):
             integral = np.where(over, integral, integral + error * plant.physics_dt)
             mujoco.mj_step(m, d)
     return m, d, np.array(sensors), saturated
+
+
+def servo_run_against_c_mujoco(plant, prm, T: int = 400):
+    """A 400-step servo run of ``plant`` (three joint targets swinging at 3, 2 and 5 Hz, saturating
+    the torque) held to C MuJoCo: qpos within 1e-9, qvel and ctrl within 1e-7, the same time.
+    Returns the plant's final state."""
+    import jax
+    import jax.numpy as jnp
+    import pytest
+
+    t = np.arange(T)[:, None] * plant.control_dt
+    targets = np.deg2rad([20.0, 30.0, 10.0]) * np.sin(2 * np.pi * np.array([3.0, 2.0, 5.0]) * t)
+    run = jax.jit(lambda s, a: jax.lax.scan(lambda s, a: (plant.step(prm, s, a), None), s, a)[0])
+    final = run(plant.init(prm), jnp.asarray(targets))
+    _, d, _, saturated = c_mujoco_servo_run(plant, prm, targets)
+    assert saturated and T * plant.substeps >= 2000 and np.abs(d.qpos).max() > 0.05
+    np.testing.assert_allclose(np.asarray(final.data.qpos), d.qpos, atol=1e-9)
+    np.testing.assert_allclose(np.asarray(final.data.qvel), d.qvel, atol=1e-7)
+    np.testing.assert_allclose(np.asarray(final.data.ctrl), d.ctrl, atol=1e-7)
+    assert float(final.data.time) == pytest.approx(d.time)
+    return final

@@ -13,7 +13,7 @@ from flexjax._util.mjx_import import import_mjx
 from flexjax.plants import chain_dynamics
 from flexjax.model.mjcf import build_model
 from flexjax.plants.mjx_arm import ArmPlant, resolve_dynamics
-from mujoco_reference import c_mujoco_servo_run
+from mujoco_reference import servo_run_against_c_mujoco
 
 
 @pytest.mark.parametrize("segments, joint_type, layout", [
@@ -128,18 +128,8 @@ def test_plant_servo_loop_matches_c_mujoco_over_2000_physics_steps():
     # the payload on the gravity-loaded arm, and targets that saturate the torque
     spec, prm = P.sasaki_two_link(segments=1)
     plant = ArmPlant(spec, prm, action_mode="target", dynamics="chain")
-    T = 400
-    t = np.arange(T)[:, None] * plant.control_dt
-    targets = np.deg2rad([20.0, 30.0, 10.0]) * np.sin(2 * np.pi * np.array([3.0, 2.0, 5.0]) * t)
-    run = jax.jit(lambda s, a: jax.lax.scan(lambda s, a: (plant.step(prm, s, a), None), s, a)[0])
-    final = run(plant.init(prm), jnp.asarray(targets))
-    _, d, _, saturated = c_mujoco_servo_run(plant, prm, targets)
-    assert saturated and T * plant.substeps >= 2000 and np.abs(d.qpos).max() > 0.05
-    np.testing.assert_allclose(np.asarray(final.data.qpos), d.qpos, atol=1e-9)
-    np.testing.assert_allclose(np.asarray(final.data.qvel), d.qvel, atol=1e-7)
-    np.testing.assert_allclose(np.asarray(final.data.ctrl), d.ctrl, atol=1e-7)
-    assert float(final.data.time) == pytest.approx(d.time)
-    assert float(final.time) == pytest.approx(T * plant.control_dt)
+    final = servo_run_against_c_mujoco(plant, prm)
+    assert float(final.time) == pytest.approx(400 * plant.control_dt)
 
 
 def test_gradients_match_finite_differences():

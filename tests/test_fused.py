@@ -12,7 +12,7 @@ from flexjax.model import params as P
 from flexjax._util.mjx_import import import_mjx
 from flexjax.plants import chain_dynamics, fused_dynamics
 from flexjax.plants.mjx_arm import ArmPlant, resolve_dynamics
-from mujoco_reference import c_mujoco_servo_run
+from mujoco_reference import servo_run_against_c_mujoco
 from test_chain_dynamics import GENERAL_CHAIN
 
 
@@ -65,18 +65,8 @@ def test_fused_plant_servo_loop_matches_c_mujoco_over_2000_physics_steps():
     # as test_chain_dynamics' servo-loop test, with the kernel (interpret mode) in float64
     spec, prm = P.sasaki_two_link(segments=1)
     plant = ArmPlant(spec, prm, action_mode="target", dynamics="fused", fused_backend="interpret")
-    T = 400
-    t = np.arange(T)[:, None] * plant.control_dt
-    targets = np.deg2rad([20.0, 30.0, 10.0]) * np.sin(2 * np.pi * np.array([3.0, 2.0, 5.0]) * t)
-    run = jax.jit(lambda s, a: jax.lax.scan(lambda s, a: (plant.step(prm, s, a), None), s, a)[0])
-    final = run(plant.init(prm), jnp.asarray(targets))
+    final = servo_run_against_c_mujoco(plant, prm)
     assert final.data.qpos.dtype == jnp.float64
-    _, d, _, saturated = c_mujoco_servo_run(plant, prm, targets)
-    assert saturated and T * plant.substeps >= 2000 and np.abs(d.qpos).max() > 0.05
-    np.testing.assert_allclose(np.asarray(final.data.qpos), d.qpos, atol=1e-9)
-    np.testing.assert_allclose(np.asarray(final.data.qvel), d.qvel, atol=1e-7)
-    np.testing.assert_allclose(np.asarray(final.data.ctrl), d.ctrl, atol=1e-7)
-    assert float(final.data.time) == pytest.approx(d.time)
 
 
 def test_general_frames_in_torque_mode_equal_c_mujoco():
