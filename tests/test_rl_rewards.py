@@ -55,9 +55,11 @@ def _fake_job(out, steps, sps, tip, strain, held_tip, held_strain, curve):
         for i, (ret, err) in enumerate(curve):
             w.writerow([10.0 * (i + 1), 1000 * (i + 1), ret, err, sps[i]])
     (out / "eval").mkdir()
-    ev = {"nominal": {"final_tip_error": tip, "strain_rms": strain, "success_rate": 0.5},
+    ev = {"nominal": {"final_tip_error": tip, "strain_rms": strain, "success_rate": 0.5,
+                      "strain_dev_rms": 0.5 * strain},
           "held_out": {"final_tip_error": held_tip, "strain_rms": held_strain, "success_rate": 0.25},
-          "baseline": {"final_tip_error": 0.125, "strain_rms": 6e-6, "success_rate": 0.0}}
+          "baseline": {"final_tip_error": 0.125, "strain_rms": 6e-6, "success_rate": 0.0,
+                       "strain_dev_rms": 4.25e-6}}
     (out / "eval" / "eval.json").write_text(json.dumps(ev))
 
 
@@ -79,6 +81,9 @@ def test_collect_plot_and_table_from_job_outputs(tmp_path):
     table = rl.format_table(rows)
     assert "ppo_r14_b3.5e+05" in table and "40.0" in table  # job 3 (β 1.5e5): 0.04 m -> 40.0 mm
     assert r["baseline_final_tip_error"] == 0.125 and "servo" in table and "125.0" in table
+    # the deviation from the pose's static strain: job 3's 2e-5 m -> 20 µε, the servo's 4.25 µε
+    assert r["nominal_strain_dev_rms"] == 2e-5 and "20.00" in table and "4.25" in table
+    assert math.isnan(r["held_out_strain_dev_rms"])  # an older report without it: NaN, not a crash
     from flexjax.cli.commands import train as train_cmd
 
     s = rl.defaults(quick=False) | {"action_mode": "target_position", "ppo_preset": "reach_rep10"}

@@ -177,7 +177,8 @@ def collect(job: Job, out: pathlib.Path) -> dict:
     ev = json.loads((out / "eval" / "eval.json").read_text()) if (out / "eval" / "eval.json").is_file() else {}
     for split in ("nominal", "held_out", "baseline"):
         res = ev.get(split) or {}
-        for k in ("final_tip_error", "strain_rms", "strain_vib_rms", "success_rate", "settled_rate"):
+        for k in ("final_tip_error", "strain_rms", "strain_vib_rms", "success_rate", "settled_rate",
+                  "strain_dev_rms", "strain_dev_band"):
             row[f"{split}_{k}"] = float(res.get(k, math.nan))
     row["curve"] = {k: prog.get(k, []) for k in ("elapsed_s", "steps", "episode_return", "tip_error")}
     return row
@@ -253,16 +254,21 @@ def _baseline_lines(ax_tip, ax_strain, rows):
 
 
 def format_table(rows: dict[str, dict]) -> str:
+    # strain µε: post-settle RMS about ε_st; dev µε: post-settle RMS of the deviation from the pose's
+    # own static strain (what the pose-centred R13/R14 reward scores)
     head = (f"{'job':18s} {'steps':>10s} {'wall s':>7s} {'steps/s':>9s} | {'tip err mm':>10s} {'strain µε':>9s} "
-            f"{'success':>7s} | held-out {'tip mm':>7s} {'strain µε':>9s} {'success':>7s} | servo {'tip mm':>6s}")
+            f"{'dev µε':>7s} {'success':>7s} | held-out {'tip mm':>7s} {'strain µε':>9s} {'dev µε':>7s} "
+            f"{'success':>7s} | servo {'tip mm':>6s} {'dev µε':>7s}")
     lines = [head]
     for name, r in rows.items():
         lines.append(
             f"{name:18s} {r['steps']:>10.3g} {r['wall_s']:>7.0f} {r['steps_per_s_median']:>9.3g} | "
             f"{r['nominal_final_tip_error'] * 1e3:>10.1f} {r['nominal_strain_rms'] * 1e6:>9.1f} "
+            f"{r['nominal_strain_dev_rms'] * 1e6:>7.2f} "
             f"{r['nominal_success_rate'] * 100:>6.0f}% |          {r['held_out_final_tip_error'] * 1e3:>7.1f} "
-            f"{r['held_out_strain_rms'] * 1e6:>9.1f} {r['held_out_success_rate'] * 100:>6.0f}% | "
-            f"      {r['baseline_final_tip_error'] * 1e3:>6.1f}")
+            f"{r['held_out_strain_rms'] * 1e6:>9.1f} {r['held_out_strain_dev_rms'] * 1e6:>7.2f} "
+            f"{r['held_out_success_rate'] * 100:>6.0f}% | "
+            f"      {r['baseline_final_tip_error'] * 1e3:>6.1f} {r['baseline_strain_dev_rms'] * 1e6:>7.2f}")
     return "\n".join(lines)
 
 
