@@ -28,15 +28,18 @@ def _trajectory(plant, params, states, targets):
     return np.asarray(jnp.swapaxes(qs, 0, 1)), final
 
 
-@pytest.mark.parametrize("backend", ["interpret", "xla"])
-def test_fused_equals_the_chain_step_in_float32_with_per_env_params(backend):
+@pytest.mark.parametrize("backend, program", [("interpret", "unrolled"), ("xla", "unrolled"),
+                                              ("interpret", "looped")])
+def test_fused_equals_the_chain_step_in_float32_with_per_env_params(backend, program):
     # 500 control steps (2500 substeps) of three envs with their own tip mass, stiffness and gains
     spec, prm = P.sasaki_two_link(segments=1)
     with jax.enable_x64(False):
         prm32 = _f32(prm)
         chain = ArmPlant(spec, prm32, action_mode="target", dynamics="chain")
-        fused = ArmPlant(spec, prm32, action_mode="target", dynamics="fused", fused_backend=backend)
+        fused = ArmPlant(spec, prm32, action_mode="target", dynamics="fused", fused_backend=backend,
+                         fused_program=program)
         assert fused.dynamics == "fused" and fused._fused.substeps == chain.substeps
+        assert fused._fused.program == program
         B, T = 3, 500
         scale = jnp.array([0.6, 1.0, 1.4], jnp.float32)
         params = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (B,) + x.shape), prm32)
@@ -141,3 +144,62 @@ def test_fused_is_an_explicit_choice_with_a_backend():
     ball_spec, ball_prm = P.sasaki_two_link(segments=1, joint_type="ball")
     with pytest.raises(ValueError, match="jnt_type"):
         ArmPlant(ball_spec, ball_prm, dynamics="fused")
+
+
+def test_looped_program_in_torque_mode_on_general_frames_equals_c_mujoco():
+    # the general chain (rotated bodies and inertias, oblique axes, anchors off the body origin, a body
+    # with two hinges and a welded body adding to its parent's link): every column of the looped
+    # program's tables is exercised
+    m = mujoco.MjModel.from_xml_string(GENERAL_CHAIN)
+    chain = chain_dynamics.chain_structure(m)
+    fs = fused_dynamics.fused_structure(m, chain, substeps=3, action_mode="torque", motor_qpos=(0,), motor_dofs=(0,),
+                                        program="looped")
+    floats, ints = fused_dynamics.looped_tables(fs)
+    # elements: enter a, j0, enter b, j1, j2, enter c; links: j0 carries a, j2 carries b and then c
+    assert ints.shape[0] == (m.nbody - 1) + m.nv and floats[ints.shape[0]:, 0].tolist() == [1.0, 0.0, 1.0]
+    assert ints[:, 4].tolist() == [3, 0, 3, 3, 2, 2] and floats[:6, 16].tolist() == [0, 0, 0, 0, 0, 1]
+    model = import_mjx().put_model(m)
+    one = jnp.ones(1)
+    p = fused_dynamics.pack_params(fs, model, one, one, one, 10 * one)
+    rng = np.random.default_rng(2)
+    q0, v0, u0 = rng.uniform(-1, 1, (2, m.nq)), rng.uniform(-3, 3, (2, m.nv)), np.array([[0.7], [-12.0]])
+    s = jax.vmap(lambda q, v: fused_dynamics.pack_state(q, v, jnp.zeros(1), jnp.zeros(1), jnp.zeros(())))(
+        jnp.asarray(q0), jnp.asarray(v0))
+    step = jax.jit(jax.vmap(lambda s, u: fused_dynamics.control_step(fs, p, s, u, backend="interpret")))
+    qpos, qvel, ctrl, integral, t = (np.asarray(x) for x in fused_dynamics.unpack_state(fs, step(s, jnp.asarray(u0))))
+    for e in range(2):
+        d = mujoco.MjData(m)
+        d.qpos[:], d.qvel[:], d.ctrl[:] = q0[e], v0[e], np.clip(u0[e], -10, 10)
+        for _ in range(3):
+            mujoco.mj_step(m, d)
+        dv = np.abs(d.qvel - v0[e]).max()
+        assert dv > 1e-3
+        np.testing.assert_allclose(qvel[e], d.qvel, rtol=0, atol=1e-11 * max(dv, 1.0))
+        np.testing.assert_allclose(qpos[e], d.qpos, rtol=0, atol=1e-11)
+        assert ctrl[e, 0] == pytest.approx(np.clip(u0[e, 0], -10, 10)) and integral[e, 0] == 0
+        assert float(t[e]) == pytest.approx(d.time)
+
+
+def test_looped_program_tangents_equal_central_differences_with_per_env_params():
+    # forward mode through the looped tangent kernel: two envs with their own params, a tangent in a
+    # servo gain, the tip mass, the stiffness and every action, over three control steps
+    spec, prm = P.sasaki_two_link(segments=1)
+    plant = ArmPlant(spec, prm, action_mode="target", dynamics="fused", fused_backend="interpret",
+                     fused_program="looped")
+    actions = jnp.tile(jnp.array([0.01, -0.015, 0.005]), (3, 1))
+
+    def final(theta, actions):
+        p = prm.replace(servo_kp=prm.servo_kp * theta[0], tip_mass=theta[1],
+                        youngs_modulus=prm.youngs_modulus * theta[2])
+        s = jax.lax.scan(lambda s, a: (plant.step(p, s, a), None), plant.init(p), actions)[0]
+        return jnp.concatenate([s.data.qpos, s.data.qvel, s.servo_integral])
+
+    theta = jnp.array([1.0, float(prm.tip_mass), 1.0])
+    thetas = jnp.stack([theta, theta * jnp.array([1.2, 0.8, 1.1])])
+    dtheta, dactions = jnp.array([0.3, 1.0, -0.5]), jnp.linspace(-1.0, 1.0, actions.size).reshape(actions.shape)
+    jv = jax.jit(jax.vmap(lambda th: jax.jvp(final, (th, actions), (dtheta, dactions))[1]))(thetas)
+    many = jax.jit(jax.vmap(final, in_axes=(0, None)))
+    h = 1e-6
+    fd = (many(thetas + h * dtheta, actions + h * dactions) - many(thetas - h * dtheta, actions - h * dactions)) / (2 * h)
+    assert np.abs(fd).max() > 1e-3 and np.abs(fd[0] - fd[1]).max() > 1e-4
+    np.testing.assert_allclose(np.asarray(jv), np.asarray(fd), rtol=1e-5, atol=1e-7 * np.abs(fd).max())

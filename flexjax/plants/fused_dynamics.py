@@ -64,10 +64,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from flexjax._util import validate
 from flexjax.plants.chain_dynamics import ChainStructure
 
 BACKENDS = ("auto", "pallas", "interpret", "xla")
 ACTION_MODES = ("torque", "target")
+PROGRAMS = ("unrolled", "looped")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -93,6 +95,10 @@ class FusedStructure:
     action_mode: str
     motor_qpos: tuple[int, ...]
     motor_dofs: tuple[int, ...]
+    program: str = "unrolled"
+
+    def __post_init__(self):
+        validate.choice("program", self.program, PROGRAMS)
 
     @property
     def nv(self) -> int:
@@ -127,8 +133,9 @@ def _floats(a) -> tuple:
 
 
 def fused_structure(mj_model, chain: ChainStructure, substeps: int, action_mode: str,
-                    motor_qpos, motor_dofs) -> FusedStructure:
-    """:class:`FusedStructure` of a model the chain step supports (``chain``: its structure)."""
+                    motor_qpos, motor_dofs, program: str = "unrolled") -> FusedStructure:
+    """:class:`FusedStructure` of a model the chain step supports (``chain``: its structure);
+    ``program``: the kernel's program shape (:data:`PROGRAMS`)."""
     if action_mode not in ACTION_MODES:
         raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
     if chain.nv != mj_model.nq:
@@ -137,7 +144,8 @@ def fused_structure(mj_model, chain: ChainStructure, substeps: int, action_mode:
         chain=chain, jnt_axis=_floats(mj_model.jnt_axis), jnt_pos=_floats(mj_model.jnt_pos),
         body_quat=_floats(mj_model.body_quat), body_iquat=_floats(mj_model.body_iquat),
         timestep=float(mj_model.opt.timestep), substeps=int(substeps), action_mode=action_mode,
-        motor_qpos=tuple(int(i) for i in motor_qpos), motor_dofs=tuple(int(i) for i in motor_dofs))
+        motor_qpos=tuple(int(i) for i in motor_qpos), motor_dofs=tuple(int(i) for i in motor_dofs),
+        program=program)
 
 
 def pack_params(fs: FusedStructure, model, servo_kp, servo_ki, servo_kd, torque_limit):
@@ -417,10 +425,360 @@ def control_step_rows(fs: FusedStructure, p, s, a):
     return [*qpos, *qvel, *ctrl, *integral, t]
 
 
+# ------------------------------------------------------------------ the looped program
+
+# The looped program keeps what its sweeps pass between them in per-program scratch rows (an extra
+# kernel output no caller reads): per hinge j, the row j * _SCRATCH_WIDTH + offset of each field;
+# hinge row nv is a sink for the writes of elements that are not hinges.
+_SCRATCH = dict(axis=(0, 6), vel=(6, 6), bias=(12, 6), inertia=(18, 10), force=(28, 1), u=(29, 6), pivot=(35, 1),
+                u_scalar=(36, 1))
+_SCRATCH_WIDTH = 37
+# element table columns (floats): frame rotation, joint anchor, joint axis, "enters a body", "adds to an
+# inertia already written", inertia frame; hinge rows after the elements: "carries a link inertia"
+_E_ROT, _E_JPOS, _E_AXIS, _E_BODY, _E_ADD, _E_IROT, _E_WIDTH = 0, 9, 12, 15, 16, 17, 32
+# element table columns (ints): qpos row, scratch hinge row, body_pos param row, body index - 1, link row
+_I_Q, _I_HINGE, _I_BODY_POS, _I_BODY, _I_LINK, _I_WIDTH = 0, 1, 2, 3, 4, 8
+
+
+def _param_offsets(fs: FusedStructure) -> dict[str, int]:
+    out, i = {}, 0
+    for k, n in fs.param_sizes.items():
+        out[k] = i
+        i += n
+    return out
+
+
+def looped_tables(fs: FusedStructure):
+    """The looped program's constant tables (numpy): ``(floats [n_elements + nv, 32], ints [n_elements, 8])``.
+
+    The chain as a sequence of elements, for each body in order: one that enters the body (its
+    ``body_pos`` and orientation), then one per hinge of the body (its anchor and axis); the body's
+    inertia is added to its link after its last element (``last_dof_of_body``; bodies that do not
+    move add to the sink row). A hinge element's frame rotation is the identity; an entering
+    element's axis is zero, so its joint rotation is the identity whatever angle it reads."""
+    st, nv = fs.chain, fs.nv
+    off = _param_offsets(fs)
+    floats, ints, written = [], [], set()
+    eye = np.eye(3).reshape(-1)
+    for b in range(1, st.nbody):
+        items = [None] + list(st.joints_of_body[b])
+        for n, j in enumerate(items):
+            f, i = np.zeros(_E_WIDTH), np.zeros(_I_WIDTH, np.int64)
+            if j is None:
+                f[_E_ROT:_E_ROT + 9] = np.asarray(_quat_to_mat(fs.body_quat[b])).reshape(-1)
+                f[_E_BODY] = 1.0
+                i[_I_Q], i[_I_HINGE] = 0, nv
+            else:
+                f[_E_ROT:_E_ROT + 9] = eye
+                f[_E_JPOS:_E_JPOS + 3] = fs.jnt_pos[j]
+                f[_E_AXIS:_E_AXIS + 3] = fs.jnt_axis[j]
+                i[_I_Q], i[_I_HINGE] = j, j
+            i[_I_BODY_POS], i[_I_BODY] = off["body_pos"] + 3 * (b - 1), b - 1
+            f[_E_IROT:_E_IROT + 9] = np.asarray(_quat_to_mat(fs.body_iquat[b])).reshape(-1)
+            link = st.last_dof_of_body[b] if n == len(items) - 1 else -1
+            if link >= 0:
+                f[_E_ADD] = float(link in written)
+                written.add(link)
+                i[_I_LINK] = link
+            else:
+                i[_I_LINK] = nv
+            floats.append(f)
+            ints.append(i)
+    hinges = np.zeros((nv, _E_WIDTH))
+    hinges[sorted(written), 0] = 1.0
+    return np.concatenate([np.stack(floats), hinges]), np.stack(ints).astype(np.int32)
+
+
+class _Dual(tuple):
+    """A (primal, tangent) pair of lane arrays in the tangent kernel's looped program."""
+
+    __slots__ = ()
+
+    def __new__(cls, p, t):
+        return tuple.__new__(cls, (p, t))
+
+
+jax.tree_util.register_pytree_node(_Dual, lambda d: (tuple(d), None), lambda _, c: _Dual(*c))
+
+
+def _is_dual(x) -> bool:
+    return isinstance(x, _Dual)
+
+
+def _element_math(rot, pos, v, q, qd, t, ipos, mass, diag, stiff, q_spring, damp, inertia_old, e):
+    """One element of the looped kinematics sweep (:func:`looped_tables`; ``e``: its float row).
+    Returns the new ``(rot, pos, v)`` and the hinge's axis, velocity, bias acceleration, passive
+    force and its link's inertia (``[I_o (xx, xy, xz, yy, yz, zz), m c, m]`` at the world origin)."""
+    frame = [list(e[_E_ROT + 3 * r:_E_ROT + 3 * r + 3]) for r in range(3)]
+    jp, axis = list(e[_E_JPOS:_E_JPOS + 3]), list(e[_E_AXIS:_E_AXIS + 3])
+    irot = [list(e[_E_IROT + 3 * r:_E_IROT + 3 * r + 3]) for r in range(3)]
+    pos = _vadd(pos, _mv(rot, [x * e[_E_BODY] for x in t]))
+    rot = _mm(rot, frame)
+    anchor = _vadd(pos, _mv(rot, jp))
+    axis_w = _mv(rot, axis)
+    ax6 = axis_w + _cross(anchor, axis_w)
+    k = _skew(axis)
+    kk = _mm(k, k)
+    s, c1 = jnp.sin(q), 1 - jnp.cos(q)
+    r = [[_add(_add(1.0 if i == n else 0.0, _mul(k[i][n], s)), _mul(kk[i][n], c1)) for n in range(3)]
+         for i in range(3)]
+    rot = _mm(rot, r)
+    pos = [_sub(a, x) for a, x in zip(anchor, _mv(rot, jp))]
+    sqd = _scale(ax6, qd)
+    bias = _cross_motion(v, sqd)
+    v = _vadd(v, sqd)
+    force = -(stiff * (q - q_spring)) - damp * qd
+    com = _vadd(pos, _mv(rot, ipos))
+    r_i = _mm(rot, irot)
+    ic = _sym(lambda i, n: _sum([_mul(_mul(r_i[i][c], diag[c]), r_i[n][c]) for c in range(3)]), 3)
+    cc = _dot(com, com)
+    upper = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+    contrib = [ic[i][n] + mass * ((cc if i == n else 0.0) - com[i] * com[n]) for i, n in upper]
+    contrib += [mass * x for x in com] + [mass]
+    inertia = [c + jnp.where(e[_E_ADD] > 0, o, jnp.zeros_like(o)) for c, o in zip(contrib, inertia_old)]
+    return (rot, pos, v), (ax6, v, bias, force, inertia)
+
+
+def _spatial_of(li):
+    """The 6 x 6 spatial inertia of its compact form ``[I_o (6), m c (3), m]``."""
+    i00, i01, i02, i11, i12, i22, h0, h1, h2, m = li
+    return [[i00, i01, i02, 0.0, -h2, h1], [i01, i11, i12, h2, 0.0, -h0], [i02, i12, i22, -h1, h0, 0.0],
+            [0.0, h2, -h1, m, 0.0, 0.0], [-h2, 0.0, h0, 0.0, m, 0.0], [h1, -h0, 0.0, 0.0, 0.0, m]]
+
+
+_UPPER6 = tuple((i, n) for i in range(6) for n in range(i, 6))
+
+
+def _inward_math(ia_child, pa_child, ax, vel, bias, li, force, armature, damping, has_link, h):
+    """One hinge of the looped inward sweep: the articulated inertia and bias force it passes to its
+    parent, and its ``u``, ``1 / D`` and ``u_scalar``."""
+    li = [jnp.where(has_link > 0, x, jnp.zeros_like(x)) for x in li]
+    spatial = _spatial_of(li)
+    child = [[None] * 6 for _ in range(6)]
+    for (i, n), x in zip(_UPPER6, ia_child):
+        child[i][n] = child[n][i] = x
+    ia = _sym(lambda i, n: _add(spatial[i][n], child[i][n]))
+    pa = _vadd(_cross_force(vel, _mv(spatial, vel)), pa_child)
+    u = _mv(ia, ax)
+    d = _add(_add(_dot(ax, u), armature), _mul(h, damping))
+    us = _sub(force, _dot(ax, pa))
+    inv_d = 1.0 / d
+    ud = [_mul(x, inv_d) for x in u]
+    ia_next = _sym(lambda i, n: _sub(ia[i][n], _mul(u[i], ud[n])))
+    pa_next = _vadd(_vadd(pa, _mv(ia_next, bias)), _scale(u, us * inv_d))
+    return ([ia_next[i][n] for i, n in _UPPER6], pa_next), (u, inv_d, us)
+
+
+def _outward_math(acc, bias, u, pivot, us, ax, qpos, qvel, h):
+    acc = _vadd(acc, bias)
+    qdd = _sub(us, _dot(u, acc)) * pivot
+    acc = _vadd(acc, _scale(ax, qdd))
+    qvel = qvel + h * qdd
+    return acc, (qpos + h * qvel, qvel)
+
+
+def _servo_math(fs: FusedStructure, prm, a, qpos_m, qvel_m, integral):
+    """Torques and new integrals of the servo (:func:`control_step_rows`' substep), motor by motor."""
+    h, lim = fs.timestep, prm["torque_limit"]
+    if fs.action_mode == "torque":
+        return [_clip(a[i], -lim[i], lim[i]) for i in range(fs.nu)], list(integral)
+    torque, new_int = [], []
+    for i in range(fs.nu):
+        error = a[i] - qpos_m[i]
+        trial = integral[i] + error * h
+        raw = prm["servo_kp"][i] * error + prm["servo_ki"][i] * trial - prm["servo_kd"][i] * qvel_m[i]
+        torque.append(_clip(raw, -lim[i], lim[i]))
+        new_int.append(jnp.where(jnp.abs(raw) > lim[i], integral[i], trial))
+    return torque, new_int
+
+
+def _looped_kernel(fs: FusedStructure, dual: bool, blk: int, dtype, n_elements: int, scratch_rows: int):
+    """The looped program as a Pallas kernel body: ``refs``: params, state, action (each followed by
+    its tangent when ``dual``), the float and int tables, the output state (its tangent rows after
+    the state's) and the scratch."""
+    nv, nu, n_s, h = fs.nv, fs.nu, fs.n_state, fs.timestep
+    off = _param_offsets(fs)
+    st = fs.chain
+
+    def kernel(*refs):
+        if dual:
+            p_ref, dp_ref, s_ref, ds_ref, a_ref, da_ref, ft_ref, it_ref, out_ref, scr_ref = refs
+        else:
+            (p_ref, s_ref, a_ref, ft_ref, it_ref, out_ref, scr_ref), dp_ref, ds_ref, da_ref = refs, None, None, None
+
+        def lanes(x):
+            return jnp.broadcast_to(jnp.asarray(x, dtype), (blk,))
+
+        def read(ref, dref, row, t_off=0):
+            return _Dual(ref[row, :], dref[row + t_off, :]) if dual else ref[row, :]
+
+        def write(ref, row, x, t_off):
+            if dual:
+                ref[row, :] = lanes(x[0])
+                ref[row + t_off, :] = lanes(x[1])
+            else:
+                ref[row, :] = lanes(x)
+
+        prm_ = lambda row: read(p_ref, dp_ref, row)  # noqa: E731
+        state = lambda row: read(out_ref, out_ref, row, n_s)  # noqa: E731
+        set_state = lambda row, x: write(out_ref, row, x, n_s)  # noqa: E731
+        scratch = lambda j, field, c=0: read(scr_ref, scr_ref, j * _SCRATCH_WIDTH + _SCRATCH[field][0] + c,  # noqa: E731
+                                             scratch_rows)
+
+        def set_scratch(j, field, xs):
+            for c, x in enumerate(xs):
+                write(scr_ref, j * _SCRATCH_WIDTH + _SCRATCH[field][0] + c, x, scratch_rows)
+
+        def pure(fn, *args, const=()):
+            """``fn(*args, *const)``; in the tangent kernel, its jvp on the duals among ``args``."""
+            if not dual:
+                return fn(*args, *const)
+            prim = jax.tree_util.tree_map(lambda d: d[0] if _is_dual(d) else d, args, is_leaf=_is_dual)
+            tang = jax.tree_util.tree_map(lambda d: d[1] if _is_dual(d) else jnp.zeros_like(d), args, is_leaf=_is_dual)
+            out, dout = jax.jvp(lambda *x: fn(*x, *const), prim, tang)
+            return jax.tree_util.tree_map(lambda x, dx: _Dual(lanes(x), lanes(dx)), out, dout)
+
+        def const_lanes(x):
+            return _Dual(lanes(x), lanes(0.0)) if dual else lanes(x)
+
+        def fix(tree):  # loop carries keep one shape
+            if dual:
+                return jax.tree_util.tree_map(lambda d: _Dual(lanes(d[0]), lanes(d[1])), tree, is_leaf=_is_dual)
+            return jax.tree_util.tree_map(lanes, tree)
+
+        def copy_in(k, _):
+            out_ref[k, :] = s_ref[k, :]
+            if dual:
+                out_ref[k + n_s, :] = ds_ref[k, :]
+            return _
+
+        jax.lax.fori_loop(0, n_s, copy_in, 0)
+        servo_prm = {k: [prm_(off[k] + i) for i in range(fs.nu)]
+                     for k in ("servo_kp", "servo_ki", "servo_kd", "torque_limit")}
+        action = [read(a_ref, da_ref, i) for i in range(nu)]
+        gear = [prm_(off["actuator_gear"] + i) for i in range(nu)]
+        gravity = [prm_(off["gravity"] + i) for i in range(3)]
+        n_el = n_elements
+
+        def substep(_, carry):
+            qpos_m = [state(r) for r in fs.motor_qpos]
+            qvel_m = [state(nv + r) for r in fs.motor_dofs]
+            integral = [state(2 * nv + nu + i) for i in range(nu)]
+            torque, integral = pure(lambda *x: _servo_math(fs, *x), servo_prm, action, qpos_m, qvel_m, integral)
+
+            def element(e, carry):
+                fr = [ft_ref[e, c] for c in range(_E_IROT + 9)]
+                q_row, j, bp_row, bi, link = (it_ref[e, c] for c in (_I_Q, _I_HINGE, _I_BODY_POS, _I_BODY, _I_LINK))
+                args = (*carry, state(q_row), state(nv + q_row), [prm_(bp_row + c) for c in range(3)],
+                        [prm_(off["body_ipos"] + 3 * bi + c) for c in range(3)], prm_(off["body_mass"] + bi),
+                        [prm_(off["body_inertia"] + 3 * bi + c) for c in range(3)],
+                        prm_(off["jnt_stiffness"] + q_row), prm_(off["qpos_spring"] + q_row),
+                        prm_(off["dof_damping"] + q_row), [scratch(link, "inertia", c) for c in range(10)])
+                carry, (ax6, vel, bias, force, inertia) = pure(_element_math, *args, const=(fr,))
+                set_scratch(j, "axis", ax6)
+                set_scratch(j, "vel", vel)
+                set_scratch(j, "bias", bias)
+                set_scratch(j, "force", [force])
+                set_scratch(link, "inertia", inertia)
+                return fix(carry)
+
+            eye = [[const_lanes(1.0 if i == n else 0.0) for n in range(3)] for i in range(3)]
+            zero3 = [const_lanes(0.0) for _ in range(3)]
+            jax.lax.fori_loop(0, n_el, element, (eye, zero3, zero3 + zero3))
+            for a, k in enumerate(st.actuator_dof):
+                f = pure(lambda f, g, u: f + g * u, scratch(k, "force"), gear[a], torque[a])
+                set_scratch(k, "force", [f])
+
+            def inward(i, carry):
+                k = nv - 1 - i
+                args = (*carry, [scratch(k, "axis", c) for c in range(6)], [scratch(k, "vel", c) for c in range(6)],
+                        [scratch(k, "bias", c) for c in range(6)], [scratch(k, "inertia", c) for c in range(10)],
+                        scratch(k, "force"), prm_(off["dof_armature"] + k), prm_(off["dof_damping"] + k))
+                carry, (u, pivot, us) = pure(_inward_math, *args, const=(ft_ref[n_el + k, 0], h))
+                set_scratch(k, "u", u)
+                set_scratch(k, "pivot", [pivot])
+                set_scratch(k, "u_scalar", [us])
+                return fix(carry)
+
+            zero = const_lanes(0.0)
+            jax.lax.fori_loop(0, nv, inward, ([zero] * 21, [zero] * 6))
+
+            def outward(k, acc):
+                args = (acc, [scratch(k, "bias", c) for c in range(6)], [scratch(k, "u", c) for c in range(6)],
+                        scratch(k, "pivot"), scratch(k, "u_scalar"), [scratch(k, "axis", c) for c in range(6)],
+                        state(k), state(nv + k))
+                acc, (q, qd) = pure(_outward_math, *args, const=(h,))
+                set_state(k, q)
+                set_state(nv + k, qd)
+                return fix(acc)
+
+            acc0 = pure(lambda g: [0.0 * g[0]] * 3 + [-x for x in g], gravity)
+            jax.lax.fori_loop(0, nv, outward, fix(acc0))
+            for i in range(nu):
+                set_state(2 * nv + i, torque[i])
+                set_state(2 * nv + nu + i, integral[i])
+            set_state(n_s - 1, pure(lambda t: t + h, state(n_s - 1)))
+            return carry
+
+        jax.lax.fori_loop(0, fs.substeps, substep, 0)
+
+    return kernel
+
+
+def _looped_call(fs: FusedStructure, inputs, shared, n_out, dtype, interpret, block, num_warps):
+    """The looped program as a Pallas kernel over ``inputs`` (as :func:`_kernel_call`'s: params, state,
+    action, each followed by its tangent in the tangent kernel, ``n_out == 2 * n_state``)."""
+    from jax.experimental import pallas as pl
+
+    dual = n_out == 2 * fs.n_state
+    B = max(x.shape[1] for x, sh in zip(inputs, shared) if not sh)
+    blk, num_warps, Bp = _block_layout(B, block, num_warps)
+    ft, it = looped_tables(fs)
+    n_el = it.shape[0]
+    ft = np.pad(ft, ((0, _next_pow2(ft.shape[0]) - ft.shape[0]), (0, 0)))
+    it = np.pad(it, ((0, _next_pow2(n_el) - n_el), (0, 0)))
+    arrays, specs = [], []
+    for x, sh in zip(inputs, shared):
+        R = x.shape[0]
+        if sh:
+            x = jnp.broadcast_to(x[:, None], (R, blk))
+            specs.append(pl.BlockSpec((R, blk), lambda i: (0, 0)))
+        else:
+            if Bp > B:
+                x = jnp.pad(x, ((0, 0), (0, Bp - B)), mode="edge")
+            specs.append(pl.BlockSpec((R, blk), lambda i: (0, i)))
+        arrays.append(x)
+    arrays += [jnp.asarray(ft, dtype), jnp.asarray(it)]
+    specs += [pl.BlockSpec(ft.shape, lambda i: (0, 0)), pl.BlockSpec(it.shape, lambda i: (0, 0))]
+    scratch_rows = (fs.nv + 1) * _SCRATCH_WIDTH
+    n_scr = scratch_rows * (2 if dual else 1)
+    kernel = _looped_kernel(fs, dual, blk, dtype, n_el, scratch_rows)
+    kwargs = {}
+    if not interpret:
+        from jax.experimental.pallas import triton as plgpu
+
+        kwargs["compiler_params"] = plgpu.CompilerParams(num_warps=num_warps, num_stages=1)
+    out, _ = pl.pallas_call(
+        kernel, out_shape=(jax.ShapeDtypeStruct((n_out, Bp), dtype), jax.ShapeDtypeStruct((n_scr, Bp), dtype)),
+        grid=(Bp // blk,), in_specs=specs,
+        out_specs=(pl.BlockSpec((n_out, blk), lambda i: (0, i)), pl.BlockSpec((n_scr, blk), lambda i: (0, i))),
+        interpret=interpret, **kwargs)(*arrays)
+    return out[:, :B]
+
+
 # ------------------------------------------------------------------ backends
 
 def _next_pow2(n: int) -> int:
     return 1 << max(0, math.ceil(math.log2(max(n, 1))))
+
+
+def _block_layout(B: int, block, num_warps):
+    """``(envs per program, warps per program, padded batch)`` for a batch of ``B``."""
+    if block is None:  # blocks of 128 lanes while that leaves two programs per multiprocessor (132 on an H100)
+        block = next((b for b in (128, 64) if B >= 264 * b), 32)
+    blk = min(block, _next_pow2(B))
+    num_warps = num_warps or max(1, blk // 32)  # one env per thread
+    return blk, num_warps, -(-B // blk) * blk
 
 
 def _kernel_call(rows_fn, inputs, shared, n_out, dtype, interpret, block, num_warps):
@@ -430,11 +788,7 @@ def _kernel_call(rows_fn, inputs, shared, n_out, dtype, interpret, block, num_wa
     from jax.experimental import pallas as pl
 
     B = max(x.shape[1] for x, sh in zip(inputs, shared) if not sh)
-    if block is None:  # blocks of 128 lanes while that leaves two programs per multiprocessor (132 on an H100)
-        block = next((b for b in (128, 64) if B >= 264 * b), 32)
-    blk = min(block, _next_pow2(B))
-    num_warps = num_warps or max(1, blk // 32)  # one env per thread
-    Bp = -(-B // blk) * blk
+    blk, num_warps, Bp = _block_layout(B, block, num_warps)
     arrays, specs, rows = [], [], []
     for x, sh in zip(inputs, shared):
         R = x.shape[0]
@@ -488,7 +842,10 @@ def _fused_fn(fs: FusedStructure, interpret: bool, block: int, num_warps: int):
         dtype = batched_args[0].dtype
         ins = [p if shared_p else _lanes(p, lead) for p in param_args] + [_lanes(x, lead) for x in batched_args]
         flags = [shared_p] * len(param_args) + [False] * len(batched_args)
-        out = _kernel_call(rows_fn, ins, flags, n_out, dtype, interpret, block, num_warps)
+        if fs.program == "looped":
+            out = _looped_call(fs, ins, flags, n_out, dtype, interpret, block, num_warps)
+        else:
+            out = _kernel_call(rows_fn, ins, flags, n_out, dtype, interpret, block, num_warps)
         return out.T.reshape(lead + (n_out,))
 
     def batching_rule(n_params_args, fn, primal_args=None):

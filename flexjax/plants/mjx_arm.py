@@ -110,6 +110,9 @@ class ArmPlant:
         physics, a different program for XLA (docs/design.md, "the chain step's small sums").
       fused_backend: how ``dynamics="fused"`` runs its kernel
         (:data:`flexjax.plants.fused_dynamics.BACKENDS`; ``"auto"``: Pallas on a GPU, XLA elsewhere).
+      fused_program: the shape of that kernel's program
+        (:data:`flexjax.plants.fused_dynamics.PROGRAMS`): ``"unrolled"`` (straight-line per substep) or
+        ``"looped"`` (loops over the hinges; the same size for any chain).
     """
 
     spec: ArmSpec
@@ -119,6 +122,7 @@ class ArmPlant:
     dynamics: str = "auto"
     chain_sums: str = "reduce"
     fused_backend: str = "auto"
+    fused_program: str = "unrolled"
     matmul_precision: str | None = PHYSICS_MATMUL_PRECISION  # static: flexjax._util.precision
 
     def __post_init__(self):
@@ -149,8 +153,9 @@ class ArmPlant:
         fused = None
         if self.dynamics == "fused":
             validate.choice("fused_backend", self.fused_backend, fused_dynamics.BACKENDS)
+            validate.choice("fused_program", self.fused_program, fused_dynamics.PROGRAMS)
             fused = fused_dynamics.fused_structure(mj_model, chain, choice.substeps, self.action_mode,
-                                                   layout.motor_qpos(), layout.motor_dofs())
+                                                   layout.motor_qpos(), layout.motor_dofs(), self.fused_program)
         site_ids = {
             "tip": mj_model.site("tip").id,
             "gauge": [mj_model.site(f"link{i}_gauge").id for i in range(self.spec.n_links)],
