@@ -146,6 +146,8 @@ def _variants(names, spec, prm, block, warps):
             out[n] = _plant(spec, prm, "chain", chain_sums="unrolled")
         elif n == "fused":
             out[n] = _plant(spec, prm, "fused", fused_backend=_KERNEL)
+        elif n == "fused_looped":
+            out[n] = _plant(spec, prm, "fused", fused_backend=_KERNEL, fused_program="looped")
         elif n == "fused_xla":
             out[n] = _plant(spec, prm, "fused", fused_backend="xla")
         else:
@@ -190,7 +192,7 @@ def cmd_probe(a):
 
     spec, prm = _arm(a.segments, a.spring_layout)
     chain = _plant(spec, prm, "chain")
-    fused = _plant(spec, prm, "fused", fused_backend=_KERNEL)
+    fused = _plant(spec, prm, "fused", fused_backend=_KERNEL, fused_program=a.program)
     fs = fused._fused
     dtype = jnp.float32
     prm_j = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), prm)
@@ -202,7 +204,7 @@ def cmd_probe(a):
     qpos = 0.1 * jax.random.normal(key, (B, fs.nv), dtype)
     st = jax.vmap(lambda q: F.pack_state(q, s0.data.qvel, s0.data.ctrl, s0.servo_integral, s0.data.time))(qpos)
     act = jax.random.uniform(key, (B, fs.nu), dtype, -0.3, 0.3)
-    _emit(a.out, dict(probe="structure", segments=a.segments, nv=fs.nv, nu=fs.nu, n_params=fs.n_params,
+    _emit(a.out, dict(probe="structure", program=fs.program, segments=a.segments, nv=fs.nv, nu=fs.nu, n_params=fs.n_params,
                       n_state=fs.n_state, substeps=fs.substeps, jax=jax.__version__,
                       device=str(jax.devices()[0].device_kind)))
     def probe_jvp(block, warps):
@@ -267,6 +269,7 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--configs", type=lambda s: tuple(int(x) for x in s.split(",")), nargs="+",
                     default=[(128, 4)], help="probe: block,num_warps pairs")
+    ap.add_argument("--program", default="unrolled", help="probe: the fused kernel's program shape (unrolled, looped)")
     ap.add_argument("--block", type=int, default=0)
     ap.add_argument("--warps", type=int, default=0)
     ap.add_argument("--hlo", action="store_true")
