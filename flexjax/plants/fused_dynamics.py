@@ -732,7 +732,7 @@ def _looped_call(fs: FusedStructure, inputs, shared, n_out, dtype, interpret, bl
 
     dual = n_out == 2 * fs.n_state
     B = max(x.shape[1] for x, sh in zip(inputs, shared) if not sh)
-    blk, num_warps, Bp = _block_layout(B, block, num_warps)
+    blk, num_warps, Bp = _block_layout(B, block, num_warps, envs_per_thread=2)
     ft, it = looped_tables(fs)
     n_el = it.shape[0]
     ft = np.pad(ft, ((0, _next_pow2(ft.shape[0]) - ft.shape[0]), (0, 0)))
@@ -772,12 +772,13 @@ def _next_pow2(n: int) -> int:
     return 1 << max(0, math.ceil(math.log2(max(n, 1))))
 
 
-def _block_layout(B: int, block, num_warps):
-    """``(envs per program, warps per program, padded batch)`` for a batch of ``B``."""
+def _block_layout(B: int, block, num_warps, envs_per_thread: int = 1):
+    """``(envs per program, warps per program, padded batch)`` for a batch of ``B``. The looped
+    program measured fastest with two envs per thread on an H100 (docs/design.md, "The fused kernel")."""
     if block is None:  # blocks of 128 lanes while that leaves two programs per multiprocessor (132 on an H100)
         block = next((b for b in (128, 64) if B >= 264 * b), 32)
     blk = min(block, _next_pow2(B))
-    num_warps = num_warps or max(1, blk // 32)  # one env per thread
+    num_warps = num_warps or max(1, blk // (32 * envs_per_thread))
     return blk, num_warps, -(-B // blk) * blk
 
 
