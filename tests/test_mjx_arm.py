@@ -172,3 +172,50 @@ def test_the_mujoco_model_is_built_once_per_plant(monkeypatch):
     plant = mjx_arm.ArmPlant(spec, prm, dynamics="chain")
     assert len(calls) == 1
     assert plant.mj_model.opt.timestep == pytest.approx(plant.physics_dt)
+
+
+def test_the_params_to_model_mapping_is_traced_once_per_rollout(monkeypatch):
+    """A rollout and a closed loop bind the params before their scan (ArmPlant.bind): one trace of
+    the params -> model mapping for the observe and the step of every control step; a bound model
+    is the mapped one, sensors off for step, on for observe."""
+    from flexjax.control.closed_loop import closed_loop
+    from flexjax.control.servo import ServoConfig, pid_servo, servo_params
+    from flexjax.plants import mjx_arm
+
+    calls = []
+    real = mjx_arm.model_arrays
+
+    def counting(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    spec, prm = P.abduljabbar_one_link(segments=1)
+    plant = ArmPlant(spec, prm, action_mode="torque", dynamics="chain")
+    state = jax.eval_shape(plant.init, prm)  # traced only: nothing here runs the arm
+    monkeypatch.setattr(mjx_arm, "model_arrays", counting)
+
+    def traced(f, *args):
+        calls.clear()
+        jax.make_jaxpr(f)(*args)
+        return len(calls)
+
+    actions = jnp.full((4, 1), 0.01)
+    assert traced(lambda p: rollout(plant, p, state, actions), prm) == 1
+    assert traced(lambda p: rollout(plant, p, state, lambda y: -y["q"], T=4), prm) == 1
+    assert traced(lambda p: rollout(plant, p, state, actions, adjoint="remat"), prm) == 1
+    servo = pid_servo(ServoConfig(dt=plant.control_dt, n_joints=1))
+    refs = jnp.zeros((4, 1))
+    assert traced(lambda p: closed_loop(plant, p, servo, servo_params(1.0, 0.1, 0.01), state, refs), prm) == 1
+    # the step API itself: plain params map in step and in observe, bound ones not again
+    step_observe = lambda p, s: (plant.step(p, s, actions[0]), plant.observe(p, s))  # noqa: E731
+    assert traced(step_observe, prm, state) == 2
+    assert traced(lambda p, s: step_observe(plant.bind(p), s), prm, state) == 1
+    bound = plant.bind(prm)
+    assert plant.bind(bound) is bound
+    for with_sensors in (False, True):
+        want, got = plant.model(prm, with_sensors), plant.model(bound, with_sensors)
+        assert jax.tree_util.tree_structure(got) == jax.tree_util.tree_structure(want)  # static options too
+        assert got.opt.disableflags == want.opt.disableflags
+        for (path, w), g in zip(jax.tree_util.tree_leaves_with_path(want), jax.tree_util.tree_leaves(got)):
+            np.testing.assert_array_equal(np.asarray(g), np.asarray(w), err_msg=jax.tree_util.keystr(path))
+    assert plant.model(prm).opt.disableflags != plant.model(prm, with_sensors=True).opt.disableflags

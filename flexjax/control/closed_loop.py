@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from flexjax.control.base import closed_loop_step
 from flexjax.plants.adjoint import Adjoint, as_adjoint
+from flexjax.plants.base import bind
 
 
 def closed_loop(plant, params, controller, cparams, pstate, refs, adjoint: Adjoint | str = "full",
@@ -26,6 +27,7 @@ def closed_loop(plant, params, controller, cparams, pstate, refs, adjoint: Adjoi
       ``(ys, us)``: observations before each step ``[T, ...]``, actions ``[T, nu]``.
     """
     adjoint = as_adjoint(adjoint, window)
+    params = bind(plant, params)  # what step and observe derive from the params, traced once
     step = closed_loop_step(plant, controller)
     body = lambda carry, ref: step(params, cparams, carry, ref)  # noqa: E731
     carry = (pstate, controller.init(cparams))

@@ -10,6 +10,11 @@ Every plant is a frozen (hashable, static) object with three pure methods::
 differentiate); static structure lives on the plant object itself, which is
 hashed and never traced. ``plant.control_dt`` is the length of one ``step`` in
 seconds and ``plant.action_size`` the length of the action vector.
+
+A plant may also have ``bind(params)``: what its ``step`` and ``observe`` derive
+from the params (the MJX arm: the ``mjx.Model`` they map to), computed once and
+taken by ``step`` and ``observe`` in place of the params. A rollout calls
+:func:`bind` before its scan, so that work is traced once per rollout.
 """
 
 from __future__ import annotations
@@ -37,3 +42,13 @@ class Plant(Protocol):
 
     def observe(self, params: Any, state: Any) -> dict[str, jax.Array]:
         """Sensor readings as a dict of arrays (SI units, radians)."""
+
+
+def bind(plant: Any, params: Any) -> Any:
+    """``plant.bind(params)`` where the plant has ``bind``, else ``params`` as they are: the params a
+    rollout hands to every ``step`` and ``observe`` (module docstring)."""
+    fn = getattr(plant, "bind", None)
+    return params if fn is None else fn(params)
+
+
+__all__ = ["Plant", "bind"]

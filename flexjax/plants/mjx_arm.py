@@ -6,9 +6,14 @@
     y     = plant.observe(params, state)
 
 ``params`` (:class:`flexjax.model.params.ArmParams`) are written into the
-``mjx.Model`` on every call through :func:`flexjax.model.layout.model_arrays`, so
-each env of a ``vmap`` may carry its own tip mass, stiffness, damping, ... and
-``jax.grad`` flows into all of them. The static structure (segment count, joint
+``mjx.Model`` through :func:`flexjax.model.layout.model_arrays`, so each env of a
+``vmap`` may carry its own tip mass, stiffness, damping, ... and ``jax.grad``
+flows into all of them. ``plant.bind(params)`` does that mapping once and
+returns :class:`BoundArmParams`, which ``init``, ``step`` and ``observe`` take in
+place of the params (same numbers); the rollouts of :mod:`flexjax.plants.rollout`
+and :mod:`flexjax.control.closed_loop` bind the params before their scan
+(:func:`flexjax.plants.base.bind`), so the mapping is traced once per rollout,
+not in every ``step`` and ``observe``. The static structure (segment count, joint
 type) and the physics step come from the spec and the nominal params given at
 construction; the step is re-checked for stability there.
 
@@ -79,6 +84,20 @@ class ArmState:
     data: Any
     servo_integral: jax.Array
     time: jax.Array
+
+
+@struct.dataclass
+class BoundArmParams:
+    """Params with the ``mjx.Model`` they map to (:meth:`ArmPlant.bind`); ``init``, ``step`` and
+    ``observe`` take it in place of the :class:`~flexjax.model.params.ArmParams`.
+
+    ``model`` is the plant's model with every params-dependent array written (sensors on;
+    ``step`` turns them off, a static option). A pytree: it goes through ``jit``, ``vmap``,
+    ``grad`` and scans like the params it holds.
+    """
+
+    params: ArmParams
+    model: Any
 
 
 @struct.dataclass
@@ -188,7 +207,7 @@ class ArmPlant:
     def default_params(self) -> ArmParams:
         return self.params
 
-    def check_params(self, params: ArmParams, what: str = "params") -> None:
+    def check_params(self, params: ArmParams | BoundArmParams, what: str = "params") -> None:
         """Refuse params this plant cannot simulate faithfully; raise ``ValueError`` naming the field.
 
         Every field in range (:func:`flexjax.model.params.validate_params`: finite, masses >= 0,
@@ -197,6 +216,8 @@ class ArmPlant:
         the plant takes. Skipped for traced params (under ``jit`` / ``grad``: call it on the
         concrete params first, as :func:`flexjax.plants.rollout.rollout` and the reach env do).
         """
+        if isinstance(params, BoundArmParams):
+            params = params.params
         if not validate.is_concrete(params):
             return
         validate_params(self.spec, params)
@@ -212,9 +233,28 @@ class ArmPlant:
                 "params (ArmPlant(spec, params)) or with the stiffest params it will simulate")
 
     # --- params -> model ---------------------------------------------------------
-    def model(self, params: ArmParams, with_sensors: bool = False):
-        """``mjx.Model`` with every params-dependent array replaced (traceable)."""
-        base = self._sensor_model if with_sensors else self._step_model
+    def bind(self, params: ArmParams | BoundArmParams) -> BoundArmParams:
+        """``params`` with the model they map to, computed once (traceable; a :class:`BoundArmParams`
+        is returned as it is). ``step`` and ``observe`` of the result give the numbers of ``params``."""
+        if isinstance(params, BoundArmParams):
+            return params
+        return BoundArmParams(params=params, model=self._mapped(self._sensor_model, params))
+
+    def model(self, params: ArmParams | BoundArmParams, with_sensors: bool = False):
+        """``mjx.Model`` with every params-dependent array replaced (traceable); for
+        :class:`BoundArmParams` the bound one (sensors off unless ``with_sensors``)."""
+        return self._unbind(params, with_sensors)[1]
+
+    def _unbind(self, params, with_sensors: bool):
+        """(ArmParams, model) of params or bound params; the mapping runs only for plain params."""
+        if isinstance(params, BoundArmParams):
+            model = params.model
+            if not with_sensors:
+                model = model.replace(opt=model.opt.replace(disableflags=self._step_model.opt.disableflags))
+            return params.params, model
+        return params, self._mapped(self._sensor_model if with_sensors else self._step_model, params)
+
+    def _mapped(self, base, params: ArmParams):
         arr = model_arrays(self.spec, params, self.layout)
         site_pos = base.site_pos.at[self._site_ids["tip"], 2].set(arr["tip_site_z"])
         site_pos = site_pos.at[jnp.array(self._site_ids["gauge"]), 2].set(arr["gauge_site_z"])
@@ -234,8 +274,9 @@ class ArmPlant:
 
     # --- the step API ----------------------------------------------------------------
     @exact_matmuls
-    def init(self, params: ArmParams, key: jax.Array | None = None, qpos=None) -> ArmState:
-        """Rest state at the reference posture (all joint angles zero) or ``qpos``."""
+    def init(self, params: ArmParams | BoundArmParams, key: jax.Array | None = None, qpos=None) -> ArmState:
+        """Rest state at the reference posture (all joint angles zero) or ``qpos``; ``params``
+        plain or bound (:meth:`bind`)."""
         mjx = import_mjx()
 
         del key  # deterministic; randomise through params or qpos
@@ -261,7 +302,7 @@ class ArmPlant:
         return ArmMinimalState(qpos=d.qpos, qvel=d.qvel, ctrl=d.ctrl, data_time=d.time,
                                servo_integral=state.servo_integral, time=state.time)
 
-    def restore_state(self, params: ArmParams, m: ArmMinimalState) -> ArmState:
+    def restore_state(self, params: ArmParams | BoundArmParams, m: ArmMinimalState) -> ArmState:
         """The state that :meth:`minimal_state` came from, as far as ``step`` and ``observe`` see it."""
         data = self.init(params).data.replace(qpos=m.qpos, qvel=m.qvel, ctrl=m.ctrl, time=m.data_time)
         return ArmState(data=data, servo_integral=m.servo_integral, time=m.time)
@@ -287,11 +328,12 @@ class ArmPlant:
         return torque, jnp.where(saturated, integral, new_integral)
 
     @exact_matmuls
-    def step(self, params: ArmParams, state: ArmState, action: jax.Array) -> ArmState:
-        """Advance one control period: ``substeps`` MJX steps with a held action [nj]."""
+    def step(self, params: ArmParams | BoundArmParams, state: ArmState, action: jax.Array) -> ArmState:
+        """Advance one control period: ``substeps`` MJX steps with a held action [nj]; ``params``
+        plain or bound (:meth:`bind`: the params->model mapping is then not traced again)."""
         mjx = import_mjx()
 
-        model = self.model(params)
+        params, model = self._unbind(params, with_sensors=False)
         action = jnp.asarray(action, state.data.qpos.dtype)
 
         def torque_of(data, integral):
@@ -330,8 +372,8 @@ class ArmPlant:
         return ArmState(data=data, servo_integral=integral, time=state.time + self.control_dt)
 
     @exact_matmuls
-    def observe(self, params: ArmParams, state: ArmState) -> dict[str, jax.Array]:
-        """Sensors at the current state.
+    def observe(self, params: ArmParams | BoundArmParams, state: ArmState) -> dict[str, jax.Array]:
+        """Sensors at the current state; ``params`` plain or bound (:meth:`bind`).
 
         Returns a dict:
           ``q`` [nj] output-side joint angles (rad), ``q_motor`` [nj] encoder
@@ -361,7 +403,7 @@ class ArmPlant:
         first segment spring opens.) The source's strain gauge reads the
         opposite sign of ``strain_paper`` for the same move (docs/train.md).
         """
-        model = self.model(params, with_sensors=True)
+        params, model = self._unbind(params, with_sensors=True)
         data = state.data
         nl = self.spec.n_links
         if self.dynamics in ("chain", "fused"):
@@ -407,4 +449,4 @@ def as_numpy_params(params: ArmParams) -> ArmParams:
     return jax.tree_util.tree_map(np.asarray, params)
 
 
-__all__ = ["ArmPlant", "ArmState", "make_plant", "TimestepChoice", "as_numpy_params"]
+__all__ = ["ArmPlant", "ArmState", "BoundArmParams", "make_plant", "TimestepChoice", "as_numpy_params"]

@@ -39,6 +39,7 @@ import numpy as np
 
 from flexjax._util import validate
 from flexjax.plants.adjoint import Adjoint, as_adjoint
+from flexjax.plants.base import bind
 
 
 def check_rollout_params(plant, params: Any, batched: bool = False) -> None:
@@ -109,6 +110,7 @@ def rollout(
     check_rollout_params(plant, params)
     if check_traced and not validate.is_concrete(params):
         checkify_params(params)
+    params = bind(plant, params)  # what step and observe derive from the params, traced once
     if callable(actions_or_policy):
         if T is None:
             raise ValueError("T: required when a policy is given")
