@@ -18,7 +18,8 @@ flexjax._util.xla_flags: set_cpu_xla_flags=apply
 flexjax.model.spec: ArmSpec
 flexjax.model.params: ArmParams make_params preset sasaki_two_link abduljabbar_one_link composite_one_link
 flexjax.model.mjcf: build_model build_xml
-flexjax.model.timestep: choose_timestep modal_frequencies
+flexjax.model.timestep: choose_timestep
+flexjax.model.modes: modal_frequencies
 flexjax.plants.mjx_arm: ArmPlant ArmState
 flexjax.plants.modal: ModalBeamPlant ModalBeamParams
 flexjax.plants.rayleigh: RayleighChordPlant RayleighParams

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from flexjax.fit import identify as idf
+from flexjax.model import modes as modes_
 from flexjax.model.params import abduljabbar_one_link, sasaki_two_link
 from flexjax.plants.modal import ModalBeamParams, modal_analysis
 
@@ -39,15 +40,15 @@ def test_identify_modal_frequencies_and_damping():
 @pytest.fixture(scope="module")
 def sasaki():
     spec, prm = sasaki_two_link(segments=3)
-    return spec, prm, idf.linearise(spec, prm)
+    return spec, prm, modes_.linearise(spec, prm)
 
 
 @pytest.mark.xdist_group("identify_sasaki")  # one worker builds the module fixture once
 def test_arm_mode_derivative_matches_eigenvector_formula_and_fd(sasaki):
     spec, prm, lin = sasaki
-    w2 = lambda k: idf.arm_modes(spec, prm.replace(drive_stiffness=k), lin)["omega"] ** 2  # noqa: E731
+    w2 = lambda k: modes_.arm_modes(spec, prm.replace(drive_stiffness=k), lin)["omega"] ** 2  # noqa: E731
     k0 = jnp.asarray(prm.drive_stiffness, float)
-    modes = idf.arm_modes(spec, prm, lin)
+    modes = modes_.arm_modes(spec, prm, lin)
     i = int(idf.select_modes(modes)[0])
     jac = np.asarray(jax.jacrev(lambda k: w2(k)[i])(k0))
     V = np.asarray(modes["shapes"])
@@ -68,9 +69,9 @@ def test_arm_modes_match_scipy_generalised_eigenproblem(sasaki):
     from flexjax.model.layout import model_arrays
     spec, prm, lin = sasaki
     arr = model_arrays(spec, prm)
-    k = np.asarray(idf._dof_stiffness(spec, arr["jnt_stiffness"]))[list(lin.dofs)]
+    k = np.asarray(modes_.dof_stiffness(spec, arr["jnt_stiffness"], xp=jnp))[list(lin.dofs)]
     ref = np.sqrt(scipy.linalg.eigh(np.diag(k) + lin.Kg, lin.M, eigvals_only=True)) / (2 * np.pi)
-    assert np.allclose(np.asarray(idf.arm_modes(spec, prm, lin)["freq_hz"]), ref, rtol=1e-9)
+    assert np.allclose(np.asarray(modes_.arm_modes(spec, prm, lin)["freq_hz"]), ref, rtol=1e-9)
 
 
 @pytest.mark.xdist_group("identify_sasaki")
@@ -117,8 +118,8 @@ def test_posture_linearisation_matches_c_mujoco_dynamics():
 
     spec, prm = sasaki_two_link(segments=1, calibrated=True)
     posture = np.deg2rad([30.0, 20.0, 40.0])
-    lin = idf.linearise(spec, prm, posture=posture)
-    modes = idf.arm_modes(spec, prm, lin)
+    lin = modes_.linearise(spec, prm, posture=posture)
+    modes = modes_.arm_modes(spec, prm, lin)
     m = build_model(spec, jax.tree_util.tree_map(np.asarray, prm), timestep=spec.control_dt)
     motor = np.array(Layout.of(spec).motor_qpos())
     m.jnt_stiffness[motor] = 1e9  # hinge joints: joint index == qpos index
@@ -145,9 +146,9 @@ def test_posture_linearisation_matches_c_mujoco_dynamics():
     w2 = np.sort(np.linalg.eigvals(-J).real)[: len(free)]
     np.testing.assert_allclose(np.asarray(modes["omega"]) ** 2, w2, rtol=1e-4)
     # tilting lowers the yaw mode: the calibrated yaw spring (0.48 N m/rad) against the tilted arm's inertia
-    upright = idf.arm_modes(spec, prm, idf.linearise(spec, prm))
+    upright = modes_.arm_modes(spec, prm, modes_.linearise(spec, prm))
     assert float(modes["freq_hz"][0]) < 0.5 * float(upright["freq_hz"][0])
     with pytest.raises(ValueError, match="posture"):
-        idf.linearise(spec, prm, posture=[0.0, 0.1])
+        modes_.linearise(spec, prm, posture=[0.0, 0.1])
     with pytest.raises(ValueError, match="posture"):
-        idf.linearise(spec, prm, lock_motors=False, posture=posture)
+        modes_.linearise(spec, prm, lock_motors=False, posture=posture)

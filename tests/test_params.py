@@ -67,15 +67,15 @@ def test_invalid_spec_raises_named_errors(kwargs, match):
 def test_calibrated_preset_reproduces_published_modes_within_10_percent():
     # Independent of the fit's own linearisation: C MuJoCo mass matrix, joint
     # springs, motors held by a very stiff servo, gravity stiffness left out.
-    from flexjax.model import timestep
+    from flexjax.model import modes
 
     spec, prm = P.sasaki_two_link(calibrated=True)
     locked = prm.replace(servo_kp=prm.servo_kp * 1e3)
-    freqs, _ = timestep.modal_frequencies(spec, locked, include_servo=True)
+    freqs, _ = modes.modal_frequencies(spec, locked, include_servo=True)
     for target in (3.0, 10.0, 20.0):
         nearest = freqs[np.argmin(np.abs(freqs - target))]
         assert abs(nearest / target - 1) < 0.10, (target, nearest)
     # the uncalibrated defaults do not: the test can tell
     _, raw = P.sasaki_two_link()
-    f_raw, _ = timestep.modal_frequencies(spec, raw.replace(servo_kp=raw.servo_kp * 1e3), include_servo=True)
+    f_raw, _ = modes.modal_frequencies(spec, raw.replace(servo_kp=raw.servo_kp * 1e3), include_servo=True)
     assert abs(f_raw[np.argmin(np.abs(f_raw - 10.0))] / 10.0 - 1) > 0.10

@@ -140,9 +140,10 @@ def test_calibrated_preset_keeps_the_published_modes_with_the_fitted_layout():
     # uniform layout; those modes are set by the drives, so they survive the
     # change of spring layout.
     from flexjax.fit import identify as I
+    from flexjax.model.modes import arm_modes, linearise
 
     spec, prm = P.sasaki_two_link(segments=4, calibrated=True, spring_layout="fitted")
-    modes = I.arm_modes(spec, prm, I.linearise(spec, prm))
+    modes = arm_modes(spec, prm, linearise(spec, prm))
     idx = np.asarray(I.select_modes(modes))
     np.testing.assert_allclose(np.asarray(modes["freq_hz"])[idx], [3.0, 10.0, 20.0], rtol=0.01)
     assert abs(float(np.asarray(modes["decay_s"])[idx[0]]) - 10.0) < 0.5

@@ -32,7 +32,7 @@ and damping come from the eigenvalues of the linear model of
 ``modal.linear_system`` with the PI servo (and, for the DSFB rows, the strain
 feedback) closed around it (the free-hub ``modal_analysis`` frequency is
 reported next to it); each loop gets the shaper of its own mode. For the MJX
-arm, ``timestep.modal_frequencies`` with the servo kp as joint stiffness gives
+arm, ``modes.modal_frequencies`` (:mod:`flexjax.model.modes`) with the servo kp as joint stiffness gives
 the frequencies and mode shapes; the design mode is the lowest one that lives
 mostly on the pitch (x-axis) joints, and its damping ratio is the modal one,
 ``zeta = phi^T C phi / (2 omega phi^T M phi)`` with C the joint dampers plus the
@@ -328,12 +328,12 @@ def _mjx_servo(prm):
 
 def mjx_design_mode(plant, prm):
     """(omega [rad/s], zeta) of the lowest servo-loaded mode living on the pitch joints."""
-    from flexjax.model import timestep
+    from flexjax.model import modes
 
     sp = _mjx_servo(prm)
     loaded = prm.replace(servo_kp=np.asarray(sp.kp))
-    freqs, shapes = timestep.modal_frequencies(plant.spec, loaded, model=plant.mj_model, include_servo=True)
-    M = timestep.mass_matrix(plant.mj_model)
+    freqs, shapes = modes.modal_frequencies(plant.spec, loaded, model=plant.mj_model, include_servo=True)
+    M = modes.mass_matrix(plant.mj_model)
     C = np.diag(np.asarray(plant.mj_model.dof_damping, float))
     for j, dof in zip(range(plant.spec.n_joints), plant.layout.motor_dofs()):
         C[dof, dof] += float(np.asarray(sp.kd)[j])

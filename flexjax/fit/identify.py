@@ -8,43 +8,28 @@
 * Modal targets (:func:`identify_modal`): natural frequencies and damping
   ratios of the modal beam, differentiable through
   :func:`flexjax.plants.modal.modal_analysis`.
-* Linearised segment arm (:func:`arm_modes`): natural frequencies, modal
-  damping ratios and mode shapes of the MJX arm linearised about the reference
-  posture, differentiable in every params field that enters the stiffness and
-  damping (drive stiffness/damping, E, structural damping). The mass matrix
+* Linearised segment arm: natural frequencies, modal damping ratios and mode
+  shapes of the MJX arm linearised about the reference posture
+  (:func:`flexjax.model.modes.arm_modes`, the JAX entry of the one modal
+  analysis), differentiable in every params field that enters the stiffness
+  and damping (drive stiffness/damping, E, structural damping). The mass matrix
   comes from C MuJoCo (``mj_fullM``) at the nominal params and is held fixed
-  (so masses are not identified this way). :func:`calibrate_sasaki` fits the
-  two-link arm's drive stiffnesses and damping to its measured 3 / 10 / 20 Hz
-  peaks and ~10 s decay.
-
-Linearisation used by :func:`arm_modes` (documented approximation):
-the servo (kp = 5000 N m/rad against drive springs of ~10-100 N m/rad, and a
-reflected rotor inertia of 0.1-10 kg m^2) holds the motor angles, so motor
-dofs are **locked** (removed) by default; gravity's geometric stiffness about
-the upright posture (negative: the arm is an inverted pendulum) is added from
-central differences of C MuJoCo's ``qfrc_bias``. Damping is the modal
-(proportional-damping) approximation ``zeta_i = v_i' D v_i / (2 omega_i)`` for
-mass-normalised ``v_i``; the 5 % decay time of mode i is ``ln 20 / (zeta_i omega_i)``.
-Eigenvalue sensitivities follow the usual rule ``d(omega_i^2)/dk = v_i' (dK/dk) v_i``
-(for a drive spring: ``v_ij^2``), which jax's ``eigh`` derivative reproduces
-(checked in the tests).
+  (so masses are not identified this way). :func:`select_modes` picks the
+  pitch and yaw modes; :func:`calibrate_sasaki` fits the two-link arm's drive
+  stiffnesses and damping to its measured 3 / 10 / 20 Hz peaks and ~10 s decay.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import math
 from typing import Any, Callable
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
 from flexjax._util import validate
 from flexjax.fit.optimize import TuneResult, to_plain, tune
 from flexjax._util.xla_flags import FUSION_ON
-
-LN20 = math.log(20.0)
+from flexjax.model.modes import arm_modes, linearise
 
 
 # =============================================================================
@@ -187,151 +172,6 @@ def identify_modal(target_freqs_hz, init_fields: dict, target_zeta=None, base=No
 # =============================================================================
 
 
-@dataclasses.dataclass(frozen=True)
-class ArmLinearisation:
-    """Constant (numpy) part of the linearised arm: mass matrix and gravity
-    stiffness over the kept dofs, and which dofs those are.
-
-    Attributes:
-      dofs: kept dof indices (motor dofs removed when locked).
-      M: [n, n] mass matrix (kg m^2). Kg: [n, n] gravity geometric stiffness.
-      axis: axis label per kept dof ('x' | 'y' | 'z' | 'ball').
-      kind: joint kind per kept dof ('motor' | 'drive' | 'spring').
-      joint: joint index (in ``Layout.joints``) per kept dof.
-      qpos: [nq] the posture linearised about (qpos0, or the static equilibrium).
-    """
-
-    dofs: tuple[int, ...]
-    M: np.ndarray
-    Kg: np.ndarray
-    axis: tuple[str, ...]
-    kind: tuple[str, ...]
-    joint: tuple[int, ...]
-    qpos: np.ndarray
-
-
-def linearise(spec, params, lock_motors: bool = True, gravity: bool = True, posture=None) -> ArmLinearisation:
-    """Mass matrix and gravity stiffness from C MuJoCo (not traced).
-
-    About the upright reference posture (qpos0) by default. ``posture``: motor
-    angles [nj] rad; the arm is then linearised about its static equilibrium
-    there, with the motors held at ``posture`` (``lock_motors`` must be on) and
-    the drive and segment springs deflected under gravity (Newton on
-    ``K (q - q_spring) + G(q) = 0`` over the free dofs).
-    """
-    import mujoco
-
-    from flexjax.model.layout import Layout
-    from flexjax.model.mjcf import build_model
-    from flexjax.model.timestep import mass_matrix
-
-    model = build_model(spec, jax.tree_util.tree_map(np.asarray, params), timestep=spec.control_dt)
-    layout = Layout.of(spec)
-    if gravity and spec.joint_type == "ball":
-        raise ValueError("gravity: geometric stiffness needs hinge joints (joint_type 'hinge2'/'hinge3'), got 'ball'")
-    qpos = model.qpos0.copy()
-    if posture is not None:
-        posture = np.asarray(posture, dtype=float)
-        if posture.shape != (spec.n_joints,) or not np.all(np.isfinite(posture)):
-            raise ValueError(f"posture: must be {spec.n_joints} finite motor angles (rad), got {posture!r}")
-        if not lock_motors:
-            raise ValueError("posture: needs lock_motors=True "
-                             "(with free motors the arm has no equilibrium off upright)")
-        if spec.joint_type == "ball":
-            raise ValueError("posture: needs hinge joints (joint_type 'hinge2'/'hinge3'), got 'ball'")
-        qpos[np.array(layout.motor_qpos())] = posture
-    axis, kind, joint, dofs = [], [], [], []
-    for n, j in enumerate(layout.joints):
-        d0 = layout.dof_index(n)
-        for d in range(j.ndof):
-            if lock_motors and j.kind == "motor":
-                continue
-            dofs.append(d0 + d)
-            axis.append(j.axis)
-            kind.append(j.kind)
-            joint.append(n)
-    free = np.array(dofs)
-    data = mujoco.MjData(model)
-    if gravity and posture is not None:
-        qpos = _static_equilibrium(model, data, qpos, free)
-    M = mass_matrix(model, qpos)
-    Kg = _gravity_stiffness(model, data, qpos) if gravity else np.zeros_like(M)
-    return ArmLinearisation(tuple(dofs), M[np.ix_(free, free)], Kg[np.ix_(free, free)], tuple(axis), tuple(kind),
-                            tuple(joint), qpos)
-
-
-def _bias_at_rest(model, data, qpos):
-    """qfrc_bias at zero velocity (= the gravity force) [nv]."""
-    import mujoco
-
-    data.qpos[:] = qpos
-    data.qvel[:] = 0.0
-    mujoco.mj_forward(model, data)
-    return data.qfrc_bias.copy()
-
-
-def _gravity_stiffness(model, data, qpos, h: float = 1e-6):
-    """d(gravity force)/dq [nv, nv] by central differences (hinge joints: qpos and dofs align), symmetrised."""
-    Kg = np.zeros((model.nv, model.nv))
-    for i in range(model.nv):
-        e = np.zeros(model.nq)
-        e[i] = h
-        Kg[:, i] = (_bias_at_rest(model, data, qpos + e) - _bias_at_rest(model, data, qpos - e)) / (2 * h)
-    return 0.5 * (Kg + Kg.T)
-
-
-def _static_equilibrium(model, data, qpos, free, tol: float = 1e-10, max_iter: int = 30):
-    """qpos with the ``free`` dofs moved to where the joint springs balance gravity (Newton)."""
-    q = qpos.copy()
-    k = np.asarray(model.jnt_stiffness, dtype=float)  # one dof per (hinge) joint
-    for _ in range(max_iter):
-        residual = (k * (q - model.qpos_spring) + _bias_at_rest(model, data, q))[free]
-        if np.max(np.abs(residual)) < tol:
-            return q
-        tangent = (np.diag(k) + _gravity_stiffness(model, data, q))[np.ix_(free, free)]
-        q[free] -= np.linalg.solve(tangent, residual)
-    raise ValueError(
-        f"posture: no static equilibrium found within {max_iter} Newton steps (residual "
-        f"{np.max(np.abs(residual)):.3g} N m): the springs cannot hold the arm there")
-
-
-def arm_modes(spec, params, lin: ArmLinearisation):
-    """Modes of the linearised arm, differentiable in params' K and D fields.
-
-    Returns dict: ``freq_hz`` [n] ascending, ``omega`` [n] rad/s, ``zeta`` [n]
-    modal damping ratio, ``decay_s`` [n] 5 % decay time, ``shapes`` [n_dof, n]
-    mass-normalised (v' M v = 1), ``share`` dict axis -> [n] fraction of each
-    mode's kinetic energy in dofs of that axis (to tell pitch 'x', out-of-plane
-    'y' and yaw/torsion 'z' modes apart).
-    """
-    from flexjax.model.layout import model_arrays
-
-    arr = model_arrays(spec, params)
-    idx = np.array(lin.dofs)
-    stiff_dof = _dof_stiffness(spec, arr["jnt_stiffness"])[idx]
-    K = jnp.diag(stiff_dof) + jnp.asarray(lin.Kg)
-    D = jnp.diag(arr["dof_damping"][idx])
-    L = np.linalg.cholesky(lin.M)
-    Li = jnp.asarray(np.linalg.inv(L))
-    lam, W = jnp.linalg.eigh(Li @ K @ Li.T)
-    V = Li.T @ W  # mass-normalised
-    omega = jnp.sqrt(jnp.maximum(lam, 1e-12))
-    zeta = jnp.einsum("in,ij,jn->n", V, D, V) / (2 * omega)
-    energy = V * (jnp.asarray(lin.M) @ V)  # per-dof kinetic-energy shares; sum to 1 per mode
-    share = {a: jnp.sum(energy[np.array([x == a for x in lin.axis])], axis=0) for a in sorted(set(lin.axis))}
-    return dict(freq_hz=omega / (2 * jnp.pi), omega=omega, zeta=zeta, decay_s=LN20 / (zeta * omega), shapes=V, share=share)
-
-
-def _dof_stiffness(spec, jnt_stiffness):
-    from flexjax.model.layout import Layout
-
-    layout = Layout.of(spec)
-    out = []
-    for n, j in enumerate(layout.joints):
-        out += [jnt_stiffness[n]] * j.ndof
-    return jnp.stack(out)
-
-
 def select_modes(modes: dict):
     """Indices of (first pitch mode, second pitch mode, first yaw/torsion mode).
 
@@ -357,7 +197,7 @@ def calibrate_sasaki(spec=None, params=None, targets: dict | None = None, steps:
     (torsion, joint 1) mode 20 Hz, and a 10 s 5 % decay of the first mode.
 
     Fitted in log space by L-BFGS on the squared log-errors (relative errors)
-    through :func:`arm_modes` (cheap: no MJX rollout). The steady strain is
+    through :func:`flexjax.model.modes.arm_modes` (cheap: no MJX rollout). The steady strain is
     not fitted (reported target only).
 
     Returns dict with ``params`` (calibrated ArmParams), ``fitted``
@@ -412,6 +252,6 @@ def calibrate_sasaki(spec=None, params=None, targets: dict | None = None, steps:
 
 __all__ = [
     "timeseries_loss", "identify_timeseries", "pulse_torque", "modal_timeseries_problem", "mjx_timeseries_problem",
-    "identify_modal", "ArmLinearisation", "linearise", "arm_modes", "select_modes", "calibrate_sasaki",
+    "identify_modal", "select_modes", "calibrate_sasaki",
     "SASAKI_TARGETS", "to_plain",
 ]

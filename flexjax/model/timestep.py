@@ -1,4 +1,4 @@
-"""Modal analysis of the segment model and a stable physics step from it.
+"""A stable physics step from the segment model's highest mode, and checks of its modes.
 
 A rigid-segment rod with real E is stiff: its highest segment mode is in the
 kHz range, and MuJoCo's (semi-implicit) Euler step is only stable for
@@ -6,7 +6,7 @@ omega_max * dt < 2 (joint dampers are integrated implicitly and do not
 restrict the step; joint springs and the servo's proportional gain, which is
 evaluated every physics step, do). We linearise about the reference posture
 (mass matrix from C MuJoCo's ``mj_fullM``, spring stiffness on the diagonal),
-solve K v = omega^2 M v, and choose
+solve K v = omega^2 M v (:func:`flexjax.model.modes.modal_frequencies`), and choose
 
     dt = control_dt / ceil(control_dt / (margin * 2 / omega_max)),
 
@@ -21,10 +21,11 @@ import dataclasses
 import math
 
 import numpy as np
-import scipy.linalg
+import scipy.optimize
 
 from flexjax.model.layout import Layout
 from flexjax.model.mjcf import build_model
+from flexjax.model.modes import mass_matrix, modal_frequencies, stiffness_matrix
 from flexjax.model.params import ArmParams
 from flexjax.model.spec import ArmSpec
 
@@ -41,47 +42,6 @@ class TimestepChoice:
     @property
     def f_max_hz(self) -> float:
         return self.omega_max / (2 * math.pi)
-
-
-def stiffness_matrix(spec: ArmSpec, params: ArmParams, model, include_servo: bool = True) -> np.ndarray:
-    """Diagonal joint-space stiffness [nv, nv] of springs (+ servo kp on motor dofs)."""
-    layout = Layout.of(spec)
-    k = np.zeros(model.nv)
-    for n, j in enumerate(layout.joints):
-        dof = layout.dof_index(n)
-        ndof = j.ndof
-        k[dof : dof + ndof] = model.jnt_stiffness[n]
-        if j.kind == "motor" and include_servo:
-            k[dof] += float(np.asarray(params.servo_kp)[j.index])
-    return np.diag(k)
-
-
-def mass_matrix(model, qpos=None) -> np.ndarray:
-    """Joint-space mass matrix [nv, nv] at ``qpos`` (default qpos0; armature included)."""
-    import mujoco
-
-    data = mujoco.MjData(model)
-    if qpos is not None:
-        data.qpos[:] = qpos
-    mujoco.mj_forward(model, data)
-    full = np.zeros((model.nv, model.nv))
-    mujoco.mj_fullM(model, data, full)
-    return full
-
-
-def modal_frequencies(spec: ArmSpec, params: ArmParams, model=None, include_servo: bool = True):
-    """Undamped natural frequencies (Hz, ascending, rigid modes = 0) and mode shapes.
-
-    Returns ``(freqs [nv], modes [nv, nv])`` of the model linearised about
-    qpos0, gravity's geometric stiffness neglected.
-    """
-    if model is None:
-        model = build_model(spec, params, timestep=spec.control_dt)
-    mass = mass_matrix(model)
-    stiff = stiffness_matrix(spec, params, model, include_servo)
-    eigval, modes = scipy.linalg.eigh(stiff, mass)
-    eigval = np.clip(eigval, 0.0, None)
-    return np.sqrt(eigval) / (2 * math.pi), modes
 
 
 def choose_timestep(
@@ -234,7 +194,8 @@ def mode_energy_breakdown(spec: ArmSpec, mass: np.ndarray, stiffness: np.ndarray
 
     Args:
       spec: the arm (dof layout).
-      mass, stiffness: [nv, nv] (e.g. :func:`mass_matrix`, :func:`stiffness_matrix`;
+      mass, stiffness: [nv, nv] (e.g. :func:`flexjax.model.modes.mass_matrix`,
+        :func:`flexjax.model.modes.stiffness_matrix`;
         a posture linearisation's K may include gravity's stiffness).
       modes: [nv, n] mode shapes (columns).
       groups: [(group, category)] per dof (default :func:`dof_groups`; pass one
@@ -273,7 +234,7 @@ def mode_energy_breakdown(spec: ArmSpec, mass: np.ndarray, stiffness: np.ndarray
 
 
 def modal_energy(spec: ArmSpec, params: ArmParams, model=None, include_servo: bool = True) -> dict:
-    """:func:`modal_frequencies` with :func:`mode_energy_breakdown` of every mode.
+    """:func:`flexjax.model.modes.modal_frequencies` with :func:`mode_energy_breakdown` of every mode.
 
     Returns the breakdown's dict plus ``freqs_hz`` [nv] (ascending, rigid = 0).
     """

@@ -97,16 +97,15 @@ def posture_modes(spec, prm, posture) -> dict:
     import jax
     import numpy as np
 
-    from flexjax.fit import identify
-    from flexjax.model import timestep
+    from flexjax.model import modes as modal, timestep
     from flexjax.model.layout import model_arrays
 
     with jax.enable_x64(True):  # the stiffnesses span five decades: float32 eigenvalues are off by ~5 %
-        lin = identify.linearise(spec, prm, posture=posture)
-        modes = identify.arm_modes(spec, prm, lin)
+        lin = modal.linearise(spec, prm, posture=posture)
+        modes = modal.arm_modes(spec, prm, lin)
         modes = jax.tree.map(np.asarray, modes)
         idx = np.array(lin.dofs)
-        stiff = np.asarray(identify._dof_stiffness(spec, model_arrays(spec, prm)["jnt_stiffness"]))[idx]
+        stiff = np.asarray(modal.dof_stiffness(spec, model_arrays(spec, prm)["jnt_stiffness"], xp=jax.numpy))[idx]
     groups = timestep.dof_groups(spec)
     energy = timestep.mode_energy_breakdown(spec, np.asarray(lin.M), np.diag(stiff) + np.asarray(lin.Kg),
                                             modes["shapes"], groups=[groups[i] for i in idx])
