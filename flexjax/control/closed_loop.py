@@ -12,7 +12,7 @@ from flexjax.plants.base import bind
 
 
 def closed_loop(plant, params, controller, cparams, pstate, refs, adjoint: Adjoint | str = "full",
-                window: int | None = None, T: int | None = None):
+                window: int | None = None, T: int | None = None, controller_states: bool = False):
     """Closed-loop rollout of ``T = len(refs)`` control steps (or ``T`` steps with ``refs=None``:
     a regulator, whose controller is given ``ref=None``).
 
@@ -22,19 +22,26 @@ def closed_loop(plant, params, controller, cparams, pstate, refs, adjoint: Adjoi
       pstate: initial plant state. refs: references ``[T, ...]``.
       adjoint: an :class:`~flexjax.plants.adjoint.Adjoint` or its name (``"full"``, ``"remat"``,
         ``"truncated"``, ``"forward"``); ``window``: the window of ``"truncated"`` (divides T).
+      controller_states: also return the controller's state before each step (e.g. an
+        adaptive gain), stacked ``[T, ...]``.
 
     Returns:
-      ``(ys, us)``: observations before each step ``[T, ...]``, actions ``[T, nu]``.
+      ``(ys, us)``: observations before each step ``[T, ...]``, actions ``[T, nu]``; with
+      ``controller_states``, ``(ys, us, cs)``.
     """
     adjoint = as_adjoint(adjoint, window)
     params = bind(plant, params)  # what step and observe derive from the params, traced once
     step = closed_loop_step(plant, controller)
-    body = lambda carry, ref: step(params, cparams, carry, ref)  # noqa: E731
+
+    def body(carry, ref):
+        new, (y, u) = step(params, cparams, carry, ref)
+        return new, ((y, u, carry[1]) if controller_states else (y, u))
+
     carry = (pstate, controller.init(cparams))
     if refs is None:
         if T is None:
             raise ValueError("T: required when refs is None")
-        _, (ys, us) = adjoint.scan(plant, params, lambda c, _: body(c, None), carry, None, length=T, state_index=0)
-        return ys, us
-    _, (ys, us) = adjoint.scan(plant, params, body, carry, refs, state_index=0)
-    return ys, us
+        _, out = adjoint.scan(plant, params, lambda c, _: body(c, None), carry, None, length=T, state_index=0)
+    else:
+        _, out = adjoint.scan(plant, params, body, carry, refs, state_index=0)
+    return out

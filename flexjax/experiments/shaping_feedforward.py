@@ -68,6 +68,7 @@ from flexjax.viz import plots
 from flexjax.model import params as P
 from flexjax._util import io
 from flexjax.control.base import compose
+from flexjax.control.closed_loop import closed_loop
 from flexjax.control.dsfb import DSFBConfig, DSFBParams, dsfb
 from flexjax.control.servo import ServoConfig, pid_servo, servo_params
 from flexjax.cli.experiments_registry import format_table
@@ -228,16 +229,8 @@ def modal_rollout(plant, params, servo_p, k_dsfb, ref, tau_ff, sign: float = -1.
     in everything (the gradient tests differentiate through it).
     """
     ctrl = ff.with_feedforward(modal_controller(plant.control_dt, sign), tau_ff)
-    cp = (servo_p, _dsfb_p(k_dsfb))
-    carry = (plant.init(params, None), ctrl.init(cp))
-
-    def body(c, r):
-        ps, cs = c
-        y = plant.observe(params, ps)
-        u, cs = ctrl.apply(cp, cs, y, r)
-        return (plant.step(params, ps, u), cs), dict(tip=y["tip"], hub=y["hub_angle"], strain=y["strain"], u=u[0])
-
-    return jax.lax.scan(body, carry, ref)[1]
+    ys, us = closed_loop(plant, params, ctrl, (servo_p, _dsfb_p(k_dsfb)), plant.init(params, None), ref)
+    return dict(tip=ys["tip"], hub=ys["hub_angle"], strain=ys["strain"], u=us[:, 0])
 
 
 def residual_rms(strain, t, t_from):
@@ -347,6 +340,32 @@ def mjx_design_mode(plant, prm):
     raise ValueError("mjx_design_mode: no pitch-plane mode found")
 
 
+class _MotorChannels:
+    """The MJX arm with the channels its servo and strain feedback read added to ``observe``:
+    ``qd_motor`` [nj] encoder rates (rad/s) and ``strain_moment`` [nl] the pitch-plane root
+    moment eps·Z·E (N m; ``ze`` [nl] = Z·E, N m per unit strain). A plant for
+    :func:`flexjax.control.closed_loop.closed_loop`."""
+
+    def __init__(self, plant, ze):
+        self.plant, self.ze = plant, ze
+        self.control_dt, self.action_size = plant.control_dt, plant.action_size
+
+    def bind(self, params):
+        return self.plant.bind(params)
+
+    def init(self, params, key=None):
+        return self.plant.init(params, key)
+
+    def step(self, params, state, action):
+        return self.plant.step(params, state, action)
+
+    def observe(self, params, state):
+        y = self.plant.observe(params, state)
+        y["qd_motor"] = state.data.qvel[jnp.array(self.plant.layout.motor_dofs())]
+        y["strain_moment"] = y["strain"][:, 0] * self.ze  # root moment [N m]
+        return y
+
+
 def run_mjx(quick: bool):
     from flexjax.plants.mjx_arm import ArmPlant
 
@@ -359,7 +378,6 @@ def run_mjx(quick: bool):
     refs, plan = commands(MJX_GOAL, dt, T, w_d, z_d, t_move)
     tau_ff = jnp.asarray(ff.arm_feedforward(plant, prm0, plan, T))
     sp = _mjx_servo(prm0)
-    md = jnp.array(plant.layout.motor_dofs())
     servo = pid_servo(ServoConfig(dt=dt, n_joints=3, antiwindup="backcalc", q_key="q_motor", qd_key="qd_motor"))
     strain_fb = dsfb(DSFBConfig(dt=dt, law="fixed", strain_index=(-1, 0, 1), strain_sign=(0.0, 1.0, 1.0),
                                 strain_key="strain_moment"))
@@ -368,18 +386,8 @@ def run_mjx(quick: bool):
     def one(prm, k, ref, u_ff):
         ze = prm.youngs_modulus * section_moduli(spec, prm)[:, 0]  # [2] N m per unit strain
         ctrl = ff.with_feedforward(base, u_ff)
-        cp = (sp, _dsfb_p(k))
-        carry = (plant.init(prm), ctrl.init(cp))
-
-        def body(c, r):
-            ps, cs = c
-            y = plant.observe(prm, ps)
-            y["qd_motor"] = ps.data.qvel[md]
-            y["strain_moment"] = y["strain"][:, 0] * ze  # root moment [N m]
-            u, cs = ctrl.apply(cp, cs, y, r)
-            return (plant.step(prm, ps, u), cs), dict(q=y["q"], strain=y["strain"][:, 0], u=u)
-
-        return jax.lax.scan(body, carry, ref)[1]
+        ys, us = closed_loop(_MotorChannels(plant, ze), prm, ctrl, (sp, _dsfb_p(k)), plant.init(prm), ref)
+        return dict(q=ys["q"], strain=ys["strain"][:, :, 0], u=us)
 
     go = jax.jit(jax.vmap(one))
     cases = [(load, cmd, fb) for load in LOADS for cmd in COMMANDS for fb in ("PI", "PI+DSFB")]
