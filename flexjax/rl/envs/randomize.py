@@ -134,6 +134,29 @@ def randomize(params: ArmParams, key: jax.Array, config: RandomizationConfig) ->
     return params
 
 
+def randomization_fn(config: RandomizationConfig | None = None):
+    """brax's ``randomization_fn``: ``fn(sys, rng) -> (sys_batched, in_axes)``.
+
+    ``sys`` is the nominal ArmParams (the reach env's ``sys``), ``rng`` [B, 2] one key per env;
+    ``sys_batched`` holds one :func:`randomize` draw per key (every leaf with a leading [B]) and
+    ``in_axes`` maps each leaf over that axis, as brax's ``DomainRandomizationVmapWrapper`` (and
+    ``ppo.train(randomization_fn=...)``, which passes the keys) expects. Use the env's
+    :meth:`flexjax.rl.envs.reach.ReachEnv.randomization_fn`, which also checks the physics step.
+    """
+    config = RandomizationConfig() if config is None else config
+    if not isinstance(config, RandomizationConfig):
+        raise ValueError(f"config: expected a RandomizationConfig, got {config!r}")
+
+    def fn(sys: ArmParams, rng: jax.Array):
+        rng = jnp.asarray(rng)
+        if rng.ndim != 2:
+            raise ValueError(f"rng: expected one key per env, shape [B, 2], got shape {rng.shape}")
+        batched = jax.vmap(lambda k: jax.tree_util.tree_map(jnp.asarray, randomize(sys, k, config)))(rng)
+        return batched, jax.tree_util.tree_map(lambda _: 0, batched)
+
+    return fn
+
+
 def stiffest_params(params: ArmParams, config: RandomizationConfig, bands: bool = False) -> ArmParams:
     """The arm of ``config``'s ranges with the highest modes: the lightest tip and the stiffest drives
     (``bands=True``: of the held-out bands, which reach beyond the ranges). What the physics step of
@@ -196,6 +219,6 @@ def held_out_noise(config: RandomizationConfig) -> jax.Array:
 
 
 __all__ = [
-    "RandomizationConfig", "default_config", "randomize", "held_out_set", "held_out_bands", "stiffest_params",
+    "RandomizationConfig", "default_config", "randomize", "randomization_fn", "held_out_set", "held_out_bands", "stiffest_params",
     "noise_std", "held_out_noise", "FACTORS", "NOISE_FIELDS",
 ]

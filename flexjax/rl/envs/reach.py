@@ -9,11 +9,13 @@ with its tip on the target, solved at reset (``pipeline_state.strain_target``,
 one control period of the plant (0.002 s); an episode is ``episode_length``
 steps (500 = 1 s, the paper's).
 
-Interface (Brax / MuJoCo Playground): ``reset(rng) -> State``,
+Interface (Brax): ``reset(rng) -> State``,
 ``step(state, action) -> State`` with ``brax.envs.base.State`` (fields
 ``pipeline_state, obs, reward, done, metrics, info``), ``observation_size``,
-``action_size``, ``backend``, ``unwrapped``; so ``brax.envs.wrappers.training.wrap``
-/ Brax PPO and flexjax's TRPO accept it. All functions are pure and vmap-safe.
+``action_size``, ``backend``, ``unwrapped``, ``sys``; so ``brax.envs.training.wrap``
+/ brax's ``ppo.train`` and flexjax's TRPO accept it. All functions are pure and vmap-safe.
+The same env in MuJoCo Playground's ``MjxEnv`` shape (``State.data``, ``mj_model``,
+``render``, ...) is :class:`flexjax.rl.envs.playground.PlaygroundReachEnv`.
 
 Targets. Joint angles are drawn uniformly in ``[target_low, target_high]``
 (rad) and mapped through the rigid-arm forward kinematics
@@ -41,20 +43,42 @@ Observation (float, [observation_size]), in order:
   the policy cannot know where the servo is pulling). Sensor noise (per-episode
   stds in ``info['noise']``: angle, rate, strain) is added to q, qd and strain.
 
-Episode end: ``done = 1`` after ``episode_length`` steps with
-``info['truncation'] = 1`` (a time limit, not a failure; Brax's EpisodeWrapper
-sets the same), or at once when the state or sensors are not finite: then the
-reward, observation and metrics of that step are zeroed (termination,
+Episode end (``episode_limit``). ``'env'``: ``done = 1`` after ``episode_length`` steps
+with ``info['truncation'] = 1`` (a time limit, not a failure); flexjax's TRPO and
+:meth:`ReachEnv.step` on its own read that. ``'wrapper'``: the env never ends an episode on
+time and leaves the limit to brax's ``EpisodeWrapper``, which then flags ``truncation = 1``
+at its ``episode_length`` (it writes ``truncation = 1 - done``, so an env that ends the
+episode on the same step itself gets ``truncation = 0`` there, a termination to PPO).
+``'auto'`` (default) is ``'wrapper'`` when a brax ``EpisodeWrapper`` drives the env (its
+``info['steps']`` counter is in the state: ``brax.envs.training.wrap``, brax's ``ppo.train``,
+Playground's ``wrap_for_brax_training``, flexjax's own wrap) and ``'env'`` otherwise.
+Either way the episode also ends at once when the state or sensors are not finite: then
+the reward, observation and metrics of that step are zeroed (termination,
 ``truncation = 0``) so no NaN reaches a learner.
 
 Per-episode data in ``info``: ``params`` (the episode's ArmParams: randomised
-by :func:`flexjax.rl.envs.randomize.randomize` when ``randomize`` is on, else the
-nominal arm), ``noise`` [3] and ``rng`` (advanced every step, for the noise).
-Brax's AutoResetWrapper restores ``pipeline_state`` (start and target) of the
-first reset and keeps ``info``, so under it each env replays its own target and
-arm; flexjax's TRPO, and its PPO through
-:class:`flexjax.rl.agents.brax_wrappers.FreshAutoResetWrapper`, reset with a fresh
-key, drawing new ones every episode.
+by :func:`flexjax.rl.envs.randomize.randomize` around :attr:`ReachEnv.sys` when
+``randomize`` is on, else :attr:`ReachEnv.sys` itself), ``noise`` [3], ``rng`` (advanced
+every step, for the noise) and ``at_reset`` (1 in the state ``reset`` returns, 0 after a step).
+
+Auto-resets. Brax's ``AutoResetWrapper`` (and Playground's ``BraxAutoResetWrapper``) restart a
+finished env from the state of its *first* reset (``pipeline_state`` / ``data`` and ``obs``)
+and keep ``info``. When the env finds such a replayed start (``t = 0`` with ``at_reset = 0``,
+under a wrapper that stores a first state), it draws a new episode from ``info['rng']``
+before stepping: a new target, start posture and strain target, and with ``randomize`` a new
+arm and noise, as ``reset`` would. So every episode has its own target under brax's own
+wrappers too. What differs from a real reset: the first observation of such an episode (the
+one the auto-reset returns) is the stored first reset's, showing the first episode's target;
+the observation after the first step shows the new one. Under vmap the draw is a select, so
+each step also evaluates a reset (the static strain solve included); flexjax's
+:class:`~flexjax.rl.agents.brax_wrappers.FreshAutoResetWrapper` resets only finished envs,
+with a true first observation, and compiles no draw into the step.
+
+Domain randomisation through brax: :attr:`ReachEnv.sys` is the arm (ArmParams), so brax's
+``DomainRandomizationVmapWrapper`` (``ppo.train(randomization_fn=...)``) sets one arm per env;
+:meth:`ReachEnv.randomization_fn` draws them from a
+:class:`~flexjax.rl.envs.randomize.RandomizationConfig`. That arm is fixed per env for the
+run (brax's model); ``randomize`` draws a new one every episode.
 For evaluation on chosen arms (e.g. :func:`~flexjax.rl.envs.randomize.held_out_set`)
 use :meth:`ReachEnv.reset_with_params`.
 """
@@ -67,6 +91,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from flexjax._util import validate
@@ -99,6 +124,10 @@ except ImportError:  # pragma: no cover - exercised only without brax
 
 
 METRICS = ("tip_error", "strain_abs", "strain_dev", "r_pos", "r_strain")
+EPISODE_LIMITS = ("auto", "env", "wrapper")
+# info keys by which the auto-reset wrappers that replay a stored first state are known: brax's
+# AutoResetWrapper and Playground's BraxAutoResetWrapper (module docstring, "Auto-resets")
+_REPLAY_KEYS = ("first_pipeline_state", "AutoResetWrapper_first_data")
 
 
 @struct.dataclass
@@ -121,6 +150,27 @@ class ReachPipelineState:
     command: jax.Array
     t: jax.Array
     strain_target: jax.Array
+
+    # MuJoCo's data fields a renderer reads (Playground's ``render_array`` reads ``state.data.qpos``, ...)
+    @property
+    def qpos(self) -> jax.Array:
+        return self.arm.data.qpos
+
+    @property
+    def qvel(self) -> jax.Array:
+        return self.arm.data.qvel
+
+    @property
+    def mocap_pos(self) -> jax.Array:
+        return self.arm.data.mocap_pos
+
+    @property
+    def mocap_quat(self) -> jax.Array:
+        return self.arm.data.mocap_quat
+
+    @property
+    def xfrc_applied(self) -> jax.Array:
+        return self.arm.data.xfrc_applied
 
 
 @dataclasses.dataclass(frozen=True)
@@ -149,6 +199,9 @@ class ReachConfig:
         the yaw joint moves the tip from the first step, which upright it does not.
       randomize: draw a new arm (and apply sensor noise) each reset.
       randomization: ranges and noise (:class:`~flexjax.rl.envs.randomize.RandomizationConfig`).
+      episode_limit: who ends an episode after ``episode_length`` steps: ``'env'``, ``'wrapper'``
+        (brax's ``EpisodeWrapper``, which then flags the truncation) or ``'auto'`` (default:
+        ``'wrapper'`` when an ``EpisodeWrapper`` drives the env, else ``'env'``); module docstring.
     """
 
     arm: ArmConfig = dataclasses.field(default_factory=ArmConfig)
@@ -166,12 +219,14 @@ class ReachConfig:
     start_high: tuple[float, ...] | None = None
     randomize: bool = False
     randomization: RandomizationConfig = dataclasses.field(default_factory=RandomizationConfig)
+    episode_limit: str = "auto"
 
     def __post_init__(self):
         if not isinstance(self.arm, ArmConfig):
             raise ValueError(f"arm: expected an ArmConfig, got {self.arm!r}")
         validate.integer("episode_length", self.episode_length, 1)
         validate.choice("action_mode", self.action_mode, ACTION_MODES)
+        validate.choice("episode_limit", self.episode_limit, EPISODE_LIMITS)
         validate.in_range("max_increment", self.max_increment, 0.0, 0.5, lo_open=True)
         validate.in_range("command_limit", self.command_limit, 0.0, math.pi, lo_open=True)
         if not isinstance(self.reward, rw.RewardConfig):
@@ -255,7 +310,7 @@ class ReachEnv(_EnvBase):
       config: :class:`ReachConfig` (default :func:`default_config`).
       spec, params: the arm; default ``config.arm.spec_params()`` (``sasaki_two_link`` with the
         config's segments, spring layout, joint type and drives).
-        ``params`` is the nominal arm (randomisation perturbs it).
+        ``params`` is the nominal arm (randomisation perturbs it); it is also :attr:`sys`.
     """
 
     def __init__(self, config: ReachConfig | None = None, spec: ArmSpec | None = None,
@@ -273,6 +328,8 @@ class ReachEnv(_EnvBase):
             raise ValueError(f"reward.strain_link: must be < n_links = {spec.n_links}, got {c.reward.strain_link}")
         self.spec = spec
         self.params = params
+        # torque mode scales actions by the nominal arm's limits, also when sys is set to another arm
+        self._torque_scale = np.asarray(params.torque_limit, float)
         self.plant = c.arm.plant("torque" if c.action_mode == "torque" else "target", (spec, params))
         if c.randomize:  # the physics step must hold for every arm the ranges draw, not only the nominal one
             from flexjax.rl.envs.randomize import stiffest_params
@@ -304,6 +361,33 @@ class ReachEnv(_EnvBase):
     def dt(self) -> float:
         """Control period, s."""
         return self.plant.control_dt
+
+    @property
+    def sys(self) -> ArmParams:
+        """The arm episodes start from (brax's ``env.sys``): ``params``, which ``reset`` randomises
+        with ``randomize`` on. brax's ``DomainRandomizationVmapWrapper`` sets it per env."""
+        return self.params
+
+    @sys.setter
+    def sys(self, value: ArmParams) -> None:
+        self.params = value
+
+    def randomization_fn(self, config: RandomizationConfig | None = None):
+        """brax's ``randomization_fn(sys, rng) -> (sys_batched, in_axes)``: one arm per key of ``rng``
+        [B, 2] drawn from ``config``'s ranges (default ``config.randomization``), for
+        ``ppo.train(randomization_fn=...)`` or ``brax.envs.training.wrap``
+        (:func:`flexjax.rl.envs.randomize.randomization_fn`). Refused when the stiffest arm of the ranges
+        needs more physics substeps than this env's plant takes. Sensor noise is not an arm
+        parameter: it comes with ``randomize`` only."""
+        from flexjax.rl.envs.randomize import randomization_fn, stiffest_params
+
+        config = self.config.randomization if config is None else config
+        if not isinstance(config, RandomizationConfig):
+            raise ValueError(f"config: expected a RandomizationConfig, got {config!r}")
+        self.plant.check_params(stiffest_params(self.params, config),
+                                what="randomization_fn: the stiffest arm of its ranges (lightest tip_mass, "
+                                     "highest drive_stiffness_scale)")
+        return randomization_fn(config)
 
     # --- pieces -----------------------------------------------------------------
     def forward_kinematics(self, params: ArmParams, q: jax.Array) -> jax.Array:
@@ -397,7 +481,8 @@ class ReachEnv(_EnvBase):
             reward=zero,
             done=zero,
             metrics=metrics,
-            info={"params": params, "noise": noise, "rng": k_next, "truncation": zero},
+            info={"params": params, "noise": noise, "rng": k_next, "truncation": zero,
+                  "at_reset": jnp.ones((), dtype)},
         )
 
     def _start(self, params: ArmParams, rng: jax.Array, dtype):
@@ -411,9 +496,32 @@ class ReachEnv(_EnvBase):
         qpos = arm.data.qpos.at[jnp.array(self.plant.layout.motor_qpos())].set(start)
         return arm.replace(data=arm.data.replace(qpos=qpos)), start
 
+    def _ends_episodes(self, info: dict) -> bool:
+        """Whether the env ends an episode after ``episode_length`` steps itself (``episode_limit``)."""
+        if self.config.episode_limit == "auto":
+            return "steps" not in info  # brax's EpisodeWrapper keeps its step counter there
+        return self.config.episode_limit == "env"
+
+    def _redraw_replayed_start(self, state: State) -> State:
+        """A replayed first state (``t = 0``, ``at_reset = 0``) becomes a new episode drawn from
+        ``info['rng']``; any other state is returned unchanged (module docstring, "Auto-resets")."""
+        ps: ReachPipelineState = state.pipeline_state
+        replay = (ps.t == 0) & (state.info["at_reset"] == 0)
+
+        def redraw(s):
+            k_draw, k_next = jax.random.split(s.info["rng"])
+            fresh = self.reset(k_draw)
+            info = dict(s.info)
+            info.update(params=fresh.info["params"], noise=fresh.info["noise"], rng=k_next)
+            return s.replace(pipeline_state=fresh.pipeline_state, info=info)
+
+        return jax.lax.cond(replay, redraw, lambda s: s, state)
+
     def step(self, state: State, action: jax.Array) -> State:
         """One control period (2 ms) under ``action`` [nj] in [-1, 1]."""
         c = self.config
+        if any(k in state.info for k in _REPLAY_KEYS):
+            state = self._redraw_replayed_start(state)
         ps: ReachPipelineState = state.pipeline_state
         params = state.info["params"]
         dtype = ps.target.dtype
@@ -426,7 +534,7 @@ class ReachEnv(_EnvBase):
             plant_action = command
         else:
             command = ps.command
-            plant_action = a * jnp.asarray(self.params.torque_limit, dtype)
+            plant_action = a * jnp.asarray(self._torque_scale, dtype)
         arm = self.plant.step(params, ps.arm, plant_action)
         ps = ps.replace(arm=arm, command=command, t=ps.t + 1)
         y = self.plant.observe(params, arm)
@@ -438,14 +546,14 @@ class ReachEnv(_EnvBase):
                   & jnp.all(jnp.isfinite(obs)) & jnp.isfinite(r))
         for v in metrics.values():
             finite = finite & jnp.isfinite(v)
-        time_up = ps.t >= c.episode_length
+        time_up = (ps.t >= c.episode_length) & self._ends_episodes(state.info)
         done = (time_up | ~finite).astype(dtype)
         zero = jnp.zeros((), dtype)
         # update (not replace) metrics / info: wrappers keep their own entries there
         new_metrics = dict(state.metrics)
         new_metrics.update({k: jnp.where(finite, v, zero) for k, v in metrics.items()})
         info = dict(state.info)
-        info.update(rng=k_next, truncation=(time_up & finite).astype(dtype))
+        info.update(rng=k_next, truncation=(time_up & finite).astype(dtype), at_reset=zero)
         return state.replace(
             pipeline_state=ps,
             obs=jnp.where(finite, obs, zero),
@@ -457,4 +565,4 @@ class ReachEnv(_EnvBase):
 
 
 __all__ = ["ReachEnv", "ReachConfig", "ReachPipelineState", "State", "default_config",
-           "rigid_forward_kinematics", "ACTION_MODES", "METRICS"]
+           "rigid_forward_kinematics", "ACTION_MODES", "METRICS", "EPISODE_LIMITS"]
