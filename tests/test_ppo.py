@@ -214,6 +214,18 @@ def test_normal_distribution_and_obs_clip_export_brax_action_and_resume(tmp_path
         jnp.asarray(obs), jax.random.PRNGKey(0))
     assert np.max(np.abs(np.asarray(free_act) - np.asarray(brax_act))) > 1e-4
 
+    # a warm start (brax's ppo.train restores no Adam state), but a reproducible one: the same checkpoint
+    # resumed twice gives the same policy, with a PRNG stream of its own (flexjax.rl.train.resume_seed)
+    import shutil
+
+    twin = tmp_path / "twin"
+    shutil.copytree(out, twin)
     assert cli.main(base + ["--timesteps", "640", "--resume"]) == 0
     assert ckpt.read_metadata(ckpt.latest_checkpoint(out / "checkpoints"))["env_steps"] == 640
+    assert cli.main(base[:-3] + ["--out", str(twin), "--quiet", "--timesteps", "640", "--resume"]) == 0
+    with np.load(out / "policy.npz") as a, np.load(twin / "policy.npz") as b:
+        for k in a.files:
+            if a[k].dtype.kind == "f":
+                np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    assert train.resume_seed(0, 320) != 0
 

@@ -530,3 +530,76 @@ def test_set_overrides_any_setting_by_its_dotted_name():
                        ("arm.margin=2.0", "margin: must be in")):
         with pytest.raises(ValueError, match=match):
             apply_overrides(TrainJobConfig(), [bad])
+
+
+def test_resume_of_a_run_saved_without_strain_target_keeps_its_constant_target(tmp_path):
+    """Runs written before ``strain_target`` existed centred r_strain on the source's constant eps_st
+    (the RewardConfig of those runs had only ``eps_st``): a resume continues with ``'constant'``, a
+    contradicting setting is refused, and no default silently switches the run to ``'pose'``."""
+    from flexjax.cli.commands import train as train_cmd
+    from flexjax.rl import train
+
+    out = tmp_path / "old"
+    out.mkdir()
+    job = train.TrainJobConfig(env="reach", arm=ArmConfig(segments=1), out=str(out)).to_dict()
+    del job["strain_target"]
+    (out / "config.json").write_text(json.dumps({"job": job}))
+
+    def resolve(*flags):
+        return train_cmd.resolve(cli.build_parser(load="train").parse_args(["train", "--resume", "--out", str(out),
+                                                                             *flags]))
+
+    resumed = resolve()
+    assert resumed.strain_target == "constant" and resumed.arm.segments == 1
+    train._check_resume_settings(resumed, out, None)  # consistent with the run
+    api = train.TrainJobConfig(env="reach", arm=ArmConfig(segments=1), out=str(out), resume=True)  # default: pose
+    for config in (resolve("--strain-target", "pose"), api):
+        with pytest.raises(ValueError, match="strain_target: .*'constant'.*got strain_target='pose'"):
+            train._check_resume_settings(config, out, None)
+    # a run that saved its strain target resumes with it
+    job["strain_target"] = "joints"
+    (out / "config.json").write_text(json.dumps({"job": job}))
+    assert resolve().strain_target == "joints"
+
+    # without config.json the checkpoint's record counts, read the same way
+    bare = tmp_path / "bare"
+    meta = {"kind": "ppo", "trainer": "ppo", "env": "reach", "seed": 0, "reward": "r14", "env_steps": 8}
+    ckpt.save_checkpoint(bare / "checkpoints", 8, {"x": np.zeros(2)}, meta)
+    latest = ckpt.latest_checkpoint(bare / "checkpoints")
+    with pytest.raises(ValueError, match="strain_target"):
+        train._check_resume_settings(train.TrainJobConfig(algo="ppo", env="reach", out=str(bare), resume=True),
+                                     bare, latest)
+    train._check_resume_settings(train.TrainJobConfig(algo="ppo", env="reach", out=str(bare), resume=True,
+                                                      strain_target="constant"), bare, latest)
+
+
+def test_resume_seed_is_the_runs_seed_at_the_start_and_its_own_per_checkpoint():
+    from flexjax.rl.train import resume_seed
+
+    assert resume_seed(7, 0) == 7
+    seeds = [resume_seed(s, n) for s in (0, 7) for n in (320, 640, 960)]
+    assert len(set(seeds)) == len(seeds) and all(0 <= x < 2**31 for x in seeds)
+    assert resume_seed(7, 640) == resume_seed(7, 640)
+    with pytest.raises(ValueError, match="steps_done"):
+        resume_seed(0, -1)
+
+
+@pytest.mark.xdist_group("trpo_toy_learn")
+def test_training_draws_a_progress_bar_on_a_terminal_only(tmp_path, capsys, monkeypatch):
+    """A bar of env steps on stderr when bars are on (FLEXJAX_PROGRESS=1 stands in for a terminal), the
+    progress lines on stdout as without it; none with --quiet, none off a terminal."""
+    base = ["train", "--algo", "trpo", "--env", "toy", "--num-envs", "4", "--unroll-length", "10",
+            "--agent", json.dumps({"policy_hidden": [16, 16], "value_hidden": [16, 16], "value_batch_size": 16}),
+            "--seed", "3", "--timesteps", "80"]  # the compiled iteration of test_resume_gives_the_uninterrupted_params
+    monkeypatch.setenv("FLEXJAX_PROGRESS", "1")
+    assert cli.main(base + ["--out", str(tmp_path / "bar")]) == 0
+    out, err = capsys.readouterr()
+    assert "TRPO toy" in err and "80/80" in err and "step" in err, err
+    assert out.count("| steps ") == 2  # the two iterations' lines
+    assert cli.main(base + ["--out", str(tmp_path / "quiet"), "--quiet"]) == 0
+    out, err = capsys.readouterr()
+    assert "TRPO toy" not in err and "| steps " not in out
+    monkeypatch.delenv("FLEXJAX_PROGRESS")  # capsys's stderr is no terminal
+    assert cli.main(base + ["--out", str(tmp_path / "pipe")]) == 0
+    out, err = capsys.readouterr()
+    assert "TRPO toy" not in err and out.count("| steps ") == 2

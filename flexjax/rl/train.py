@@ -31,12 +31,23 @@ and writes into ``config.out``:
 Resuming (``resume=True``)
     TRPO: continues from the newest full training state (params, Adam state,
     normaliser, env states, PRNG key) and gives the same parameters as an
-    uninterrupted run. PPO: brax 0.14.2's ``ppo.train`` accepts only
-    ``restore_params = (normaliser, policy, value)``; it re-initialises the
-    Adam state, its PRNG stream and its step counter. A resumed PPO run is
-    therefore a *warm start* from the newest checkpoint that trains the
-    remaining ``timesteps - steps_done`` steps; it is not bit-identical to an
-    uninterrupted run.
+    uninterrupted run. PPO cannot resume exactly through brax 0.14.2's
+    ``ppo.train``, which flexjax calls rather than owning the training loop:
+    its only inputs of a previous state are ``restore_params`` /
+    ``restore_checkpoint_path`` = ``(normaliser, policy, value)``, and it
+    builds the rest anew: the Adam state (``optimizer.init``: moments and step
+    count zero), every env's state (a reset of all envs), the PRNG stream
+    (from ``seed`` alone) and the step counter. Nor does it hand the Adam
+    state out (``policy_params_fn`` gets the three params only), so a
+    checkpoint could not hold it. A resumed PPO run is therefore a *warm
+    start*: the newest checkpoint's normaliser, policy and value networks,
+    fresh Adam moments, new episodes, and a PRNG stream seeded from ``seed``
+    and the checkpoint's step (:func:`resume_seed`), so that the resumed part
+    does not replay the random numbers the run began with; it trains the
+    remaining ``timesteps - steps_done`` steps. Resuming the same checkpoint
+    twice gives the same run; it is not the uninterrupted one.
+    Settings a run's ``config.json`` lacks take the value runs written without
+    them used (:data:`SAVED_DEFAULTS`).
 
 Devices
     One host: every local device is used (``jax.local_device_count()``):
@@ -560,6 +571,12 @@ def _run_training(config: TrainJobConfig, progress_fn: Callable[[dict], None] | 
         if note:
             print(note, flush=True)
     t_start = time.time()
+    from flexjax._util.progress import bars_enabled, progress
+
+    # a bar of env steps on a terminal (stderr), none with quiet, off a terminal or on other processes
+    quiet_bar = config.quiet or not writer
+    bar = progress(total=config.timesteps, desc=f"{config.algo.upper()} {config.env}", unit="step", quiet=quiet_bar)
+    bar_on = bars_enabled(quiet_bar)
 
     def report(row):
         # one wall-clock for both trainers (since the job started, compile included), so that
@@ -567,8 +584,11 @@ def _run_training(config: TrainJobConfig, progress_fn: Callable[[dict], None] | 
         row["elapsed_s"] = time.time() - t_start
         if log is not None:
             log.write(row)
+        bar.update(max(0, int(row.get("steps", 0)) - bar.n))
+        bar.set_postfix_str(f"return {_fmt(row.get('episode_return', math.nan))}")
         if not config.quiet and writer:
-            print(format_progress(row, config.algo), flush=True)
+            line = format_progress(row, config.algo)
+            bar.write(line) if bar_on else print(line, flush=True)  # above the bar, not through it
         if progress_fn is not None:
             progress_fn(row)
 
@@ -582,6 +602,7 @@ def _run_training(config: TrainJobConfig, progress_fn: Callable[[dict], None] | 
             snapshot, metrics, steps = _run_ppo(config, env, agent_cfg, ckpt_dir, report, writer, over_budget,
                                                 resume_from)
     finally:
+        bar.close()
         if log is not None:
             log.close()
     wall = time.time() - t_start
@@ -644,16 +665,39 @@ def _prepare_out(config: TrainJobConfig, out: pathlib.Path, ckpt_dir: pathlib.Pa
     return None
 
 
+# settings that runs written without them had, and the value they used then: a run's saved
+# settings lacking one continue (resume) and evaluate with that value, not the default
+SAVED_DEFAULTS = {"strain_target": "constant"}  # r_strain centred on the source's eps_st
+
+
 def read_job_settings(path: pathlib.Path, field: str) -> dict:
     """The job settings a run's ``config.json`` holds, flat: the arm's fields beside the others (a
-    run written before the arm had its own config stored them flat already). ``field`` names the
-    setting an invalid file is reported under."""
+    run written before the arm had its own config stored them flat already), and the
+    :data:`SAVED_DEFAULTS` of settings it lacks. ``field`` names the setting an invalid file is
+    reported under."""
     try:
         job = json.loads(pathlib.Path(path).read_text()).get("job", {})
     except (json.JSONDecodeError, UnicodeDecodeError, AttributeError) as exc:
         raise ValueError(f"{field}: {path} is not a valid config.json ({exc})") from exc
+    if not isinstance(job, dict):
+        raise ValueError(f"{field}: {path} is not a valid config.json (its job is not an object)")
     arm = job.get("arm") if isinstance(job.get("arm"), dict) else {}
-    return {**arm, **{k: v for k, v in job.items() if k != "arm"}}
+    settings = {**arm, **{k: v for k, v in job.items() if k != "arm"}}
+    if settings:
+        settings.update({k: v for k, v in SAVED_DEFAULTS.items() if k not in settings})
+    return settings
+
+
+def resume_seed(seed: int, steps_done: int) -> int:
+    """The seed a resumed PPO run hands brax (module docstring, "Resuming"): one of its own for
+    each ``(seed, steps_done)``, in [0, 2**31)."""
+    import numpy as np
+
+    validate.integer("seed", seed, 0)
+    validate.integer("steps_done", steps_done, 0)
+    if steps_done == 0:
+        return seed
+    return int(np.random.SeedSequence([seed, steps_done]).generate_state(1)[0] % 2**31)
 
 
 def _check_resume_settings(config: TrainJobConfig, out: pathlib.Path, latest: str) -> None:
@@ -673,6 +717,8 @@ def _check_resume_settings(config: TrainJobConfig, out: pathlib.Path, latest: st
         meta = ckpt.read_metadata(latest)
         saved = {"algo": meta.get("trainer", meta.get("kind") if meta.get("kind") in ALGOS else None),
                  **{k: meta[k] for k in want if k in meta and k not in ("algo", "dynamics")}}
+        if meta.get("env") == "reach":
+            saved.update({k: v for k, v in SAVED_DEFAULTS.items() if k not in meta})
         source = latest
     for k, v in want.items():
         if saved.get(k) is not None and saved[k] != v:
@@ -782,8 +828,10 @@ def _run_ppo(config, env, agent_cfg, ckpt_dir, report, writer, stop_fn, resume_f
         restore = tree["brax"]
         steps_done = int(meta["env_steps"])
         epoch_offset = int(meta.get("iteration", 0))
-        print(f"resuming PPO from {latest} at {steps_done} steps (warm start: brax restores the "
-              "networks and normaliser, not the optimizer state)", flush=True)
+        if writer:
+            print(f"resuming PPO from {latest} at {steps_done} steps (a warm start: brax's ppo.train restores "
+                  "the normaliser, policy and value networks; Adam's state, the envs' episodes and the PRNG "
+                  "stream start anew)", flush=True)
     remaining = config.timesteps - steps_done
     if remaining <= 0:
         raise ValueError(f"timesteps: the checkpoint already has {steps_done} steps >= timesteps={config.timesteps}")
@@ -812,7 +860,8 @@ def _run_ppo(config, env, agent_cfg, ckpt_dir, report, writer, stop_fn, resume_f
         row["iteration"] = epochs[0] if int(m.get("steps", 0)) else 0
         report(row)
 
-    snapshot, metrics, _, params = ppo.train_ppo(env, agent_cfg, num_timesteps=remaining, seed=config.seed,
+    snapshot, metrics, _, params = ppo.train_ppo(env, agent_cfg, num_timesteps=remaining,
+                                                 seed=resume_seed(config.seed, steps_done),
                                                  progress_fn=progress, return_brax=True,
                                                  policy_params_fn=policy_params_fn, restore_params=restore,
                                                  stop_fn=stop_fn)
@@ -883,4 +932,5 @@ def _save_ppo(ckpt_dir, env, agent_cfg, config, params, steps, epoch):
 
 
 __all__ = ["TrainJobConfig", "run_training", "make_env", "make_agent_config", "ProgressLog", "read_progress",
-           "format_progress", "save_policy", "policy_meta", "ALGOS", "ENVS", "REWARDS", "BETA_RANGE"]
+           "format_progress", "save_policy", "policy_meta", "read_job_settings", "resume_seed", "ALGOS", "ENVS",
+           "REWARDS", "BETA_RANGE", "SAVED_DEFAULTS"]

@@ -23,8 +23,11 @@ live), checkpoints/, policy.npz, policy/, summary.json, progress.png; see
 :mod:`flexjax.rl.train`.
 
 Resume: TRPO resumes exactly (same parameters as an uninterrupted run). PPO
-resumes as a warm start (brax 0.14.2 restores networks and normaliser, not
-the Adam state or PRNG stream).
+resumes as a warm start: brax 0.14.2's ``ppo.train`` takes only the normaliser,
+policy and value params of a previous run, and starts Adam's state, the envs'
+episodes and its PRNG stream anew (:mod:`flexjax.rl.train`, "Resuming"). A
+setting the run's config.json lacks resumes with the value such runs used
+(``strain_target``: constant).
 
 Devices: all local devices are used (PPO: brax's pmap; TRPO: its pmap over
 ``--num-devices``, default all); ``--num-envs`` must be divisible by them.
@@ -91,7 +94,10 @@ def add_parser(p: argparse.ArgumentParser):
     a("--out", default=None, help="output folder (default out/train)")
     a("--resume", action="store_true", default=None,
       help="continue from the newest intact checkpoint in OUT/checkpoints (refused when there is none, or "
-           "with a --seed / --algo / --env / --reward / --beta / arm setting other than the run's)")
+           "with a --seed / --algo / --env / --reward / --beta / arm setting other than the run's). TRPO resumes "
+           "exactly. PPO resumes as a warm start, not exactly: brax 0.14.2's ppo.train accepts only the "
+           "normaliser, policy and value params, so Adam's moments restart at zero, every env starts a new "
+           "episode and the PRNG stream is a new one (seeded from --seed and the checkpoint's step)")
     a("--overwrite", action="store_true", default=None,
       help="a fresh run into an OUT that holds another run's results deletes them first (without it: refused)")
     a("--checkpoint-every", type=int, default=None, help="iterations (TRPO) / eval epochs (PPO) per checkpoint")
@@ -139,11 +145,11 @@ def resolve(args) -> "TrainJobConfig":  # noqa: F821
     out = given.get("out", file_settings.get("out", TrainJobConfig.out))
     saved = pathlib.Path(out) / "config.json"
     if resume and saved.is_file():
-        # a resumed run keeps its settings unless overridden (e.g. a larger --timesteps)
-        try:
-            job = json.loads(saved.read_text()).get("job", {})
-        except (json.JSONDecodeError, UnicodeDecodeError, AttributeError) as exc:
-            raise ValueError(f"--resume: {saved} is not a valid config.json ({exc})") from exc
+        from flexjax.rl.train import read_job_settings
+
+        # a resumed run keeps its settings unless overridden (e.g. a larger --timesteps); one its
+        # config.json lacks takes the value such runs used (flexjax.rl.train.SAVED_DEFAULTS)
+        job = read_job_settings(saved, "--resume")
         settings.update({k: v for k, v in job.items() if k not in ("resume", "coordinator", "num_processes",
                                                                     "process_id", "quiet",
                                                                     "time_budget_s", "overwrite")})
