@@ -3,7 +3,6 @@ no-GL path fails with a clear message. C MuJoCo drives the model, no MJX compile
 
 import os
 import pathlib
-import shutil
 import subprocess
 import sys
 
@@ -84,11 +83,34 @@ def test_write_gif_and_mp4(tmp_path, run):
 
     with Image.open(gif) as im:
         assert im.n_frames == 4 and im.size == (41, 31)
-    if shutil.which("ffmpeg"):
-        mp4 = render.write_video(tmp_path / "a.mp4", frames, fps=10)
-        assert mp4.stat().st_size > 0
     with pytest.raises(ValueError, match="suffix"):
         render.write_video(tmp_path / "a.avi", frames)
+
+
+def test_mp4_from_the_imageio_ffmpeg_wheel(tmp_path):
+    ffmpeg = pytest.importorskip("imageio_ffmpeg")  # the video extra (in dev)
+    # smooth frames (H.264 is lossy): a bright square moving right on a gradient; odd sizes are cropped even
+    y, x = np.mgrid[0:31, 0:41]
+    frames = np.stack([np.stack([4 * x, 6 * y, np.full_like(x, 90)], axis=-1) for _ in range(5)]).astype(np.uint8)
+    for k in range(5):
+        frames[k, 10:20, 5 + 6 * k:15 + 6 * k] = 250
+    mp4 = render.write_video(tmp_path / "a.mp4", frames, fps=10)
+    reader = ffmpeg.read_frames(str(mp4))
+    meta = next(reader)
+    back = np.stack([np.frombuffer(f, np.uint8).reshape(30, 40, 3) for f in reader])
+    assert meta["size"] == (40, 30) and len(back) == 5
+    assert np.abs(back.astype(float) - frames[:, :30, :40]).mean() < 8.0  # the same pictures, up to compression
+    # the square moved: the decoded frames are the frames in their order
+    assert np.abs(back[4].astype(float) - back[0]).mean() > 5.0
+    assert not list(tmp_path.glob(".*tmp*"))  # written atomically, nothing left behind
+
+
+def test_mp4_without_the_video_extra_names_it(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)  # import fails as if not installed
+    frames = np.zeros((2, 8, 8, 3), np.uint8)
+    with pytest.raises(ValueError, match=r"flexjax\[video\]"):
+        render.write_video(tmp_path / "a.mp4", frames)
+    assert not (tmp_path / "a.mp4").exists()
 
 
 def test_cli_simulate_compare_and_npz(tmp_path):
@@ -167,3 +189,75 @@ def test_compare_arms_in_one_vmapped_rollout_match_the_c_preview_each():
         np.testing.assert_allclose(preview["qpos"], r["qpos"], atol=1e-8)
         np.testing.assert_allclose(preview["strain"], r["strain"], atol=1e-10)
     assert np.abs(runs[0]["strain"] - runs[1]["strain"]).max() > 1e-7  # the tip masses differ, so do the strains
+
+
+@pytest.fixture(scope="module")
+def eval_dir(tmp_path_factory):
+    """``flexjax eval`` of a fixed policy on a 1-segment arm (chain step, torque actions: one compiled
+    rollout, no baseline), 3 episodes of 80 steps, the first 2 kept for rendering."""
+    import jax
+
+    from flexjax.cli.main import main
+    from flexjax.rl.agents import networks as nets
+    from flexjax.rl.envs.reach import ReachEnv, ReachConfig
+    from flexjax.plants.arm_config import ArmConfig
+    from flexjax.rl.export import export_policy
+
+    tmp = tmp_path_factory.mktemp("eval")
+    env = ReachEnv(ReachConfig(arm=ArmConfig(segments=1, dynamics="chain"), episode_length=80, action_mode="torque"))
+    layers = nets.mlp_init(jax.random.PRNGKey(1), [env.observation_size, 8, env.action_size], final_scale=0.3)
+    layers[-1]["b"] = layers[-1]["b"] + 0.3  # a steady push: the arm swings visibly within 0.16 s
+    path = export_policy(tmp / "policy.npz", {"layers": layers},
+                         meta={"env": "reach", "segments": 1, "episode_length": 80, "action_mode": "torque",
+                               "dynamics": "chain", "reward": "r14", "beta": 2.5e5})
+    out = tmp / "eval"
+    assert main(["eval", "--policy", str(path), "--episodes", "3", "--held-out", "0", "--render-episodes", "2",
+                 "--quiet", "--out", str(out)]) == 0
+    return out
+
+
+@pytest.mark.xdist_group("render_eval")
+def test_eval_keeps_float32_joint_trajectories_of_the_first_episodes(eval_dir):
+    data = np.load(eval_dir / "trajectories.npz")
+    qpos, tip = data["nominal_qpos"], data["nominal_tip"]
+    assert qpos.dtype == np.float32 and qpos.shape[:2] == (2, 80) and tip.shape[:2] == (3, 80)
+    assert data["nominal_mjcf"].shape == (2,) and "<mujoco" in str(data["nominal_mjcf"][0])
+    # the rendered motion is the episode's own: the tip that MuJoCo's kinematics puts at the stored qpos
+    # (on the stored MJCF) is the tip the eval recorded from the MJX arm at every step
+    for e, ep in enumerate(render.eval_episodes(eval_dir, ["nominal"], [0, 1])):
+        np.testing.assert_allclose(render.tip_positions(ep["model"], ep["qpos"]), tip[e], atol=2e-6)
+        np.testing.assert_array_equal(ep["target"], data["nominal_target"][e])
+        assert ep["label"] == f"nominal episode {e}"
+    assert np.ptp(tip[0], axis=0).max() > 0.05  # the arm moves (m), so the check above is not about a still arm
+    with pytest.raises(ValueError, match="episodes: 2 is not a kept nominal episode; kept: 0 to 1"):
+        render.eval_episodes(eval_dir, ["nominal"], [2])
+    with pytest.raises(ValueError, match="set: .* no 'held_out' episodes"):
+        render.eval_episodes(eval_dir, ["held_out"], [0])
+
+
+@pytest.mark.xdist_group("render_eval")
+def test_render_from_eval_draws_the_episodes_with_target_and_trace(eval_dir, tmp_path):
+    (ep,) = render.eval_episodes(eval_dir, ["nominal"], [0])
+    frames = render.render_frames(ep["model"], ep["qpos"], times=ep["t"], fps=25, height=120, width=160,
+                                  targets=ep["target"]).astype(int)
+    assert frames.shape == (5, 120, 160, 3)  # 0.16 s at 25 frames/s
+    assert frames.reshape(len(frames), -1).std(axis=1).min() > 10.0  # not blank
+    assert np.abs(frames[-1] - frames[0]).mean() > 0.5  # the arm moves
+    assert np.abs(frames[2] - frames[1]).mean() > 0.05  # and consecutive frames differ
+    orange = lambda f: (f[..., 0] > 200) & (f[..., 1] > 100) & (f[..., 1] < 180) & (f[..., 2] < 80)  # noqa: E731
+    assert orange(frames[-1]).sum() >= orange(frames[1]).sum() + 4  # the tip's trace grows
+    green = (frames[0, ..., 1] > frames[0, ..., 0] + 40) & (frames[0, ..., 1] > frames[0, ..., 2] + 40)
+    assert green.sum() > 5  # the target marker
+    # the command: two episodes side by side, written where asked
+    from flexjax.cli.main import main
+
+    gif = tmp_path / "policy.gif"
+    assert main(["render", "--from", "eval", str(eval_dir), "--episodes", "0,1", "--size", "64x48", "--fps", "10",
+                 "--out", str(gif)]) == 0
+    from PIL import Image
+
+    with Image.open(gif) as im:
+        assert im.size == (128, 48) and im.n_frames == 2
+    assert main(["render", "--from", "eval", str(eval_dir), "--episodes", "5", "--out", str(gif)]) == 2
+    assert main(["render", "--from", "eval", str(eval_dir), "--segments", "2", "--out", str(gif)]) == 2
+    assert main(["render", "--from", "eval", "--out", str(gif)]) == 2

@@ -181,6 +181,11 @@ def test_eval_toy_matches_an_independent_numpy_rollout(toy_run, tmp_path, capsys
     finals = np.array(nom["per_episode"]["final_tip_error"])
     assert nom["success_rate"] == pytest.approx(np.mean(finals < 0.3))
     assert nom["final_tip_error"] == pytest.approx(finals.mean())
+    # the toy env has no arm to draw: flexjax render --from eval says so
+    from flexjax.viz import render
+
+    with pytest.raises(ValueError, match="kept no joint trajectories"):
+        render.eval_episodes(out, ["nominal"], [0])
     # perturbed arms need the arm env
     assert cli.main(["eval", "--policy", str(toy_run), "--env", "toy", "--held-out", "2"]) == 2
     assert "--held-out" in capsys.readouterr().err

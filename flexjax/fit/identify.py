@@ -87,7 +87,7 @@ def identify_timeseries(simulate, target, init_fields: dict, keys, steps: int = 
     """
     loss = timeseries_loss(simulate, target, tuple(keys))
     init = {k: jnp.asarray(v, float) for k, v in init_fields.items()}
-    return tune(loss, init, optimizer, steps, True, progress, tol_grad=1e-12, ad_mode=ad_mode)
+    return tune(loss, init, optimizer, steps, True, progress, tol_grad=1e-12, ad_mode=ad_mode, desc="identify")
 
 
 # --- modal plant synthetic problem ---------------------------------------------
@@ -178,7 +178,7 @@ def identify_modal(target_freqs_hz, init_fields: dict, target_zeta=None, base=No
 
     init = {k: jnp.asarray(v, float) for k, v in init_fields.items()}
     # reverse: a small eigenproblem, no horizon for forward mode to save on
-    return tune(loss, init, "lbfgs", steps, True, progress, tol_grad=1e-12, compiler_options=FUSION_ON,
+    return tune(loss, init, "lbfgs", steps, True, progress, tol_grad=1e-12, compiler_options=FUSION_ON, desc="identify",
                 ad_mode="reverse")
 
 
@@ -392,7 +392,8 @@ def calibrate_sasaki(spec=None, params=None, targets: dict | None = None, steps:
 
     init = dict(k=jnp.asarray(params.drive_stiffness, float), d_scale=jnp.asarray(1.0))
     f0, dec0 = measure(params)
-    res = tune(loss, init, "lbfgs", steps, True, progress, every=10, tol_grad=1e-12, ad_mode="reverse")  # eigenproblem
+    res = tune(loss, init, "lbfgs", steps, True, progress, every=10, tol_grad=1e-12, ad_mode="reverse",
+               desc="calibrate")  # eigenproblem
     best = apply(res.best_params)
     f1, dec1 = measure(best)
     report = dict(

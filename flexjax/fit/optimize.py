@@ -106,6 +106,7 @@ def tune(
     tol_grad: float = 0.0,
     compiler_options: dict | None = None,
     ad_mode: str = "auto",
+    desc: str = "tune",
 ) -> TuneResult:
     """Minimise ``loss_fn`` over a params pytree by a gradient method.
 
@@ -118,7 +119,9 @@ def tune(
       steps: number of iterations (>= 1).
       log_space: True (optimise log of every leaf; leaves > 0), False
         (identity), or a pytree of bools like ``init_params``.
-      progress: callable receiving one line per printed iteration (None: quiet).
+      progress: callable receiving one line per printed iteration (None: quiet). Unless None, a
+        progress bar (:func:`flexjax._util.progress.progress`, on a terminal) shows the iterations and
+        the cost.
       every: print every ``every`` iterations.
       tol_grad: stop early when ||grad_z|| < tol_grad.
       compiler_options: of the jitted step (``flexjax._util.xla_flags.compiler_options(plant)``:
@@ -128,6 +131,7 @@ def tune(
         ``"auto"`` (forward on a GPU for up to 32 params, else reverse:
         :func:`flexjax.fit.autodiff.resolve_mode`). A loss through a ``custom_vjp``
         needs ``"reverse"``.
+      desc: the progress bar's label.
 
     Returns:
       :class:`TuneResult`.
@@ -169,26 +173,41 @@ def tune(
             updates, s = optimizer.update(grad, s, z)
             return optax.apply_updates(z, updates), s, value, grad
 
+    from flexjax._util.progress import progress as progress_bar
+
     history, best_cost, best_z = [], math.inf, z
-    for i in range(steps):
-        z_new, opt_state, value, grad = step(z, opt_state)
-        cost = float(value)
-        gnorm = float(optax.tree.norm(grad) if hasattr(optax, "tree") else optax.global_norm(grad))
-        natural = to_natural(z, mask)
-        history.append(dict(iter=i, cost=cost, grad_norm=gnorm, params=to_plain(natural)))
-        if progress is not None and (i % every == 0 or i == steps - 1):
-            progress(f"iter {i:4d}  cost {cost:.6e}  |grad| {gnorm:.3e}  params {format_values(natural)}")
-        if not np.isfinite(cost):
-            raise ValueError(f"loss_fn: non-finite cost {cost} at iteration {i}, params {format_values(natural)}")
-        if cost < best_cost:
-            best_cost, best_z = cost, z
-        z = z_new
-        if gnorm < tol_grad:
-            break
+    with progress_bar(total=steps, desc=desc, unit="iter", quiet=progress is None) as bar:
+        for i in range(steps):
+            z_new, opt_state, value, grad = step(z, opt_state)
+            cost = float(value)
+            gnorm = float(optax.tree.norm(grad) if hasattr(optax, "tree") else optax.global_norm(grad))
+            natural = to_natural(z, mask)
+            history.append(dict(iter=i, cost=cost, grad_norm=gnorm, params=to_plain(natural)))
+            bar.set_postfix_str(f"cost {cost:.4e} |grad| {gnorm:.2e}", refresh=False)
+            bar.update()
+            if progress is not None and (i % every == 0 or i == steps - 1):
+                _emit(bar, progress, f"iter {i:4d}  cost {cost:.6e}  |grad| {gnorm:.3e}  params {format_values(natural)}")
+            if not np.isfinite(cost):
+                raise ValueError(f"loss_fn: non-finite cost {cost} at iteration {i}, params {format_values(natural)}")
+            if cost < best_cost:
+                best_cost, best_z = cost, z
+            z = z_new
+            if gnorm < tol_grad:
+                break
     final_cost = float(f(z))
     if final_cost < best_cost:
         best_cost, best_z = final_cost, z
     return TuneResult(to_natural(z, mask), to_natural(best_z, mask), final_cost, best_cost, history)
+
+
+def _emit(bar, progress: Callable[[str], None], line: str) -> None:
+    """``progress(line)`` with a drawn bar lifted out of the way (tqdm's external write mode)."""
+    lift = getattr(bar, "external_write_mode", None)
+    if lift is None:
+        progress(line)
+        return
+    with lift():
+        progress(line)
 
 
 def _stateless(vg):

@@ -79,7 +79,12 @@ def run_step_experiment(
 
     With ``return_qpos=True`` the dict also holds ``qpos`` [T, nq], the full
     MuJoCo joint positions every control step (what :mod:`flexjax.viz.render` draws).
+
+    ``verbose``: print the model and timings, and show the simulated time on a progress bar
+    (:func:`flexjax._util.progress.progress`: on a terminal; elsewhere one line per chunk).
     """
+    from flexjax._util.progress import bars_enabled, progress
+
     if len(experiment.moves) != spec.n_joints:
         raise ValueError(f"moves: need one angle per actuated joint ({spec.n_joints}), got {len(experiment.moves)}")
     t0 = time.perf_counter()
@@ -98,20 +103,24 @@ def run_step_experiment(
     observed = WithQpos(plant) if return_qpos else plant
     times = {}
 
+    drawn = bars_enabled(quiet=not verbose)  # a bar replaces the per-chunk lines
+
     def report_compiled():
         times["compiled"] = time.perf_counter()
         if verbose:
             print(f"compiled in {times['compiled'] - t0:.1f} s; simulating {experiment.duration:.1f} s ...", flush=True)
 
     def report_progress(done, total):
-        if verbose and done < total:
+        bar.update(done * spec.control_dt - bar.n)
+        if verbose and not drawn and done < total:
             elapsed = time.perf_counter() - times["compiled"]
             print(f"  {done * spec.control_dt:5.2f} / {experiment.duration:.2f} s simulated, {elapsed:.0f} s elapsed, "
                   f"~{elapsed * (total - done) / done:.0f} s left", flush=True)
 
     # in chunks of one compiled program, so that a long CPU run reports progress
-    ys = rollout_in_chunks(observed, params, plant.init(params), targets, on_compiled=report_compiled,
-                           on_chunk=report_progress, compiler_options=compiler_options(plant))
+    with progress(total=round(len(targets) * spec.control_dt, 6), desc="simulate", unit="s", quiet=not verbose) as bar:
+        ys = rollout_in_chunks(observed, params, plant.init(params), targets, on_compiled=report_compiled,
+                               on_chunk=report_progress, compiler_options=compiler_options(plant))
     t1 = times["compiled"]
     t2 = time.perf_counter()
     if not np.all(np.isfinite(ys["q"])):

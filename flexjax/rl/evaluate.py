@@ -87,6 +87,9 @@ class EvalConfig:
         ``flexjax export`` deploys by default), ``"expected"`` (TRPO only: the mean
         of the clipped sampled action, :func:`~flexjax.rl.agents.networks.with_action_rule`)
         or ``"sampled"`` (TRPO only: the training-time action, noise seeded by ``seed``).
+      render_episodes: the first this many episodes of each set (reach env) keep their joint
+        trajectories (``qpos`` every control step, float32) and their arm's MJCF, for
+        ``flexjax render --from eval``; 0 keeps none.
     """
 
     episodes: int = 16
@@ -97,6 +100,7 @@ class EvalConfig:
     held_out_noise: bool = True
     action_repeat: int = 1
     action_rule: str = "mean"
+    render_episodes: int = 4
 
     def __post_init__(self):
         validate.integer("episodes", self.episodes, 1)
@@ -104,6 +108,7 @@ class EvalConfig:
         validate.integer("action_repeat", self.action_repeat, 1)
         validate.integer("held_out", self.held_out, 0)
         validate.integer("seed", self.seed, 0, 2**31 - 1)
+        validate.integer("render_episodes", self.render_episodes, 0)
         validate.positive("success_tol", self.success_tol)
         validate.in_range("settle_fraction", self.settle_fraction, 0.0, 1.0, hi_open=True)
 
@@ -292,7 +297,7 @@ SAMPLING_STREAM = 0x5A11  # fold_in tag of an episode's action-noise key (rollou
 
 
 def rollout(env, snapshot, keys, params=None, noise=None, action_repeat: int = 1,
-            controller=None, sample: bool = False) -> dict[str, np.ndarray]:
+            controller=None, sample: bool = False, keep_qpos: int = 0) -> dict[str, np.ndarray]:
     """Deterministic-policy episodes, batched over ``keys`` [B] (and ``params`` [B], reach only).
 
     The policy acts at steps 0, ``action_repeat``, 2 ``action_repeat``, ...; its
@@ -306,7 +311,10 @@ def rollout(env, snapshot, keys, params=None, noise=None, action_repeat: int = 1
     ``strain_links`` [B, T, nl, 2], ``strain_pose`` [B] (the channel's static
     strain at rest on the target, :meth:`~flexjax.rl.envs.reach.ReachEnv.static_strain`)
     and ``strain_target`` [B] (what the reward centred r_strain on). T = the
-    env's episode length.
+    env's episode length. With ``keep_qpos`` = K > 0 (reach env), also ``qpos``
+    [K, T, nq] float32: the MuJoCo joint positions after every step of the first
+    K episodes (what :mod:`flexjax.viz.render` draws; row t is the state whose
+    tip is ``tip[:, t]``).
     """
     import jax
     import jax.numpy as jnp
@@ -320,14 +328,20 @@ def rollout(env, snapshot, keys, params=None, noise=None, action_repeat: int = 1
     reach = hasattr(env, "reset_with_params")
     if params is not None and not reach:
         raise ValueError("held_out: perturbed arms need the reach env")
+    validate.integer("keep_qpos", keep_qpos, 0, len(keys))
+    if keep_qpos and not reach:
+        raise ValueError("keep_qpos: joint trajectories need the reach env (the toy env has no arm)")
 
     def record(state):
         if reach:
             from flexjax.rl.envs import rewards as rw
 
             y = env.plant.observe(state.info["params"], state.pipeline_state.arm)
-            return {"tip": y["tip"], "strain": rw.strain_channel(env.config.reward, y), "strain_links": y["strain"],
-                    "r_pos": state.metrics["r_pos"], "r_strain": state.metrics["r_strain"]}
+            out = {"tip": y["tip"], "strain": rw.strain_channel(env.config.reward, y), "strain_links": y["strain"],
+                   "r_pos": state.metrics["r_pos"], "r_strain": state.metrics["r_strain"]}
+            if keep_qpos:
+                out["qpos"] = state.pipeline_state.arm.data.qpos.astype(jnp.float32)
+            return out
         return {"tip": state.pipeline_state.pos}
 
     def episode(key, prm, nz):
@@ -362,11 +376,16 @@ def rollout(env, snapshot, keys, params=None, noise=None, action_repeat: int = 1
 
     # XLA:CPU fusion for the chain step and the toy env (flexjax._util.xla_flags; None keeps it off for mjx.step)
     opts = compiler_options(getattr(env, "plant", None))
+    def kept(out):  # only the first keep_qpos episodes' joint trajectories leave the device
+        if keep_qpos:
+            out = dict(out, qpos=out["qpos"][:keep_qpos])
+        return out
+
     if params is None:
-        fn = jax.jit(jax.vmap(lambda k: episode(k, None, None)), compiler_options=opts)
+        fn = jax.jit(lambda k: kept(jax.vmap(lambda ki: episode(ki, None, None))(k)), compiler_options=opts)
         out = fn(keys)
     else:
-        fn = jax.jit(jax.vmap(episode, in_axes=(0, 0, None)), compiler_options=opts)
+        fn = jax.jit(lambda k, p, nz: kept(jax.vmap(episode, in_axes=(0, 0, None))(k, p, nz)), compiler_options=opts)
         out = fn(keys, params, noise)
     return {k: np.asarray(v) for k, v in jax.device_get(out).items()}
 
@@ -456,12 +475,26 @@ def jax_tree_index(tree, i):
     return jax.tree_util.tree_map(lambda x: np.asarray(x)[i], tree)
 
 
-def evaluate_policy(snapshot, env, config: EvalConfig | None = None) -> dict:
+def arm_mjcf(env, params=None) -> str:
+    """The MJCF of the reach env's arm with ``params`` (default: the env's nominal params): the model
+    that :func:`flexjax.viz.render.render_frames` draws a kept ``qpos`` trajectory on."""
+    from flexjax.model.mjcf import build_xml
+
+    plant = env.plant
+    return build_xml(plant.spec, env.params if params is None else params, timestep=plant.physics_dt)
+
+
+def evaluate_policy(snapshot, env, config: EvalConfig | None = None, quiet: bool = False) -> dict:
     """Nominal and held-out evaluation. Returns ``{'nominal': summary, 'held_out': summary | None,
     'baseline': summary | None, 'trajectories': {'nominal': traj, 'held_out': traj | None}, 'dt': s,
     'eps_st': ...}``; ``baseline`` is :func:`servo_baseline_action` on the nominal episodes' targets
-    (reach env in a target action mode; else None)."""
+    (reach env in a target action mode; else None). In the reach env the first
+    ``config.render_episodes`` episodes of each set keep ``qpos`` [K, T, nq] (float32) and ``mjcf``
+    [K] (their arm's MJCF, :func:`arm_mjcf`) for ``flexjax render --from eval``. A progress bar
+    (:func:`flexjax._util.progress.progress`) counts the sets' rollouts unless ``quiet``."""
     import jax
+
+    from flexjax._util.progress import progress
 
     config = config or EvalConfig()
     reach = hasattr(env, "reset_with_params")
@@ -477,29 +510,46 @@ def evaluate_policy(snapshot, env, config: EvalConfig | None = None) -> dict:
         snapshot = nets.with_action_rule(snapshot, config.action_rule)  # refuses a policy it does not apply to
     eps_st = float(env.config.reward.eps_st) if reach else 0.0
     dt = float(env.dt) if reach else float(env.config.dt)
+    keep = (lambda n: min(config.render_episodes, n)) if reach else (lambda n: 0)
+    nominal_xml = arm_mjcf(env) if reach and config.render_episodes else None
+    sets = ["nominal"] + (["baseline"] if has_servo_baseline(env) else []) + (["held_out"] if config.held_out else [])
     key = jax.random.PRNGKey(config.seed)
     k_nom, k_held = jax.random.split(key)
     nominal_keys = jax.random.split(k_nom, config.episodes)
-    traj = rollout(env, snapshot, nominal_keys, action_repeat=config.action_repeat, sample=sample)
-    results = {"nominal": summarize(traj, config, eps_st), "held_out": None, "baseline": None, "dt": dt,
-               "eps_st": eps_st, "trajectories": {"nominal": traj, "held_out": None},
-               "config": dataclasses.asdict(config)}
-    if has_servo_baseline(env):  # the scripted reference on the nominal episodes' targets
-        base = rollout(env, None, nominal_keys, controller=servo_baseline_action)
-        results["baseline"] = summarize(base, config, eps_st)
-        results["trajectories"]["baseline"] = base
-    if config.held_out:
-        from flexjax.rl.envs import randomize as rnd
+    with progress(total=len(sets), desc="eval", unit="set", quiet=quiet) as bar:
+        bar.set_postfix_str(f"nominal: {config.episodes} episodes (compiling)")
+        traj = rollout(env, snapshot, nominal_keys, action_repeat=config.action_repeat, sample=sample,
+                       keep_qpos=keep(config.episodes))
+        if keep(config.episodes):
+            traj["mjcf"] = np.array([nominal_xml] * keep(config.episodes))
+        bar.update()
+        results = {"nominal": summarize(traj, config, eps_st), "held_out": None, "baseline": None, "dt": dt,
+                   "eps_st": eps_st, "trajectories": {"nominal": traj, "held_out": None},
+                   "config": dataclasses.asdict(config)}
+        if has_servo_baseline(env):  # the scripted reference on the nominal episodes' targets
+            bar.set_postfix_str(f"servo baseline: {config.episodes} episodes")
+            base = rollout(env, None, nominal_keys, controller=servo_baseline_action, keep_qpos=keep(config.episodes))
+            if keep(config.episodes):
+                base["mjcf"] = np.array([nominal_xml] * keep(config.episodes))
+            bar.update()
+            results["baseline"] = summarize(base, config, eps_st)
+            results["trajectories"]["baseline"] = base
+        if config.held_out:
+            from flexjax.rl.envs import randomize as rnd
 
-        rcfg = env.config.randomization
-        arms = rnd.held_out_set(env.params, rcfg, config.held_out, seed=config.seed)
-        noise = rnd.held_out_noise(rcfg) if config.held_out_noise else None
-        _check_held_out_step(env, arms)
-        traj_h = rollout(env, snapshot, jax.random.split(k_held, config.held_out), params=arms, noise=noise,
-                         action_repeat=config.action_repeat, sample=sample)
-        results["held_out"] = summarize(traj_h, config, eps_st)
-        results["trajectories"]["held_out"] = traj_h
-        results["held_out_arms"] = {f: np.asarray(getattr(arms, rnd.FACTORS[f][0])) for f in rnd.FACTORS}
+            rcfg = env.config.randomization
+            arms = rnd.held_out_set(env.params, rcfg, config.held_out, seed=config.seed)
+            noise = rnd.held_out_noise(rcfg) if config.held_out_noise else None
+            _check_held_out_step(env, arms)
+            bar.set_postfix_str(f"held-out: {config.held_out} arms")
+            traj_h = rollout(env, snapshot, jax.random.split(k_held, config.held_out), params=arms, noise=noise,
+                             action_repeat=config.action_repeat, sample=sample, keep_qpos=keep(config.held_out))
+            if keep(config.held_out):
+                traj_h["mjcf"] = np.array([arm_mjcf(env, jax_tree_index(arms, i)) for i in range(keep(config.held_out))])
+            bar.update()
+            results["held_out"] = summarize(traj_h, config, eps_st)
+            results["trajectories"]["held_out"] = traj_h
+            results["held_out_arms"] = {f: np.asarray(getattr(arms, rnd.FACTORS[f][0])) for f in rnd.FACTORS}
     return results
 
 
@@ -615,5 +665,5 @@ def format_summary(name: str, res: dict) -> str:
 
 
 __all__ = ["EvalConfig", "load_policy", "snapshot_from_checkpoint", "snapshot_from_npz", "make_eval_env",
-           "servo_baseline_action", "has_servo_baseline", "rollout", "summarize", "evaluate_policy", "plot_tip_error",
+           "servo_baseline_action", "has_servo_baseline", "rollout", "arm_mjcf", "summarize", "evaluate_policy", "plot_tip_error",
            "write_report", "format_summary"]

@@ -3,7 +3,9 @@
     frames = render_frames(model, qpos)                    # qpos [T, nq] -> frames [F, H, W, 3]
     frames = render_frames([m, m], [qpos_a, qpos_b], labels=["0.1 kg", "0.2 kg"],
                            strain=[eps_a, eps_b], strain_panel=True)
-    write_video("out/arm.gif", frames, fps=30)
+    write_video("out/arm.gif", frames, fps=30)          # .mp4: the video extra (imageio-ffmpeg)
+    (ep,) = eval_episodes("out/run/eval", ["nominal"], [0])  # an episode that flexjax eval kept
+    frames = render_frames(ep["model"], ep["qpos"], times=ep["t"], targets=ep["target"])
 
 Each frame shows the arm as MuJoCo draws it (rigid segments at their elastic
 joint angles, so the links bend), a target marker sphere and the trace of the
@@ -33,8 +35,6 @@ import glob
 import os
 import pathlib
 import re
-import shutil
-import subprocess
 import sys
 
 import numpy as np
@@ -478,8 +478,13 @@ def _tile(tiles: list[np.ndarray]) -> np.ndarray:
 
 # --- video files ------------------------------------------------------------------------------
 
+MP4_MISSING = ("out: .mp4 needs the imageio-ffmpeg wheel (its own ffmpeg binary, no system package): "
+               "pip install 'flexjax[video]'; or write a .gif")
+
+
 def write_video(path, frames, fps: float = 30.0) -> pathlib.Path:
-    """Write frames [F, H, W, 3] uint8 to ``.gif`` (Pillow) or ``.mp4`` (the ffmpeg binary)."""
+    """Write frames [F, H, W, 3] uint8 to ``.gif`` (Pillow) or ``.mp4`` (H.264 through the ffmpeg binary
+    of the ``imageio-ffmpeg`` wheel, the ``video`` extra; :data:`MP4_MISSING` when it is not installed)."""
     from flexjax._util.io import atomic_write
 
     path = pathlib.Path(path)
@@ -498,26 +503,101 @@ def write_video(path, frames, fps: float = 30.0) -> pathlib.Path:
 
         return atomic_write(path, write)
     if suffix == ".mp4":
-        ffmpeg = shutil.which("ffmpeg")
-        if ffmpeg is None:
-            raise ValueError("out: .mp4 needs the ffmpeg binary (apt-get install -y ffmpeg); or write a .gif")
-        h, w = frames.shape[1] // 2 * 2, frames.shape[2] // 2 * 2  # yuv420p wants even sizes
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.tmp.mp4")
-        cmd = [ffmpeg, "-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{w}x{h}",
-               "-r", f"{fps:g}", "-i", "-", "-an", "-vcodec", "libx264", "-pix_fmt", "yuv420p", str(tmp)]
-        proc = subprocess.run(cmd, input=np.ascontiguousarray(frames[:, :h, :w]).tobytes(), capture_output=True)
-        if proc.returncode != 0:
-            tmp.unlink(missing_ok=True)
-            raise RuntimeError(f"ffmpeg failed: {proc.stderr.decode(errors='replace').strip()}")
-        os.replace(tmp, path)
-        return path
+        return _write_mp4(path, frames, fps)
     raise ValueError(f"out: suffix must be .gif or .mp4, got {path.name!r}")
+
+
+def _write_mp4(path: pathlib.Path, frames: np.ndarray, fps: float) -> pathlib.Path:
+    try:
+        import imageio_ffmpeg
+    except ImportError:
+        raise ValueError(MP4_MISSING) from None
+    h, w = frames.shape[1] // 2 * 2, frames.shape[2] // 2 * 2  # yuv420p wants even sizes
+    if h == 0 or w == 0:
+        raise ValueError(f"frames: .mp4 needs frames of at least 2x2 pixels, got {frames.shape[2]}x{frames.shape[1]}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp.mp4")  # atomic: the file appears complete or not at all
+    try:
+        writer = imageio_ffmpeg.write_frames(str(tmp), (w, h), fps=float(fps), codec="libx264", pix_fmt_in="rgb24",
+                                             pix_fmt_out="yuv420p", macro_block_size=2, ffmpeg_log_level="error")
+        writer.send(None)  # start ffmpeg
+        try:
+            for f in frames:
+                writer.send(np.ascontiguousarray(f[:h, :w]).tobytes())
+        finally:
+            writer.close()
+        os.replace(tmp, path)
+    except Exception as exc:  # noqa: BLE001 - ffmpeg's own errors, reported with the file's name
+        tmp.unlink(missing_ok=True)
+        raise RuntimeError(f"ffmpeg (imageio-ffmpeg) failed to write {path}: {exc}") from exc
+    return path
 
 
 def render_rollout(path, model, qpos, fps: float = 30.0, **kwargs) -> pathlib.Path:
     """:func:`render_frames` + :func:`write_video`."""
     return write_video(path, render_frames(model, qpos, fps=fps, **kwargs), fps=fps)
+
+
+# --- episodes kept by flexjax eval -----------------------------------------------------------
+
+EVAL_SETS = ("nominal", "baseline", "held_out")
+
+
+def eval_episodes(eval_dir, sets=("nominal",), episodes=(0,)) -> list[dict]:
+    """Episodes of a ``flexjax eval`` folder that kept their joint trajectories, ready for :func:`render_frames`.
+
+    ``eval_dir`` holds ``eval.json`` and ``trajectories.npz``; the first ``render_episodes`` episodes of
+    each set there hold ``<set>_qpos`` [K, T, nq] and ``<set>_mjcf`` [K] (the episode's arm).
+    ``sets``: of :data:`EVAL_SETS`; ``episodes``: indices into the kept ones.
+
+    Returns one dict per (set, episode), sets outermost: ``model`` (``mujoco.MjModel`` of the
+    episode's arm), ``qpos`` [T, nq], ``t`` [T] s (the state after each control step), ``tip`` [T, 3]
+    m (the eval's recorded tip), ``target`` [3] m, ``strain`` [T] (the reward's strain channel) and
+    ``label``.
+    """
+    import json
+
+    mujoco = _mujoco()
+    eval_dir = pathlib.Path(eval_dir)
+    traj_path, json_path = eval_dir / "trajectories.npz", eval_dir / "eval.json"
+    for f in (traj_path, json_path):
+        if not f.is_file():
+            raise ValueError(f"eval: {eval_dir} is not a flexjax eval folder (no {f.name})")
+    summary = json.loads(json_path.read_text())
+    dt = float(summary["dt"])
+    if not sets:
+        raise ValueError("set: name at least one of " + ", ".join(EVAL_SETS))
+    if not episodes:
+        raise ValueError("episodes: give at least one episode index")
+    out = []
+    with np.load(traj_path, allow_pickle=False) as data:
+        for name in sets:
+            if name not in EVAL_SETS:
+                raise ValueError(f"set: {name!r} is not one of {', '.join(EVAL_SETS)}")
+            if f"{name}_tip" not in data:
+                raise ValueError(f"set: {eval_dir} has no {name!r} episodes (sets there: "
+                                 f"{', '.join(s for s in EVAL_SETS if f'{s}_tip' in data)})")
+            if f"{name}_qpos" not in data:
+                raise ValueError(f"set: the {name!r} episodes in {eval_dir} kept no joint trajectories (the toy env "
+                                 "has none; for the reach env run flexjax eval with --render-episodes N > 0)")
+            qpos, xml = data[f"{name}_qpos"], data[f"{name}_mjcf"]
+            kept = len(qpos)
+            models = {}
+            for e in episodes:
+                if isinstance(e, bool) or not isinstance(e, (int, np.integer)) or not 0 <= e < kept:
+                    raise ValueError(f"episodes: {e!r} is not a kept {name} episode; kept: 0 to {kept - 1} (flexjax "
+                                     "eval --render-episodes keeps more)")
+                text = str(xml[e])
+                if text not in models:
+                    models[text] = mujoco.MjModel.from_xml_string(text)
+                T = qpos.shape[1]
+                out.append(dict(model=models[text], qpos=np.asarray(qpos[e], float), t=dt * np.arange(1, T + 1),
+                                tip=np.asarray(data[f"{name}_tip"][e], float),
+                                target=np.asarray(data[f"{name}_target"][e], float),
+                                strain=np.asarray(data[f"{name}_strain"][e], float) if f"{name}_strain" in data
+                                else None,
+                                label=f"{name.replace('_', '-')} episode {e}"))
+    return out
 
 
 # --- a fast C-MuJoCo preview of the step experiment ------------------------------------------

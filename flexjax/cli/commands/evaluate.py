@@ -14,6 +14,8 @@ of ``--held-out`` arms drawn outside the training randomisation ranges, with
 tip error, post-settle strain RMS and success rate (final tip error <
 ``--success-tol``); writes eval.json, trajectories.npz, tip_<set>.png (tip
 x/y/z vs time with the target) and strain_<set>.png (root strain vs time).
+The first ``--render-episodes`` episodes of each set keep their joint
+trajectories in trajectories.npz, for ``flexjax render --from eval OUT``.
 """
 
 from __future__ import annotations
@@ -39,6 +41,10 @@ def add_parser(p):
     a("--out", default=None, help="output folder (default: <policy folder>/eval; checked writable before anything "
                                  "compiles)")
     a("--overwrite", action="store_true", help="replace a previous evaluation in --out (without it: refused)")
+    a("--render-episodes", type=int, default=4,
+      help="keep the joint trajectories (float32) of the first N episodes of each set, for flexjax render --from "
+           "eval (reach env; default 4, 0: none)")
+    a("--quiet", action="store_true", help="no progress bar")
 
 
 def run(args) -> int:
@@ -61,14 +67,15 @@ def run(args) -> int:
     try:
         cfg = ev.EvalConfig(episodes=args.episodes, held_out=held_out, seed=args.seed, success_tol=args.success_tol,
                             settle_fraction=args.settle_fraction, held_out_noise=not args.no_held_out_noise,
-                            action_repeat=int(meta.get("action_repeat", 1)), action_rule=args.action_rule)
+                            action_repeat=int(meta.get("action_repeat", 1)), action_rule=args.action_rule,
+                            render_episodes=args.render_episodes)
     except ValueError as exc:
         field, _, rest = str(exc).partition(":")
         raise ValueError(f"--{field.replace('_', '-')}:{rest}") from exc
     if held_out and env_name != "reach":
         raise ValueError(f"--held-out: perturbed arms need --env reach, got {held_out} with --env {env_name}")
     env = ev.make_eval_env(meta, env_name, args.segments)
-    results = ev.evaluate_policy(snap, env, cfg)
+    results = ev.evaluate_policy(snap, env, cfg, quiet=args.quiet)
     files = ev.write_report(results, out, meta)
     print(ev.format_summary("nominal", results["nominal"]))
     if results["held_out"] is not None:

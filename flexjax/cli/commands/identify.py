@@ -22,6 +22,7 @@ def add_parser(p):
                         "identified parameter, nothing stored; flexjax.fit.autodiff); auto (default): forward on a "
                         "GPU, reverse on a CPU")
     p.add_argument("--out", default="out/identify", help="output folder")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or per-iteration lines (the result still prints)")
 
 
 def run(args) -> int:
@@ -43,7 +44,7 @@ def run(args) -> int:
         kwargs = {k: v for k, v in dict(segments=args.segments, spring_layout=args.spring_layout).items()
                   if v is not None}
         spec, prm = sasaki_two_link(**kwargs)
-        res = idf.calibrate_sasaki(spec, prm, steps=args.steps)
+        res = idf.calibrate_sasaki(spec, prm, steps=args.steps, progress=None if args.quiet else print)
         rep = res["report"]
         io.write_json(out / "calibrate.json", rep)
         save_result(res["result"], out, "calibrate_fit")
@@ -58,7 +59,8 @@ def run(args) -> int:
     sim = idf.modal_timeseries_problem(tuple(truth))
     target = jax.tree_util.tree_map(np.asarray, sim({k: np.float64(v) for k, v in truth.items()}))
     ad_mode = resolve_mode(args.ad_mode, start)  # what "auto" means here, for the record
-    res = idf.identify_timeseries(sim, target, start, ("tip", "strain"), steps=args.steps, ad_mode=ad_mode)
+    res = idf.identify_timeseries(sim, target, start, ("tip", "strain"), steps=args.steps, ad_mode=ad_mode,
+                                  progress=None if args.quiet else print)
     got = {k: float(v) for k, v in res.best_params.items()}
     err = {k: got[k] / truth[k] - 1 for k in truth}
     save_result(res, out, "synthetic", dict(truth=truth, start=start, identified=got, rel_error=err, ad_mode=ad_mode))

@@ -5,8 +5,12 @@ Examples::
     flexjax render --from simulate --segments 3 --out out/render.gif --strain-panel
     flexjax render --from simulate --engine mujoco --compare tip_mass=0.1,0.2 --out out/compare.mp4
     flexjax render --npz out/render.npz --out out/again.gif
+    flexjax render --from eval out/trpo_r14/eval --episodes 0,3 --set nominal,baseline --out out/policy.mp4
 
-``--from simulate`` runs a short step experiment (``--hold``/``--back``
+``--from eval DIR`` renders episodes of a ``flexjax eval`` folder (reach env): the trained
+policy's arm, its target (green) and the tip's trace, each chosen episode (``--episodes``, of
+the first ``--render-episodes`` that eval kept) of each chosen set (``--set``) in its own tile;
+the output defaults to DIR/render.gif. ``--from simulate`` runs a short step experiment (``--hold``/``--back``
 seconds) and renders it; ``--engine mjx`` (default) uses the MJX plant (on a
 CPU the first compile takes minutes), ``--engine mujoco`` the fast C-MuJoCo
 preview with the same servo law. ``--npz`` renders a saved file that holds
@@ -24,9 +28,18 @@ import sys
 
 def add_parser(p):
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--from", dest="source", choices=["simulate"], help="run this experiment and render it")
+    src.add_argument("--from", dest="source", nargs="+", metavar="SOURCE",
+                     help="'simulate': run the step experiment and render it; 'eval DIR': episodes of a flexjax eval "
+                          "folder (a trained policy)")
     src.add_argument("--npz", default=None, help="render a saved time-series .npz holding qpos (or q)")
-    p.add_argument("--out", default="out/render.gif", help="output file, .gif or .mp4 (default: out/render.gif)")
+    p.add_argument("--out", default=None,
+                   help="output file, .gif or .mp4 (.mp4: the video extra; default: out/render.gif, with --from eval "
+                        "DIR/render.gif)")
+    p.add_argument("--episodes", default="0", metavar="I,J,...",
+                   help="--from eval: indices of the kept episodes to render, one tile each (default 0)")
+    p.add_argument("--set", dest="sets", default="nominal", metavar="SET,...",
+                   help="--from eval: nominal, baseline (the scripted servo move on the same targets) and/or held_out, "
+                        "comma-separated (default nominal)")
     p.add_argument("--preset", default=None, help="arm preset (default: sasaki_two_link, or the npz's summary.json)")
     p.add_argument("--segments", type=int, default=None, help="segments per link (default: the preset's)")
     p.add_argument("--calibrated", action=argparse.BooleanOptionalAction, default=None,
@@ -60,6 +73,52 @@ def _size(text: str) -> tuple[int, int]:
     if not (16 <= w <= 4096 and 16 <= h <= 4096):
         raise ValueError(f"--size: width and height must be in [16, 4096], got {text!r}")
     return w, h
+
+
+SIMULATE_ONLY = ("preset", "segments", "calibrated", "joint_type", "moves", "tip_mass", "compare")
+
+
+def parse_source(args) -> tuple[str | None, "pathlib.Path | None"]:
+    """``--from``: ``('simulate', None)``, ``('eval', DIR)`` or ``(None, None)`` with ``--npz``."""
+    if args.source is None:
+        return None, None
+    kind, *rest = args.source
+    if kind == "simulate" and not rest:
+        return kind, None
+    if kind == "eval" and len(rest) == 1:
+        return kind, pathlib.Path(rest[0])
+    raise ValueError(f"--from: expected 'simulate' or 'eval DIR', got {' '.join(args.source)!r}")
+
+
+def parse_indices(text: str) -> list[int]:
+    """``'0,3'`` -> [0, 3] (``--episodes``)."""
+    try:
+        values = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise ValueError(f"--episodes: expected comma-separated episode indices like 0,3, got {text!r}") from None
+    if not values or min(values) < 0:
+        raise ValueError(f"--episodes: expected indices >= 0 like 0,3, got {text!r}")
+    return values
+
+
+def _eval_episodes(args, eval_dir: pathlib.Path, render) -> dict:
+    """The render inputs of ``--from eval DIR``."""
+    for name in SIMULATE_ONLY:
+        if getattr(args, name) is not None:
+            flag = "--" + name.replace("_", "-")
+            raise ValueError(f"{flag}: not used with --from eval (the arm is the evaluated one, stored in {eval_dir})")
+    sets = [v.strip() for v in args.sets.split(",") if v.strip()]
+    try:
+        episodes = render.eval_episodes(eval_dir, sets, parse_indices(args.episodes))
+    except ValueError as exc:
+        field, _, rest = str(exc).partition(":")
+        flag = {"set": "--set", "episodes": "--episodes", "eval": "--from"}.get(field)
+        raise ValueError(f"{flag}:{rest}" if flag else str(exc)) from exc
+    one = len(episodes) == 1
+    pick = lambda k: episodes[0][k] if one else [e[k] for e in episodes]  # noqa: E731
+    strains = None if any(e["strain"] is None for e in episodes) else pick("strain")
+    return dict(models=pick("model"), qlist=pick("qpos"), times=pick("t"), targets=pick("target"), strains=strains,
+                labels=None if one else [e["label"] for e in episodes])
 
 
 def parse_compare(text: str, prm) -> tuple[str, list[float]]:
@@ -170,11 +229,19 @@ def run(args) -> int:
     from flexjax.plants.simulate import StepExperiment
 
     width, height = _size(args.size)
-    out = pathlib.Path(args.out)
+    kind, eval_dir = parse_source(args)
+    out = pathlib.Path(args.out) if args.out else (eval_dir / "render.gif" if kind == "eval" else
+                                                   pathlib.Path("out/render.gif"))
     if out.suffix.lower() not in (".gif", ".mp4"):
         raise ValueError(f"--out: suffix must be .gif or .mp4, got {out.name!r}")
     labels = None
-    if args.npz is not None:
+    if kind == "eval":
+        if args.save_npz:
+            raise ValueError(f"--save-npz: not used with --from eval ({eval_dir}/trajectories.npz holds the episodes)")
+        got = _eval_episodes(args, eval_dir, render)
+        models, qlist, times, strains, targets, labels = (got[k] for k in ("models", "qlist", "times", "strains",
+                                                                             "targets", "labels"))
+    elif args.npz is not None:
         path = pathlib.Path(args.npz)
         if not path.exists():
             raise ValueError(f"--npz: no such file {path}")

@@ -39,6 +39,7 @@ def add_parser(p):
     p.add_argument("--overwrite", action="store_true",
                    help="replace the results of a previous simulate in --out (without it: refused)")
     p.add_argument("--float64", action="store_true", help="simulate in float64")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or progress lines (the results still print)")
 
 
 HOLD_WARN_DEG = 10.0  # simulate warns when a joint ends the hold further than this from its target
@@ -96,7 +97,7 @@ def run(args) -> int:
     if "calibrated" in kwargs:
         print("drives: " + ("calibrated to the published modes (--no-calibrated: the source's)" if kwargs["calibrated"]
                             else "the source's 23 N m/rad, uncalibrated"), flush=True)
-    result = run_step_experiment(spec, prm, experiment, dynamics=args.dynamics)
+    result = run_step_experiment(spec, prm, experiment, dynamics=args.dynamics, verbose=not args.quiet)
     series = {k: v for k, v in result.items() if k != "timing"}
     io.write_npz(out / "timeseries.npz", **series)
     cols = ["t"] + [f"q{j}" for j in range(spec.n_joints)] + [

@@ -20,6 +20,7 @@ def add_parser(p):
     p.add_argument("--window", type=int, default=None, help="window for --gradient truncated")
     p.add_argument("--lr", type=float, default=0.2, help="Adam learning rate in log space (dsfb), in (0, 10] (default 0.2)")
     p.add_argument("--out", default="out/tune", help="output folder")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or per-iteration lines (the result still prints)")
 
 
 def check_flags(args) -> None:
@@ -50,7 +51,7 @@ def run(args) -> int:
     out = io.check_writable_dir(args.out)  # before any compile
     if args.problem == "lqr":
         cfg = tn.LQRTuneConfig()
-        res = tn.tune_lqr(cfg, steps=args.steps or 40)
+        res = tn.tune_lqr(cfg, steps=args.steps or 40, progress=None if args.quiet else print)
         nm = tn.nelder_mead_lqr(cfg)
         ref = float(tn.lqr_metric({k: np.float64(v) for k, v in tn.LQR_REFERENCE.items()}, cfg))
         extra = dict(metric=vars(cfg) if hasattr(cfg, "__dict__") else str(cfg), reference=dict(tn.LQR_REFERENCE, cost=ref),
@@ -65,7 +66,7 @@ def run(args) -> int:
     if args.plant == "mjx":
         kw.update(tip_masses=(0.02453, 0.06), moves=(0.2,))
     cfg = tn.DSFBTuneConfig(**kw)
-    res = tn.tune_dsfb(cfg, steps=args.steps or 30, learning_rate=args.lr)
+    res = tn.tune_dsfb(cfg, steps=args.steps or 30, learning_rate=args.lr, progress=None if args.quiet else print)
     loss, _ = tn.make_dsfb_problem(cfg)
     m, mv = cfg.scenarios()
     held_m = np.array([0.04, 0.09, 0.15]) if args.plant == "modal" else np.array([0.04])
