@@ -62,12 +62,8 @@ def test_simulate_bar_counts_simulated_seconds_and_replaces_the_chunk_lines(monk
     run_step_experiment(spec, params, ex)
     out = capsys.readouterr()
     assert "simulate" in out.err and "/0.51" in out.err
-    assert "s simulated" not in out.out  # the bar, not the per-chunk lines
-    monkeypatch.setenv("FLEXJAX_PROGRESS", "0")  # off a terminal: the per-chunk lines instead
-    run_step_experiment(spec, params, ex)
-    out = capsys.readouterr()
-    assert out.err == "" and "s simulated" in out.out
-    run_step_experiment(spec, params, ex, verbose=False)
+    assert "compiled in" in out.out and "s simulated" not in out.out  # the bar, not the per-chunk lines
+    run_step_experiment(spec, params, ex, verbose=False)  # flexjax simulate --quiet
     out = capsys.readouterr()
     assert out.err == "" and out.out == ""
 

@@ -221,7 +221,7 @@ def test_eval_keeps_float32_joint_trajectories_of_the_first_episodes(eval_dir):
     data = np.load(eval_dir / "trajectories.npz")
     qpos, tip = data["nominal_qpos"], data["nominal_tip"]
     assert qpos.dtype == np.float32 and qpos.shape[:2] == (2, 80) and tip.shape[:2] == (3, 80)
-    assert data["nominal_mjcf"].shape == (2,) and "<mujoco" in str(data["nominal_mjcf"][0])
+    assert data["nominal_mjcf"].shape == (1,) and "<mujoco" in str(data["nominal_mjcf"][0])  # one nominal arm
     # the rendered motion is the episode's own: the tip that MuJoCo's kinematics puts at the stored qpos
     # (on the stored MJCF) is the tip the eval recorded from the MJX arm at every step
     for e, ep in enumerate(render.eval_episodes(eval_dir, ["nominal"], [0, 1])):
@@ -233,6 +233,28 @@ def test_eval_keeps_float32_joint_trajectories_of_the_first_episodes(eval_dir):
         render.eval_episodes(eval_dir, ["nominal"], [2])
     with pytest.raises(ValueError, match="set: .* no 'held_out' episodes"):
         render.eval_episodes(eval_dir, ["held_out"], [0])
+
+
+
+@pytest.mark.xdist_group("render_eval")
+def test_eval_episodes_take_each_held_out_arm_its_own_model(eval_dir, tmp_path):
+    import json
+
+    data = dict(np.load(eval_dir / "trajectories.npz"))
+    xml = str(data["nominal_mjcf"][0])
+    import re
+
+    # episode 1's arm: the same, with its tip site 5 cm further out along the last segment
+    longer = re.sub(r'(<site name="tip" pos="0 0 )([^"]+)"', lambda m: f'{m.group(1)}{float(m.group(2)) + 0.05}"', xml)
+    assert longer != xml
+    held = {f"held_out_{k[len('nominal_'):]}": v for k, v in data.items() if k.startswith("nominal_")}
+    held["held_out_mjcf"] = np.array([xml, longer])
+    np.savez(tmp_path / "trajectories.npz", **held)
+    (tmp_path / "eval.json").write_text(json.dumps({"dt": json.loads((eval_dir / "eval.json").read_text())["dt"]}))
+    a, b = render.eval_episodes(tmp_path, ["held_out"], [1, 1])[0], render.eval_episodes(tmp_path, ["held_out"], [0])[0]
+    assert a["label"] == "held-out episode 1"
+    tip_a, tip_b = render.tip_positions(a["model"], a["qpos"][:1]), render.tip_positions(b["model"], a["qpos"][:1])
+    assert abs(np.linalg.norm(tip_a - tip_b) - 0.05) < 1e-9  # episode 1 is drawn on its own arm
 
 
 @pytest.mark.xdist_group("render_eval")

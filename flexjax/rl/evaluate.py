@@ -89,7 +89,8 @@ class EvalConfig:
         or ``"sampled"`` (TRPO only: the training-time action, noise seeded by ``seed``).
       render_episodes: the first this many episodes of each set (reach env) keep their joint
         trajectories (``qpos`` every control step, float32) and their arm's MJCF, for
-        ``flexjax render --from eval``; 0 keeps none.
+        ``flexjax render --from eval``; 0 keeps none (and records none: a large batch of episodes
+        records ``qpos`` for all of them on the device before the first ones are kept).
     """
 
     episodes: int = 16
@@ -490,7 +491,9 @@ def evaluate_policy(snapshot, env, config: EvalConfig | None = None, quiet: bool
     'eps_st': ...}``; ``baseline`` is :func:`servo_baseline_action` on the nominal episodes' targets
     (reach env in a target action mode; else None). In the reach env the first
     ``config.render_episodes`` episodes of each set keep ``qpos`` [K, T, nq] (float32) and ``mjcf``
-    [K] (their arm's MJCF, :func:`arm_mjcf`) for ``flexjax render --from eval``. A progress bar
+    (their arm's MJCF, :func:`arm_mjcf`: [1], the nominal arm of every episode, or [K], one per held-out
+    arm) for ``flexjax render --from eval``; every episode records its ``qpos`` on the device, the first
+    K leave it. A progress bar
     (:func:`flexjax._util.progress.progress`) counts the sets' rollouts unless ``quiet``."""
     import jax
 
@@ -521,7 +524,7 @@ def evaluate_policy(snapshot, env, config: EvalConfig | None = None, quiet: bool
         traj = rollout(env, snapshot, nominal_keys, action_repeat=config.action_repeat, sample=sample,
                        keep_qpos=keep(config.episodes))
         if keep(config.episodes):
-            traj["mjcf"] = np.array([nominal_xml] * keep(config.episodes))
+            traj["mjcf"] = np.array([nominal_xml])  # one arm for every nominal episode
         bar.update()
         results = {"nominal": summarize(traj, config, eps_st), "held_out": None, "baseline": None, "dt": dt,
                    "eps_st": eps_st, "trajectories": {"nominal": traj, "held_out": None},
@@ -530,7 +533,7 @@ def evaluate_policy(snapshot, env, config: EvalConfig | None = None, quiet: bool
             bar.set_postfix_str(f"servo baseline: {config.episodes} episodes")
             base = rollout(env, None, nominal_keys, controller=servo_baseline_action, keep_qpos=keep(config.episodes))
             if keep(config.episodes):
-                base["mjcf"] = np.array([nominal_xml] * keep(config.episodes))
+                base["mjcf"] = np.array([nominal_xml])
             bar.update()
             results["baseline"] = summarize(base, config, eps_st)
             results["trajectories"]["baseline"] = base

@@ -547,7 +547,8 @@ def eval_episodes(eval_dir, sets=("nominal",), episodes=(0,)) -> list[dict]:
     """Episodes of a ``flexjax eval`` folder that kept their joint trajectories, ready for :func:`render_frames`.
 
     ``eval_dir`` holds ``eval.json`` and ``trajectories.npz``; the first ``render_episodes`` episodes of
-    each set there hold ``<set>_qpos`` [K, T, nq] and ``<set>_mjcf`` [K] (the episode's arm).
+    each set there hold ``<set>_qpos`` [K, T, nq] and ``<set>_mjcf``, the MJCF of the episodes' arm
+    ([1]: one arm for all, [K]: one per episode).
     ``sets``: of :data:`EVAL_SETS`; ``episodes``: indices into the kept ones.
 
     Returns one dict per (set, episode), sets outermost: ``model`` (``mujoco.MjModel`` of the
@@ -587,7 +588,7 @@ def eval_episodes(eval_dir, sets=("nominal",), episodes=(0,)) -> list[dict]:
                 if isinstance(e, bool) or not isinstance(e, (int, np.integer)) or not 0 <= e < kept:
                     raise ValueError(f"episodes: {e!r} is not a kept {name} episode; kept: 0 to {kept - 1} (flexjax "
                                      "eval --render-episodes keeps more)")
-                text = str(xml[e])
+                text = str(xml[e if len(xml) > 1 else 0])
                 if text not in models:
                     models[text] = mujoco.MjModel.from_xml_string(text)
                 T = qpos.shape[1]
