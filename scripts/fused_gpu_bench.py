@@ -90,7 +90,7 @@ def _timed_compile_and_calls(fn, rec: dict, batch: int, *args):
     return c, out
 
 def case(plant, prm, batch, steps, repeats, per_env, seed=0, hlo=False):
-    from flexjax.bench.bench import physics_inputs
+    from flexjax.bench.sections.physics import physics_inputs
     from flexjax.plants.rollout import rollout
     from flexjax._util.xla_flags import compiler_options
 

@@ -112,7 +112,7 @@ def test_forward_mode_through_the_chain_arm_equals_reverse():
 
 def test_cli_choices_are_the_librarys():
     """The parsers offer exactly the library's choices."""
-    from flexjax.bench import bench
+    from flexjax.bench import config as bench
     from flexjax.cli import main as cli
 
     def choices(command, option):

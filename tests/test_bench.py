@@ -5,7 +5,10 @@ import json
 import pytest
 
 from flexjax.plants.arm_config import ArmConfig
-from flexjax.bench import bench
+import flexjax.bench as bench
+from flexjax.bench.config import GRAD_MODES
+from flexjax.bench.sections.grad import bench_grad
+from flexjax.bench.sections.mujoco import bench_mujoco
 
 
 def test_bench_tiny_cpu_run_writes_expected_json(tmp_path):
@@ -116,7 +119,7 @@ def test_c_mujoco_timing_waits_for_the_device_lock(tmp_path, monkeypatch):
     holder.start()
     held.wait(5)
     lines = []
-    res = bench.bench_mujoco(cfg, lines.append, None)
+    res = bench_mujoco(cfg, lines.append, None)
     holder.join(5)
     assert any("waited" in line for line in lines), lines
     assert [r["batch"] for r in res["rows"]] == [2] and res["rows"][0]["finite"]
@@ -134,11 +137,11 @@ def test_timed_runs_warm_up_then_time_repeats_and_log_the_warm_up():
 def test_grad_section_forward_mode_equals_reverse_mode():
     """``--grad-mode forward`` measures the same gradient as reverse mode (1 segment, 4 steps, float32)."""
     rows = {}
-    for mode in bench.GRAD_MODES:
+    for mode in GRAD_MODES:
         cfg = bench.BenchConfig(sections=("grad",), arm=ArmConfig(segments=1, dynamics="chain"), grad_batch_sizes=(2,),
                                 grad_steps=4, repeats=1, grad_mode=mode)
-        res = bench.bench_grad(cfg, lambda s: None, None)
-        assert res["mode"] == mode and res["remat"] == ("step" if mode == "reverse" else "none")
+        res = bench_grad(cfg, lambda s: None, None)
+        assert res["mode"] == mode and res["adjoint"] == ("remat" if mode == "reverse" else "forward")
         (rows[mode],) = res["rows"]
         assert rows[mode]["grad_finite"]
     assert rows["forward"]["cost"] == pytest.approx(rows["reverse"]["cost"], rel=1e-6)

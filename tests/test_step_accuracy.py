@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from flexjax.plants.arm_config import ArmConfig
-from flexjax.bench import bench
+from flexjax.bench import BenchConfig
+from flexjax.bench.sections.mujoco import c_model
 from flexjax.model.params import sasaki_two_link
 from flexjax.model.step_accuracy import servo_step_trajectory, step_margin_errors
 
@@ -45,12 +46,12 @@ def test_the_servo_step_moves_the_arm_and_a_diverging_step_is_reported(fitted4):
 
 
 def test_bench_margin_sets_the_c_model_step(fitted4):
-    _, _, choice, m = bench.c_model(4, "hinge2", spring_layout="fitted", margin=0.7)
+    _, _, choice, m = c_model(4, "hinge2", spring_layout="fitted", margin=0.7)
     assert choice.substeps == 12 and m.opt.timestep == pytest.approx(0.002 / 12)
     from flexjax.model.timestep import DEFAULT_MARGIN
 
-    assert bench.BenchConfig().arm.margin == DEFAULT_MARGIN
+    assert BenchConfig().arm.margin == DEFAULT_MARGIN
     with pytest.raises(ValueError, match="step_margins: must be in"):
-        bench.BenchConfig(step_margins=(0.5, 1.2))
+        BenchConfig(step_margins=(0.5, 1.2))
     with pytest.raises(ValueError, match="margin: must be in"):
-        bench.BenchConfig(arm=ArmConfig(margin=0.0))
+        BenchConfig(arm=ArmConfig(margin=0.0))

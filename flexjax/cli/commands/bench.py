@@ -10,7 +10,7 @@ Examples:
 
 from __future__ import annotations
 
-from flexjax.bench.bench import GRAD_MODES, GRAD_WRT, SECTIONS
+from flexjax.bench.config import GRAD_MODES, GRAD_WRT, SECTIONS
 from flexjax.cli.config_args import add_config_flags, apply_overrides, config_from_args
 from flexjax.plants.arm_config import ArmConfig
 
@@ -77,10 +77,11 @@ def add_parser(p):
     p.add_argument("--time-budget", type=float, default=None,
                    help="seconds; sections / batch sizes not started by then are skipped (JSON is kept per section)")
     p.add_argument("--out", default="out/bench.json", help="JSON output path")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def run(args) -> int:
-    from flexjax.bench import bench
+    from flexjax import bench
 
     cfg = bench.BenchConfig(
         sections=_strs(args.sections), arm=config_from_args(ArmConfig, args), step_margins=_floats("step_margins", args.step_margins),
@@ -97,7 +98,7 @@ def run(args) -> int:
         float64=args.float64, time_budget_s=args.time_budget,
     )
     cfg = apply_overrides(cfg, args.overrides)
-    result = bench.run_bench(cfg, out=args.out)
+    result = bench.run_bench(cfg, out=args.out, quiet=args.quiet)
     print()
     print(bench.format_table(result))
     print(f"\nwrote {args.out}")
