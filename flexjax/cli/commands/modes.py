@@ -2,30 +2,43 @@
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import pathlib
 
-from flexjax.model.spring_layout import FITTED, SPRING_LAYOUTS
+from flexjax.cli.commands.simulate import preset_arm
+from flexjax.cli.config_args import add_config_flags, add_override_flags, resolve_args, resolve_config
+from flexjax.model.spring_layout import FITTED
+
+ModesArm = preset_arm("ModesArm", calibrated="sasaki_two_link's identified drive springs (default: on; as in "
+                                             "flexjax simulate)")
+
+
+def _field(default, help: str, **meta):
+    return dataclasses.field(default=default, metadata=dict(help=help, **meta))
+
+
+@dataclasses.dataclass(frozen=True)
+class ModesConfig:
+    """The settings of ``flexjax modes`` (each field is a flag; ``--set`` / ``--config`` take them too)."""
+
+    preset: str = _field("sasaki_two_link", "arm preset")
+    arm: ModesArm = dataclasses.field(default_factory=ModesArm)
+    posture: tuple[float, ...] | None = _field(
+        None, "also the modes about the static equilibrium at these motor angles (deg, one per joint): motors "
+              "held, gravity's stiffness and the springs' sag included", metavar="DEG", default_text="none")
+    convergence: tuple[int, ...] = _field((2, 3, 4, 5, 6, 8, 11, 16, 24),
+                                          "segment counts for the clamped-link convergence table (fitted springs: "
+                                          "those up to 8)", nargs="*", default_text="2 3 4 5 6 8 11 16 24")
+    out: str | None = _field(None, "write modes.json here", default_text="none")
 
 
 def add_parser(p):
-    p.add_argument("--preset", default="sasaki_two_link")
-    p.add_argument("--segments", type=int, default=None, help="segments per link (default: the preset's)")
-    p.add_argument("--calibrated", action=argparse.BooleanOptionalAction, default=None,
-                   help="sasaki_two_link's identified drive springs (default: on; as in flexjax simulate)")
-    p.add_argument("--joint-type", default=None, choices=["hinge2", "hinge3", "ball"])
-    p.add_argument("--spring-layout", default=None, choices=SPRING_LAYOUTS,
-                   help="where the elastic joints sit (default: the preset's, fitted; uniform for more than 8 "
-                        "segments); see flexjax.model.spring_layout")
-    p.add_argument("--posture", type=float, nargs="+", default=None, metavar="DEG",
-                   help="also the modes about the static equilibrium at these motor angles (deg, one per joint): "
-                        "motors held, gravity's stiffness and the springs' sag included")
-    p.add_argument("--convergence", type=int, nargs="*", default=[2, 3, 4, 5, 6, 8, 11, 16, 24],
-                   help="segment counts for the clamped-link convergence table (fitted springs: those up to 8)")
-    p.add_argument("--out", default=None, help="write modes.json here")
+    add_config_flags(p, ModesConfig)
+    add_override_flags(p, example="arm.segments=2")
 
 
 def run(args) -> int:
+    args = resolve_args(args, resolve_config(ModesConfig, args))
     import numpy as np
 
     from flexjax.model import convergence, params, timestep

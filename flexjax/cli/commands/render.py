@@ -16,40 +16,55 @@ drawn rigid).
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import json
 import pathlib
 import sys
+
+from flexjax.cli.commands.simulate import preset_arm
+from flexjax.cli.config_args import add_config_flags, add_override_flags, resolve_args, resolve_config
+
+RenderArm = preset_arm("RenderArm", fields=("segments", "calibrated", "joint_type"),
+                       calibrated="sasaki_two_link's identified drive springs (default: on, or the npz's "
+                                  "summary.json); as in flexjax simulate")
+
+
+def _field(default, help: str, **meta):
+    return dataclasses.field(default=default, metadata=dict(help=help, **meta))
+
+
+@dataclasses.dataclass(frozen=True)
+class RenderConfig:
+    """The settings of ``flexjax render`` besides its source (each field is a flag; ``--set`` /
+    ``--config`` take them too)."""
+
+    out: str = _field("out/render.gif", "output file, .gif or .mp4")
+    preset: str | None = _field(None, "arm preset", default_text="sasaki_two_link, or the npz's summary.json")
+    arm: RenderArm = dataclasses.field(default_factory=RenderArm)
+    engine: str = _field("mjx", "mjx: the MJX plant (reference; slow first compile on CPU); mujoco: fast C-MuJoCo "
+                                "preview", choices=("mjx", "mujoco"))
+    moves: tuple[float, ...] | None = _field(None, "target angle per joint, degrees", default_text="0 20 30")
+    hold: float = _field(1.0, "seconds to hold the move")
+    back: float = _field(1.0, "seconds after returning to vertical")
+    tip_mass: float | None = _field(None, "override the tip payload mass [kg]", default_text="the preset's")
+    compare: str | None = _field(None, "one arm per value of an ArmParams field, side by side (e.g. "
+                                       "tip_mass=0.1,0.2)", metavar="FIELD=V1,V2,...", default_text="none")
+    fps: float = _field(30.0, "video frames per second")
+    speed: float = _field(1.0, "simulated seconds per video second")
+    size: str = _field("480x360", "tile size WIDTHxHEIGHT in pixels")
+    strain_panel: bool = _field(False, "add the link-1 root strain plot, synchronised", negatable=False)
+    bend_scale: float = _field(1.0, "draw elastic joint angles x this factor (1 = true shape; bending is small)")
+    no_trace: bool = _field(False, "do not draw the tip path", negatable=False)
+    save_npz: bool = _field(False, "also write OUT with suffix .npz (t, qpos, strain, target)", negatable=False)
+    float64: bool = _field(False, "simulate in float64", negatable=False)
 
 
 def add_parser(p):
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--from", dest="source", choices=["simulate"], help="run this experiment and render it")
     src.add_argument("--npz", default=None, help="render a saved time-series .npz holding qpos (or q)")
-    p.add_argument("--out", default="out/render.gif", help="output file, .gif or .mp4 (default: out/render.gif)")
-    p.add_argument("--preset", default=None, help="arm preset (default: sasaki_two_link, or the npz's summary.json)")
-    p.add_argument("--segments", type=int, default=None, help="segments per link (default: the preset's)")
-    p.add_argument("--calibrated", action=argparse.BooleanOptionalAction, default=None,
-                   help="sasaki_two_link's identified drive springs (default: on, or the npz's summary.json); "
-                        "as in flexjax simulate")
-    p.add_argument("--joint-type", default=None, choices=["hinge2", "hinge3", "ball"])
-    p.add_argument("--engine", default="mjx", choices=["mjx", "mujoco"],
-                   help="mjx: the MJX plant (reference; slow first compile on CPU); mujoco: fast C-MuJoCo preview")
-    p.add_argument("--moves", type=float, nargs="+", default=None, help="target angle per joint, degrees (default 0 20 30)")
-    p.add_argument("--hold", type=float, default=1.0, help="seconds to hold the move (default 1)")
-    p.add_argument("--back", type=float, default=1.0, help="seconds after returning to vertical (default 1)")
-    p.add_argument("--tip-mass", type=float, default=None, help="override the tip payload mass [kg]")
-    p.add_argument("--compare", default=None, metavar="FIELD=V1,V2,...",
-                   help="one arm per value of an ArmParams field, side by side (e.g. tip_mass=0.1,0.2)")
-    p.add_argument("--fps", type=float, default=30.0, help="video frames per second (default 30)")
-    p.add_argument("--speed", type=float, default=1.0, help="simulated seconds per video second (default 1)")
-    p.add_argument("--size", default="480x360", help="tile size WIDTHxHEIGHT in pixels (default 480x360)")
-    p.add_argument("--strain-panel", action="store_true", help="add the link-1 root strain plot, synchronised")
-    p.add_argument("--bend-scale", type=float, default=1.0,
-                   help="draw elastic joint angles x this factor (1 = true shape; bending is small)")
-    p.add_argument("--no-trace", action="store_true", help="do not draw the tip path")
-    p.add_argument("--save-npz", action="store_true", help="also write OUT with suffix .npz (t, qpos, strain, target)")
-    p.add_argument("--float64", action="store_true", help="simulate in float64")
+    add_config_flags(p, RenderConfig)
+    add_override_flags(p, example="fps=15")
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -150,6 +165,7 @@ def _simulate(args, spec, prm_list, experiment):
 
 
 def run(args) -> int:
+    args = resolve_args(args, resolve_config(RenderConfig, args))
     from flexjax.viz.render import configure_gl
 
     configure_gl()  # before anything imports mujoco

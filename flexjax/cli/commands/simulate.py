@@ -5,40 +5,61 @@ Example (CPU, a few minutes): ``flexjax simulate --out out/simulate``
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import math
-import pathlib
 import sys
 
-from flexjax.plants import DYNAMICS
-from flexjax.model.spring_layout import SPRING_LAYOUTS
+from flexjax.cli.config_args import add_config_flags, add_override_flags, optional_view, resolve_args, resolve_config
+from flexjax.plants.arm_config import ArmConfig
 
 
 RESULTS = ("timeseries.npz", "timeseries.csv", "angles.png", "strains.png", "spectrum.png", "summary.json")
 
+_ARM_HELP = dict(
+    segments="segments per link",
+    calibrated="sasaki_two_link with the drive springs and dampers identified against the published modes "
+               "(default: on; --no-calibrated: the source's 23 N m/rad drives; see docs/physics.md)",
+    joint_type="elastic joint between segments (sasaki_two_link)",
+    spring_layout="where the elastic joints sit (fitted or uniform; see flexjax.model.spring_layout)",
+)
+
+
+def preset_arm(name: str, fields: tuple[str, ...] = ("segments", "calibrated", "joint_type", "spring_layout"),
+               extra: tuple[str, ...] = (), **helps):
+    """The arm settings of a command that builds any preset: :class:`ArmConfig`'s ``fields``, each
+    unset (None) unless given, so the preset's own values hold, and ``extra`` fields with
+    ArmConfig's default."""
+    return optional_view(ArmConfig, (*fields, *extra), name, keep_defaults=extra, helps={**_ARM_HELP, **helps})
+
+
+def _field(default, help: str | None = None, **meta):
+    if help is not None:
+        meta["help"] = help
+    return dataclasses.field(default=default, metadata=meta)
+
+
+SimulateArm = preset_arm("SimulateArm", extra=("dynamics",))
+
+
+@dataclasses.dataclass(frozen=True)
+class SimulateConfig:
+    """The settings of ``flexjax simulate`` (each field is a flag; ``--set`` / ``--config`` take them too)."""
+
+    preset: str = _field("sasaki_two_link", "arm preset")
+    arm: SimulateArm = dataclasses.field(default_factory=SimulateArm)
+    moves: tuple[float, ...] | None = _field(None, "target angle per joint in degrees", default_text="sasaki: 0 20 30")
+    hold: float = _field(3.0, "seconds to hold the move (paper: 10)")
+    back: float = _field(3.0, "seconds after returning to vertical (paper: 10)")
+    tip_mass: float | None = _field(None, "override the tip payload mass [kg]", default_text="the preset's")
+    out: str = _field("out/simulate", "output folder (checked writable before anything compiles)")
+    overwrite: bool = _field(False, "replace the results of a previous simulate in --out (without it: refused)",
+                             negatable=False)
+    float64: bool = _field(False, "simulate in float64", negatable=False)
+
 
 def add_parser(p):
-    p.add_argument("--preset", default="sasaki_two_link", help="arm preset (default: sasaki_two_link)")
-    p.add_argument("--segments", type=int, default=None, help="segments per link (default: the preset's)")
-    p.add_argument("--calibrated", action=argparse.BooleanOptionalAction, default=None,
-                   help="sasaki_two_link with the drive springs and dampers identified against the published "
-                        "modes (default: on; --no-calibrated: the source's 23 N m/rad drives; see docs/physics.md)")
-    p.add_argument("--joint-type", default=None, choices=["hinge2", "hinge3", "ball"])
-    p.add_argument("--spring-layout", default=None, choices=SPRING_LAYOUTS,
-                   help="where the elastic joints sit (default: the preset's, fitted; uniform for more than 8 "
-                        "segments); see flexjax.model.spring_layout")
-    p.add_argument("--moves", type=float, nargs="+", default=None,
-                   help="target angle per joint in degrees (default sasaki: 0 20 30)")
-    p.add_argument("--hold", type=float, default=3.0, help="seconds to hold the move (paper: 10)")
-    p.add_argument("--back", type=float, default=3.0, help="seconds after returning to vertical (paper: 10)")
-    p.add_argument("--tip-mass", type=float, default=None, help="override the tip payload mass [kg]")
-    p.add_argument("--dynamics", default="auto", choices=DYNAMICS,
-                   help="how the arm is stepped: auto (default: flexjax's articulated-body chain step for hinge "
-                        "arms, else mjx.step), mjx (mjx.step) or chain (same physics, checked against C MuJoCo)")
-    p.add_argument("--out", default="out/simulate", help="output folder (checked writable before anything compiles)")
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace the results of a previous simulate in --out (without it: refused)")
-    p.add_argument("--float64", action="store_true", help="simulate in float64")
+    add_config_flags(p, SimulateConfig)
+    add_override_flags(p, example="arm.segments=2")
 
 
 HOLD_WARN_DEG = 10.0  # simulate warns when a joint ends the hold further than this from its target
@@ -68,6 +89,7 @@ def calibration_kwargs(preset: str, calibrated: bool | None) -> dict:
 
 
 def run(args) -> int:
+    args = resolve_args(args, resolve_config(SimulateConfig, args))
     import jax
     import numpy as np
 
