@@ -18,6 +18,29 @@ GRAD_WRT = ("servo_gains", "tip_mass")
 MUJOCO_CONTROLS = ("torque", "pd")
 
 
+def _ints(text: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise ValueError(f"expected comma-separated integers, got {text!r}") from None
+
+
+def _floats(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise ValueError(f"expected comma-separated numbers, got {text!r}") from None
+
+
+def _strs(text: str) -> tuple[str, ...]:
+    return tuple(x.strip() for x in text.split(",") if x.strip())
+
+
+def _field(default, help: str, **meta):
+    """A field with its command-line flag's help (:mod:`flexjax.cli.config_args` derives the flags)."""
+    return dataclasses.field(default=default, metadata=dict(help=help, **meta))
+
+
 @dataclasses.dataclass(frozen=True)
 class BenchConfig:
     """Settings of one benchmark run (all recorded in the JSON).
@@ -64,34 +87,42 @@ class BenchConfig:
         has passed since the start (None: no limit).
     """
 
-    sections: tuple[str, ...] = ("modal", "mujoco", "mjwarp", "physics", "grad", "trpo", "ppo")
+    sections: tuple[str, ...] = _field(("modal", "mujoco", "mjwarp", "physics", "grad", "trpo", "ppo"),
+                                       f"comma-separated: {','.join(SECTIONS)}", parse=_strs)
     arm: ArmConfig = dataclasses.field(default_factory=ArmConfig)
-    step_margins: tuple[float, ...] = (0.5, 0.7, 0.85)
-    batch_sizes: tuple[int, ...] = (1, 64, 1024, 4096, 16384, 65536)
-    steps: int = 100
-    repeats: int = 3
-    per_env_params: bool = False
-    compare_batch: int = 4096
-    mujoco_batch_sizes: tuple[int, ...] | None = None
-    mujoco_threads: int | None = None
-    mujoco_max_seconds: float = 5.0
-    mujoco_control: str = "torque"
-    grad_batch_sizes: tuple[int, ...] = (1, 64, 1024)
-    grad_steps: int = 1000
-    grad_wrt: str = "servo_gains"
-    grad_mode: str = "reverse"
-    rl_num_envs: int = 4096
-    rl_iterations: int = 3
-    rl_unroll_length: int = 20
-    rl_segments: int | None = None
-    trpo_value_batch: int = 4096
-    modal_segments: tuple[int, ...] = (2, 3, 5, 8, 11)
-    modal_joint_types: tuple[str, ...] | None = None
+    step_margins: tuple[float, ...] = _field((0.5, 0.7, 0.85), "steps section: margins whose closed-loop error vs a "
+                                             "fine step is measured in C MuJoCo", parse=_floats)
+    batch_sizes: tuple[int, ...] = _field((1, 64, 1024, 4096, 16384, 65536), "MJX physics sweep; stops at the first OOM",
+                                          parse=_ints)
+    steps: int = _field(100, "control steps (2 ms) per timed rollout")
+    repeats: int = _field(3, "timed runs after a warm-up; median reported")
+    per_env_params: bool = _field(False, "vmap params in the physics sweep (default shared)", negatable=False)
+    compare_batch: int = _field(4096, "batch of the per-env-params and with-observations comparison runs (0: none)")
+    mujoco_batch_sizes: tuple[int, ...] | None = _field(None, "C MuJoCo sweep (default: --batch-sizes)", parse=_ints)
+    mujoco_threads: int | None = _field(None, "C MuJoCo threads (default: all cores)")
+    mujoco_max_seconds: float = _field(5.0, "skip C MuJoCo batches predicted to take longer than this per run")
+    mujoco_control: str = _field("torque", "C MuJoCo controls: open-loop torques, or MuJoCo position servos with the "
+                                           "plant's kp/kd", choices=MUJOCO_CONTROLS)
+    grad_batch_sizes: tuple[int, ...] = _field((1, 64, 1024), "batch sizes of the gradient section", parse=_ints)
+    grad_steps: int = _field(1000, "control steps of the differentiated rollout (2 s)")
+    grad_wrt: str = _field("servo_gains", "what the gradient is taken with respect to", choices=GRAD_WRT)
+    grad_mode: str = _field("reverse", "reverse: jax.value_and_grad with jax.checkpoint per control step; forward: "
+                                       "one tangent per parameter through the plain rollout (nothing stored; few "
+                                       "parameters)", choices=GRAD_MODES)
+    rl_num_envs: int = _field(4096, "parallel envs of the PPO / TRPO sections")
+    rl_iterations: int = _field(3, "timed training iterations after the compiling one")
+    rl_unroll_length: int = _field(20, "env steps per env per iteration")
+    rl_segments: int | None = _field(None, "segments of the RL env (default --segments)")
+    trpo_value_batch: int = _field(4096, "TRPO value minibatch")
+    modal_segments: tuple[int, ...] = _field((2, 3, 5, 8, 11), "modal table segment counts", parse=_ints)
+    modal_joint_types: tuple[str, ...] | None = _field(None, "comma-separated (default: --joint-type)", parse=_strs)
     modal_spring_layouts: tuple[str, ...] = ("uniform", "fitted")
-    modal_reference_segments: int = 24
-    compile_segments: int | None = None
-    float64: bool = False
-    time_budget_s: float | None = None
+    modal_reference_segments: int = _field(24, "segments of the converged modal model")
+    compile_segments: int | None = _field(None, "segments of the compile-cache probe (default --segments)")
+    float64: bool = _field(False, "run JAX in float64", negatable=False)
+    time_budget_s: float | None = _field(None, "seconds; sections / batch sizes not started by then are skipped "
+                                               "(JSON is kept per section)", flag="--time-budget",
+                                        metavar="SECONDS")
 
     def __post_init__(self):
         if not self.sections:

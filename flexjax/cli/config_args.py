@@ -72,6 +72,8 @@ def add_config_flags(parser: argparse.ArgumentParser, cls, prefix: str = "", ski
         meta = f.metadata
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
         shown = meta.get("default_text", default)
+        if isinstance(shown, tuple):
+            shown = ("," if "parse" in meta else " ").join(map(str, shown))
         if kind is bool and not meta.get("negatable", True) and default is False:
             shown = None  # an on-switch: off unless given
         help_text = meta["help"] if shown is None or "(default" in meta["help"] else f"{meta['help']} (default {shown})"
@@ -102,7 +104,7 @@ def _named(parse: Callable[[str], Any], flag: str) -> Callable[[str], Any]:
         try:
             return parse(text)
         except ValueError as exc:  # argparse would hide the reason behind "invalid value"
-            raise argparse.ArgumentTypeError(f"{flag}: {exc}") from None
+            raise argparse.ArgumentTypeError(str(exc)) from None
 
     read.__name__ = flag
     return read

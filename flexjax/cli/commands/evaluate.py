@@ -18,30 +18,50 @@ x/y/z vs time with the target) and strain_<set>.png (root strain vs time).
 
 from __future__ import annotations
 
+import dataclasses
+
+from flexjax.cli.commands.simulate import preset_arm
+from flexjax.cli.config_args import add_config_flags, add_override_flags, resolve_args, resolve_config
+
+
+def _field(default, help: str, **meta):
+    return dataclasses.field(default=default, metadata=dict(help=help, **meta))
+
+
+EvalArm = preset_arm("EvalArm", fields=("segments",), segments="segments per link (default: the policy's)")
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalCommandConfig:
+    """The settings of ``flexjax eval`` besides ``--policy`` (each field is a flag; ``--set`` /
+    ``--config`` take them too); they resolve into :class:`flexjax.rl.evaluate.EvalConfig`."""
+
+    env: str | None = _field(None, "env (default: the policy's)", choices=("reach", "toy"))
+    arm: EvalArm = dataclasses.field(default_factory=EvalArm)
+    episodes: int = _field(16, "episodes on the nominal arm")
+    held_out: int | None = _field(None, "held-out perturbed arms", default_text="reach 8, toy 0")
+    seed: int = _field(0, "seed of targets and held-out arms")
+    success_tol: float = _field(0.02, "final tip error counted a success, m")
+    settle_fraction: float = _field(0.5, "post-settle window starts at this fraction of the episode")
+    no_held_out_noise: bool = _field(False, "no sensor noise on the held-out arms", negatable=False)
+    action_rule: str = _field(
+        "mean", "mean (default): the deterministic action flexjax export deploys; TRPO policies also: expected, "
+                "E[clip(mean + std noise)] (flexjax export --action-rule expected deploys it), or sampled, the "
+                "training-time clip(mean + std noise) with noise seeded by --seed", choices=("mean", "expected", "sampled"))
+    float64: bool = _field(False, "evaluate in float64", negatable=False)
+    out: str | None = _field(None, "output folder (default: <policy folder>/eval; checked writable before anything "
+                                   "compiles)")
+    overwrite: bool = _field(False, "replace a previous evaluation in --out (without it: refused)", negatable=False)
+
 
 def add_parser(p):
-    a = p.add_argument
-    a("--policy", required=True, help="policy.npz, training folder or checkpoint folder")
-    a("--env", choices=["reach", "toy"], default=None, help="env (default: the policy's)")
-    a("--segments", type=int, default=None, help="segments per link (default: the policy's)")
-    a("--episodes", type=int, default=16, help="episodes on the nominal arm (default 16)")
-    a("--held-out", type=int, default=None, help="held-out perturbed arms (default: reach 8, toy 0)")
-    a("--seed", type=int, default=0, help="seed of targets and held-out arms")
-    a("--success-tol", type=float, default=0.02, help="final tip error counted a success, m (default 0.02)")
-    a("--settle-fraction", type=float, default=0.5,
-      help="post-settle window starts at this fraction of the episode (default 0.5)")
-    a("--no-held-out-noise", action="store_true", help="no sensor noise on the held-out arms")
-    a("--action-rule", choices=["mean", "expected", "sampled"], default="mean",
-      help="mean (default): the deterministic action flexjax export deploys; TRPO policies also: expected, "
-           "E[clip(mean + std noise)] (flexjax export --action-rule expected deploys it), or sampled, the "
-           "training-time clip(mean + std noise) with noise seeded by --seed")
-    a("--float64", action="store_true", help="evaluate in float64")
-    a("--out", default=None, help="output folder (default: <policy folder>/eval; checked writable before anything "
-                                 "compiles)")
-    a("--overwrite", action="store_true", help="replace a previous evaluation in --out (without it: refused)")
+    p.add_argument("--policy", required=True, help="policy.npz, training folder or checkpoint folder")
+    add_config_flags(p, EvalCommandConfig)
+    add_override_flags(p, example="episodes=32")
 
 
 def run(args) -> int:
+    args = resolve_args(args, resolve_config(EvalCommandConfig, args))
     import pathlib
 
     import jax

@@ -15,22 +15,39 @@ used) or a training output folder. The file loads without JAX::
 
 from __future__ import annotations
 
+import dataclasses
 import pathlib
+
+from flexjax.cli.config_args import add_config_flags, add_override_flags, resolve_args, resolve_config
+
+
+def _field(default, help: str, **meta):
+    return dataclasses.field(default=default, metadata=dict(help=help, **meta))
+
+
+@dataclasses.dataclass(frozen=True)
+class ExportCommandConfig:
+    """The settings of ``flexjax export`` besides ``--checkpoint`` (each field is a flag; ``--set`` /
+    ``--config`` take them too)."""
+
+    out: str | None = _field(None, "output file (default policy.npz, or policy.onnx with --format onnx)")
+    format: str = _field("npz", "npz (default: numpy only, flexjax.rl.export.NumpyPolicy) or onnx (the same policy "
+                                "as an ONNX graph: observation normalisation, MLP, action transform and bounds; "
+                                "needs onnx)", choices=("npz", "onnx"))
+    overwrite: bool = _field(False, "replace an existing --out file (without it: refused)", negatable=False)
+    action_rule: str = _field("mean", "mean (default): the policy's deterministic action as trained; expected "
+                                      "(TRPO policies): E[clip(mean + std noise)], as flexjax eval --action-rule "
+                                      "expected (docs/train.md)", choices=("mean", "expected"))
 
 
 def add_parser(p):
     p.add_argument("--checkpoint", required=True, help="checkpoint folder, folder of checkpoints or training folder")
-    p.add_argument("--out", default=None, help="output file (default policy.npz, or policy.onnx with --format onnx)")
-    p.add_argument("--format", choices=["npz", "onnx"], default="npz",
-                   help="npz (default: numpy only, flexjax.rl.export.NumpyPolicy) or onnx (the same policy as an "
-                        "ONNX graph: observation normalisation, MLP, action transform and bounds; needs onnx)")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing --out file (without it: refused)")
-    p.add_argument("--action-rule", choices=["mean", "expected"], default="mean",
-                   help="mean (default): the policy's deterministic action as trained; expected (TRPO policies): "
-                        "E[clip(mean + std noise)], as flexjax eval --action-rule expected (docs/train.md)")
+    add_config_flags(p, ExportCommandConfig)
+    add_override_flags(p, example="format=onnx")
 
 
 def run(args) -> int:
+    args = resolve_args(args, resolve_config(ExportCommandConfig, args))
     from flexjax.rl import evaluate as ev
     from flexjax.rl import export
 

@@ -2,29 +2,45 @@
 
 from __future__ import annotations
 
+import dataclasses
 import pathlib
 
+from flexjax.cli.commands.simulate import preset_arm
+from flexjax.cli.config_args import add_config_flags, add_override_flags, resolve_args, resolve_config
 from flexjax.fit.autodiff import AD_CHOICES, resolve_mode
-from flexjax.model.spring_layout import SPRING_LAYOUTS
+
+IdentifyArm = preset_arm("IdentifyArm", fields=("segments", "spring_layout"),
+                         segments="calibrate: segments per link (default: the preset's, 4)",
+                         spring_layout="calibrate: where the elastic joints sit (default: the preset's, fitted)")
+
+
+def _field(default, help: str, **meta):
+    return dataclasses.field(default=default, metadata=dict(help=help, **meta))
+
+
+@dataclasses.dataclass(frozen=True)
+class IdentifyCommandConfig:
+    """The settings of ``flexjax identify`` besides the problem (each field is a flag; ``--set`` /
+    ``--config`` take them too)."""
+
+    arm: IdentifyArm = dataclasses.field(default_factory=IdentifyArm)
+    steps: int = _field(60, "optimiser iterations")
+    ad_mode: str = _field("auto", "synthetic: differentiate the rollout in reverse or forward mode (forward: one "
+                                  "tangent per identified parameter, nothing stored; flexjax.fit.autodiff); auto "
+                                  "(default): forward on a GPU, reverse on a CPU", choices=AD_CHOICES)
+    out: str = _field("out/identify", "output folder")
 
 
 def add_parser(p):
     p.add_argument("problem", choices=["synthetic", "calibrate"],
                    help="synthetic: recover E, tip_mass of the modal beam from a tip/strain series; "
                         "calibrate: fit the sasaki arm's drive stiffness/damping to 3/10/20 Hz and 10 s decay")
-    p.add_argument("--segments", type=int, default=None,
-                   help="calibrate: segments per link (default: the preset's, 4)")
-    p.add_argument("--spring-layout", default=None, choices=SPRING_LAYOUTS,
-                   help="calibrate: where the elastic joints sit (default: the preset's, fitted)")
-    p.add_argument("--steps", type=int, default=60, help="optimiser iterations")
-    p.add_argument("--ad-mode", choices=AD_CHOICES, default="auto",
-                   help="synthetic: differentiate the rollout in reverse or forward mode (forward: one tangent per "
-                        "identified parameter, nothing stored; flexjax.fit.autodiff); auto (default): forward on a "
-                        "GPU, reverse on a CPU")
-    p.add_argument("--out", default="out/identify", help="output folder")
+    add_config_flags(p, IdentifyCommandConfig)
+    add_override_flags(p, example="steps=30")
 
 
 def run(args) -> int:
+    args = resolve_args(args, resolve_config(IdentifyCommandConfig, args))
     import jax
 
     jax.config.update("jax_enable_x64", True)

@@ -42,7 +42,7 @@ import pathlib
 
 import dataclasses
 
-from flexjax.cli.config_args import add_config_flags
+from flexjax.cli.config_args import add_config_flags, add_override_flags, read_config_file
 from flexjax.plants.arm_config import ArmConfig
 from flexjax.rl.options import ACTION_MODES, PPO_PRESETS, STRAIN_SOURCES, STRAIN_TARGETS
 
@@ -85,9 +85,7 @@ def add_parser(p: argparse.ArgumentParser):
     a("--episode-length", type=int, default=None, help="control steps per episode (default: reach 500, toy 50)")
     a("--unroll-length", type=int, default=None, help="rollout steps per iteration (TRPO) / per unroll (PPO)")
     a("--seed", type=int, default=None, help="PRNG seed (default 0)")
-    a("--config", default=None, metavar="FILE.json", help="settings file (keys = flag names)")
-    a("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-      help="override one setting by its dotted name, after the flags, e.g. --set arm.margin=0.7 (repeatable)")
+    add_override_flags(p, example="arm.margin=0.7")  # --config FILE.json, --set KEY=VALUE
     a("--out", default=None, help="output folder (default out/train)")
     a("--resume", action="store_true", default=None,
       help="continue from the newest intact checkpoint in OUT/checkpoints (refused when there is none, or "
@@ -123,18 +121,8 @@ def resolve(args) -> "TrainJobConfig":  # noqa: F821
         except json.JSONDecodeError as exc:
             raise ValueError(f"--agent: not valid JSON ({exc})") from exc
     file_settings: dict = {}
-    if args.config is not None:
-        path = pathlib.Path(args.config)
-        if not path.is_file():
-            raise ValueError(f"--config: no such file {path}")
-        try:
-            file_settings = json.loads(path.read_text())
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"--config: {path} is not valid JSON ({exc})") from exc
-        if not isinstance(file_settings, dict):
-            raise ValueError(f"--config: {path} must hold a JSON object of flag names")
-        file_settings = {k.replace("-", "_"): v for k, v in file_settings.items()}
-        file_settings.pop("config", None)
+    if args.config_file is not None:
+        file_settings = _file_settings(read_config_file(args.config_file))
     resume = given.get("resume", file_settings.get("resume", False))
     out = given.get("out", file_settings.get("out", TrainJobConfig.out))
     saved = pathlib.Path(out) / "config.json"
@@ -155,6 +143,24 @@ def resolve(args) -> "TrainJobConfig":  # noqa: F821
         return apply_overrides(TrainJobConfig.from_dict(settings), args.overrides)
     except ValueError as exc:
         raise ValueError(_name_flag(str(exc))) from exc
+
+
+def _file_settings(data: dict) -> dict:
+    """A settings file's keys as :meth:`TrainJobConfig.from_dict` takes them: flag names (``-`` or
+    ``_``), the arm's dotted (``arm.margin``) or flat, the agent's dotted (``agent.max_kl``) or nested."""
+    out: dict = {}
+    for key, value in data.items():
+        name = key.replace("-", "_")
+        head, dot, rest = name.partition(".")
+        if dot and head == "agent":
+            out.setdefault("agent", {})[rest] = value
+        elif dot and head == "arm" and "." not in rest:
+            out[rest] = value
+        elif name == "arm" and isinstance(value, dict):
+            out.update({k.replace("-", "_"): v for k, v in value.items()})
+        elif name != "config":
+            out[name] = value
+    return out
 
 
 def _name_flag(msg: str) -> str:

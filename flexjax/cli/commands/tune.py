@@ -2,24 +2,37 @@
 
 from __future__ import annotations
 
-import pathlib
+import dataclasses
 
+from flexjax.cli.config_args import add_config_flags, add_override_flags, resolve_args, resolve_config
 from flexjax.plants.adjoint import ADJOINTS as GRADIENTS
+
+
+def _field(default, help: str, **meta):
+    return dataclasses.field(default=default, metadata=dict(help=help, **meta))
+
+
+@dataclasses.dataclass(frozen=True)
+class TuneCommandConfig:
+    """The settings of ``flexjax tune`` besides the problem (each field is a flag; ``--set`` /
+    ``--config`` take them too)."""
+
+    plant: str = _field("modal", "dsfb plant (mjx is slow on CPU)", choices=("modal", "mjx"))
+    steps: int | None = _field(None, "optimiser iterations", default_text="dsfb 30, lqr 40")
+    horizon: int | None = _field(None, "dsfb control steps per scenario", default_text="modal 1000, mjx 10")
+    # forward by default: three tuned params, the same gradient as full, faster here (docs/tune.md)
+    gradient: str = _field("forward", "dsfb: forward-mode AD (default: one tangent per tuned param, nothing stored), "
+                                      "backprop through the horizon (full), with jax.checkpoint per control step "
+                                      "(remat), or in windows (truncated, biased)", choices=GRADIENTS)
+    window: int | None = _field(None, "window for --gradient truncated", default_text="none")
+    lr: float = _field(0.2, "Adam learning rate in log space (dsfb), in (0, 10]")
+    out: str = _field("out/tune", "output folder")
 
 
 def add_parser(p):
     p.add_argument("problem", choices=["dsfb", "lqr"], help="dsfb: adaptive strain-feedback alpha/beta/k0; lqr: weights a, p")
-    p.add_argument("--plant", choices=["modal", "mjx"], default="modal", help="dsfb plant (default modal; mjx is slow on CPU)")
-    p.add_argument("--steps", type=int, default=None, help="optimiser iterations (default dsfb 30, lqr 40)")
-    p.add_argument("--horizon", type=int, default=None, help="dsfb control steps per scenario (default modal 1000, mjx 10)")
-    # forward by default: three tuned params, the same gradient as full, faster here (docs/tune.md)
-    p.add_argument("--gradient", choices=GRADIENTS, default="forward",
-                   help="dsfb: forward-mode AD (default: one tangent per tuned param, nothing stored), backprop "
-                        "through the horizon (full), with jax.checkpoint per control step (remat), or in windows "
-                        "(truncated, biased)")
-    p.add_argument("--window", type=int, default=None, help="window for --gradient truncated")
-    p.add_argument("--lr", type=float, default=0.2, help="Adam learning rate in log space (dsfb), in (0, 10] (default 0.2)")
-    p.add_argument("--out", default="out/tune", help="output folder")
+    add_config_flags(p, TuneCommandConfig)
+    add_override_flags(p, example="lr=0.1")
 
 
 def check_flags(args) -> None:
@@ -37,6 +50,7 @@ def check_flags(args) -> None:
 
 
 def run(args) -> int:
+    args = resolve_args(args, resolve_config(TuneCommandConfig, args))
     import jax
 
     jax.config.update("jax_enable_x64", True)
