@@ -1,6 +1,6 @@
 """Matrix-multiply precision of the physics: exact float32 on every backend.
 
-On NVIDIA GPUs since Ampere (the H100 and H200 included), XLA runs a float32
+On NVIDIA GPUs since Ampere (Hopper included), XLA runs a float32
 ``dot`` at JAX's default precision with TF32 inputs: each operand is rounded to
 a 10-bit mantissa (relative error ~5e-4) before the multiply. That is the usual
 trade for neural networks; for the segment arm it is fatal. Its stiff segment

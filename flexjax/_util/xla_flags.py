@@ -3,19 +3,14 @@
 XLA's CPU instruction fusion (the HLO pass named ``fusion``) fuses a producer
 into each of its consumers, recomputing it. Along the body chain of a segment
 arm (MJX kinematics is a chain of ``2 * segments + 3`` quaternion/frame
-products) the recomputation grows exponentially with the chain's depth.
-Measured on the 2-core CI-class CPU, jax 0.10.2, ``sasaki_two_link``:
-
-  * one ``mjx.kinematics`` of the 5-segment arm (13 bodies): 3.2 s fused,
-    2.8 ms with the pass disabled; compile 16 s vs 8 s;
-  * one 2 ms control step (22 substeps) of the 5-segment arm: seconds per
-    substep fused, 18 ms for all 22 unfused (3 segments: 5.5 s vs 26 ms).
+products) the recomputation grows exponentially with the chain's depth, so on
+a CPU the pass is disabled for the MJX arm (docs/design.md, "CPU fusion off
+for MJX", has the measurements).
 
 Second flag: ``--xla_cpu_enable_concurrency_optimized_scheduler=false``. With
 XLA:CPU's concurrency-optimised scheduler, running the MJX arm's rollout
-deadlocked at random (jax 0.10.2, 2-core CPU: every worker thread idle, the
-result never signalled; 6 of 6 runs of the 4-fitted-segment arm at batch 64
-hung, 0 of 5 with the flag, same run time). ``FLEXJAX_XLA_CPU_FUSION=1`` does
+deadlocked at random, every worker thread idle (docs/design.md, "The XLA:CPU
+scheduler off"). ``FLEXJAX_XLA_CPU_FUSION=1`` does
 not remove it; setting the flag yourself in ``XLA_FLAGS`` does.
 
 The GPU backends fuse with a cost model (priority fusion) and are not touched.
@@ -29,8 +24,8 @@ Set ``FLEXJAX_XLA_CPU_FUSION=1`` to keep XLA's default fusion.
 The analytic plants (modal beam, Rayleigh chord model, flexible joint) have no
 deep body chain and lose from the unfused code: a jit of their code takes
 :func:`compiler_options` (``FUSION_ON``), which turns the pass back on for that
-one computation. Measured, same machine: the two-link Rayleigh model's 1 s
-energy rollout (500 steps x 32 RK4 substeps) runs 9.9 s unfused, 2.3 s fused.
+one computation (docs/design.md, "Analytic plants: fusion on, matrices compiled
+once").
 """
 
 from __future__ import annotations
@@ -119,9 +114,8 @@ def fuse_this_process() -> bool:
     For a process none of whose computations runs MJX, where jits that flexjax
     does not own (brax PPO's) cannot be given :func:`compiler_options`: ``flexjax
     train`` of the toy env or of the reach arm on the chain step (``dynamics='chain'``, or ``'auto'`` for a hinge arm).
-    Measured on the 2-core CPU (brax PPO, reach arm with the chain step, 1
-    segment, 16 envs): training 951 -> 3560 env steps/s, compile + first epoch
-    75.6 -> 54.7 s. A fusion flag of the user's own is left alone. True if the
+    Brax PPO on the chain-step arm trains several times faster so (docs/design.md,
+    "CPU fusion off for MJX"). A fusion flag of the user's own is left alone. True if the
     flag was removed.
     """
     global _fusion_flag_set_by_apply

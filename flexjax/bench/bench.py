@@ -598,8 +598,8 @@ def bench_mujoco(cfg: BenchConfig, log: Callable[[str], None], deadline: float |
             ref = mj_rollout.rollout(m, mujoco.MjData(m), x0, ctrl[:1], nstep=substeps)[0]
             assert ref.shape == (1, substeps, nstate), ref.shape
             # under the device lock too: these runs use every CPU core, so another bench process's
-            # compile beside them would slow C MuJoCo and flatter the ratio (2026-12-21: a 16-thread
-            # run beside four compiles reached 60 % of the 16 x its single-thread rate)
+            # compile beside them would slow C MuJoCo and flatter the ratio (BENCHMARKS.md, the H100's
+            # C MuJoCo row)
             with exclusive_device(log):
                 final = run()  # warm-up (thread pool, caches)
                 times = []
@@ -680,8 +680,8 @@ def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
 
         return jnp.mean(jax.vmap(one)(states, actions))
 
-    # no CPU fusion here even for the chain step: its reverse pass compiled 3x slower fused (345 vs 114 s,
-    # 4 fitted segments) and ran no faster (docs/design.md, "the chain step")
+    # no CPU fusion here even for the chain step: its reverse pass compiles slower fused and runs no
+    # faster (docs/design.md, "CPU fusion off for MJX")
     grad_fn = jax.jit(autodiff.value_and_grad(cost, cfg.grad_mode))
     res: dict[str, Any] = {
         "segments": cfg.arm.segments, "joint_type": cfg.arm.joint_type, "dynamics": plant.dynamics,
@@ -697,8 +697,8 @@ def bench_grad(cfg: BenchConfig, log: Callable[[str], None], deadline: float | N
             continue
         try:
             states, actions = servo_step_inputs(plant.init(params_j), b, steps, nj, jax.random.PRNGKey(1), dtype)
-            # the gradient's trace and compile take minutes (H200, 4 fitted segments, chain step: more than
-            # 220 s): say where the time goes, so that a run cut short by its time limit still tells
+            # the gradient's trace and compile take minutes on a GPU (docs/design.md, "Forward-mode
+            # gradients"): say where the time goes, so that a run cut short by its time limit still tells
             log(f"  grad batch {b:>5}: tracing and lowering ...")
             t0 = time.perf_counter()
             lowered = grad_fn.lower(theta0, states, actions)

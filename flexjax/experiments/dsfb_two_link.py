@@ -164,8 +164,8 @@ def make_rollout(plant, highpass_hz=HIGHPASS_HZ):
 def make_batched_rollout(plant, highpass_hz=HIGHPASS_HZ):
     """:func:`make_rollout` vmapped over (prm, dsfb_params, offset, sign), one shared target series.
 
-    On a CPU a batch of 7 rollouts costs about 1.7x one (measured, 1 segment per link), so the
-    experiment's cases run as one batch."""
+    On a CPU a batch of 7 rollouts costs far less than 7 single ones (docs/design.md, "Small
+    batches on a CPU"), so the experiment's cases run as one batch."""
     return jax.jit(jax.vmap(_closed_loop(plant, highpass_hz), in_axes=(0, 0, 0, 0, None)))
 
 

@@ -14,12 +14,10 @@ Forward mode cannot go through a ``jax.custom_vjp`` (e.g. the Riccati solvers
 of :mod:`flexjax.control.riccati`); JAX then raises at trace time.
 
 ``"auto"`` (:func:`resolve_mode`) picks forward mode on a GPU or TPU for up to
-:data:`FORWARD_MAX_PARAMS` parameters and reverse mode otherwise. Measured
-(docs/design.md, "forward-mode gradients"): on one H200 the 2 s x 1024 arm gradient takes 40.0 s in
-reverse mode and 11.6 s forward for six parameters, 9.75 s for one, so a
-tangent costs ~0.37 s there and forward stays ahead up to ~80 parameters; on
-a 2-core CPU, which is bound by arithmetic, reverse mode ran the six-parameter
-gradient 2x faster.
+:data:`FORWARD_MAX_PARAMS` parameters and reverse mode otherwise: on a GPU the
+arm's forward-mode gradient is the faster one well beyond that many
+parameters, while a CPU, bound by arithmetic rather than launches, runs reverse
+mode faster (docs/design.md, "Forward-mode gradients").
 """
 
 from __future__ import annotations
@@ -35,7 +33,8 @@ from flexjax._util import validate
 AD_MODES = ("reverse", "forward")
 AUTO = "auto"
 AD_CHOICES = (AUTO,) + AD_MODES  # what a user may ask for
-# auto: forward mode on an accelerator for at most this many parameters (break-even measured ~80, H200)
+# auto: forward mode on an accelerator for at most this many parameters, well below the measured
+# break-even (docs/design.md, "Forward-mode gradients")
 FORWARD_MAX_PARAMS = 32
 
 

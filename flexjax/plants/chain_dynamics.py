@@ -3,8 +3,8 @@
 Why: ``mjx.step`` is written for any kinematic tree. It walks the arm's body
 chain level by level several times per substep (kinematics, com_pos, crb,
 com_vel, rne), forms the dense mass matrix and factors it; on a GPU each level
-is a handful of small kernels with gathers between them (docs/design.md, "the chain step":
-those passes are 70 % of the measured substep). The segment arm is a single
+is a handful of small kernels with gathers between them (docs/design.md, "The chain step":
+those passes are most of the measured substep). The segment arm is a single
 chain of hinges with no contacts, limits or constraints, for which Featherstone's
 articulated-body algorithm computes the same accelerations in three sweeps of
 straight-line code that XLA can fuse.
@@ -251,8 +251,8 @@ def kinematics(model, structure: ChainStructure, qpos):
             i = axis_index[j]
             axis = rot[:, i] if i >= 0 else o.mv(rot, model.jnt_axis[j])
             axes[j] = jnp.concatenate([axis, _cross(anchor, axis)])
-            # kept a full 3x3 product: written as column updates (half the flops) it ran 2-6x slower on a
-            # CPU, the slices and stacks letting XLA fuse the whole chain of frames into one deep expression
+            # kept a full 3x3 product: written as column updates (half the flops) it ran slower on a CPU,
+            # the slices and stacks letting XLA fuse the whole chain of frames into one deep expression
             rot = o.mm(rot, _axis_angle(o, model.jnt_axis[j], qpos[j]))
             pos = anchor if at_origin[j] else anchor - o.mv(rot, model.jnt_pos[j])
         frames[b] = (rot, pos)

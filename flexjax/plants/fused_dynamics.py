@@ -22,17 +22,14 @@ traced (:func:`_mul`, :func:`_add`). The same scalar program runs three ways
   * ``"xla"``: the scalar program as ordinary JAX ops on the env batch (no
     Pallas): one while loop over the substeps whose body XLA may fuse; the
     default off a GPU. Plain JAX, so ``jax.grad`` traces through it, but XLA's
-    CPU compile of the 22-hinge arm's step took over 5 minutes (stopped), and a
-    script of reverse-mode gradients of the smallest arm (chain step, then this
-    backend) did not finish in 10 (benchmarks/results/h100-2026-12-22/fused): off a GPU the
-    chain step stays the one to use; this backend is the tests' second
-    reference and the route to try where Pallas does not lower.
+    CPU compile of the 22-hinge arm's step is far slower than the chain
+    step's: off a GPU the chain step stays the one to use; this backend is the
+    tests' second reference and the route to try where Pallas does not lower.
 
-On one H100 (jax 0.11.2) Triton's compile of the 22-hinge kernel did not finish in
-three minutes, while the chain step compiled in 3 s and ran 3.09e6 control steps/s
-at batch 65536 (benchmarks/results/h100-2026-12-22/fused): the kernel is exact but
-not yet usable at that size, so ``dynamics="fused"`` is asked for explicitly and
-never chosen by ``"auto"``.
+Triton's compile of the 22-hinge kernel does not finish in minutes, where the
+chain step compiles in seconds (docs/design.md, "The fused kernel is not the
+default"): the kernel is exact but not usable at that size, so
+``dynamics="fused"`` is asked for explicitly and never chosen by ``"auto"``.
 
 What a kernel call computes is the plant's chain-step control period exactly
 (``ArmPlant.step`` with ``dynamics="chain"``): the servo (``"target"``: PI on

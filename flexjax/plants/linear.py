@@ -63,10 +63,10 @@ def run_compiled(fn: Callable, params: Any, *static_args: Any) -> Any:
     compiled executable runs at once even while another jit is tracing, and
     jax's caches make the lower + compile free after the first call (the
     persistent cache serves later processes). ``jax.ensure_compile_time_eval``
-    would instead fold the traced function op by op: measured on the 2-core
-    CPU, 11 s for the modal step matrices and 31 s for the two-link Rayleigh
-    linearisation, against 0.002 s once compiled. XLA's CPU fusion is on, as for
-    every analytic plant (:mod:`flexjax._util.xla_flags`).
+    would instead fold the traced function op by op, thousands of times slower
+    (docs/design.md, "Analytic plants: fusion on, matrices compiled once").
+    XLA's CPU fusion is on, as for every analytic plant
+    (:mod:`flexjax._util.xla_flags`).
     """
     return fn.lower(params, *static_args).compile(compiler_options=FUSION_ON)(params)
 
@@ -76,9 +76,9 @@ def fold_if_concrete(fn: Callable, params: Any, *static_args: Any) -> Any:
 
     A jit that closes over constant params (an experiment's fixed arm) would
     otherwise stage the params -> matrices computation (modal analysis, matrix
-    exponential) into every program that steps the plant: measured on the
-    2-core CPU, a 1000-step modal rollout compiled in 6.1 s, 0.18 s with the
-    matrices folded to constants. Traced params (tuning, identification,
+    exponential) into every program that steps the plant, which then compiles
+    far slower (docs/design.md, "Analytic plants: fusion on, matrices compiled
+    once"). Traced params (tuning, identification,
     ``vmap`` over params) are staged as before.
     """
     if is_concrete(params):

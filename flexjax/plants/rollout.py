@@ -144,8 +144,8 @@ def rollout_batch(plant, params, states, actions, adjoint: Adjoint | str = "full
     ``params`` carries the batch axis too unless ``params_batched=False``
     (one shared params pytree for every env). ``method="vmap"`` is the GPU
     path; ``"map"`` (``lax.map``, envs one after another) is faster on a CPU for
-    small batches, where XLA's batched MJX kinematics is tens of times slower
-    than the unbatched step (measured: batch 4 took 30-50x one env's time).
+    small batches, where XLA's batched MJX kinematics is much slower than the
+    unbatched step (docs/design.md, "Small batches on a CPU").
     """
     validate.choice("method", method, BATCH_METHODS)
     check_rollout_params(plant, params, batched=params_batched)

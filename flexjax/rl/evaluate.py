@@ -254,9 +254,9 @@ def make_eval_env(meta: dict, env: str | None = None, segments: int | None = Non
                      episode_length=int(meta.get("episode_length", 500)),
                      action_mode=meta.get("action_mode", "target_increment"),
                      reward=rw.RewardConfig(kind=meta.get("reward", "r14"), beta=float(meta.get("beta", 2.5e5)),
-                                            # policies from before 2026-12-18 stored none: they used 'torque'
+                                            # metadata without it: the policy was trained on 'torque'
                                             strain_source=meta.get("strain_source", "torque"),
-                                            # policies from before the pose-dependent target stored none
+                                            # metadata without it: the policy was trained on the constant target
                                             strain_target=meta.get("strain_target", "constant")))
     return ReachEnv(rc)
 

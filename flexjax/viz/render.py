@@ -119,8 +119,9 @@ def _headless_fallback(mujoco) -> bool:
 def make_renderer(model, height: int = 360, width: int = 480, samples: int | None = None):
     """A ``mujoco.Renderer`` (offscreen buffer enlarged as needed); call ``.close()``.
 
-    ``samples``: multisample anti-aliasing; ``None`` = 0 under OSMesa (a 2x
-    speed-up of software rendering), else the model's default (4).
+    ``samples``: multisample anti-aliasing; ``None`` = 0 under OSMesa (much
+    faster software rendering; docs/design.md, "Rendering in software GL"),
+    else the model's default (4).
 
     Raises:
       RenderBackendError: no OpenGL backend could create a context.
@@ -255,7 +256,7 @@ def _add_sphere(mujoco, scene, pos, radius, rgba):
 
 
 def _add_segment(mujoco, scene, a, b, width_px, rgba):
-    # A GL line, not a capsule: 300 capsules cost 3x a whole frame in OSMesa.
+    # A GL line, not a capsule: capsules cost more than the whole frame in OSMesa (docs/design.md).
     if scene.ngeom >= scene.maxgeom:
         return
     geom = scene.geoms[scene.ngeom]

@@ -75,7 +75,7 @@ def unpmap(tree: Any) -> Any:
         # Through the host: the result is an uncommitted array on the default device with no mesh in
         # its type, like the evaluator's own env state (jax.jit(reset) of host keys). A device_put
         # to the device commits it, and committed vs uncommitted arguments compile apart too.
-        # The params are small (~0.5 MB for the 2x200 nets) and brax blocks on them anyway.
+        # The params are small (the 2x200 nets) and brax blocks on them anyway.
         return jnp.asarray(np.asarray(leaf.addressable_shards[0].data)[0])
 
     return jax.tree.map(first, tree)

@@ -123,7 +123,7 @@ PRESETS: dict[str, PPOConfig] = {
     "reach": PPOConfig(),
     # decisions every 10 steps (50 Hz): per-step exploration noise is filtered away by the arm's
     # ~2 Hz drive mode; held for 20 ms it moves the arm. Better than reach on a CPU with
-    # --action-mode target_position (docs/train.md: 0.21 m vs 0.31 m, 2x the env steps/s)
+    # --action-mode target_position (docs/train.md has the comparison)
     "reach_rep10": PPOConfig(action_repeat=10, discounting=0.95, unroll_length=10, num_updates_per_batch=8),
     # reach_rep10 with whole-episode unrolls (50 decisions, no bootstrapped value inside an episode) and
     # one unroll of every env per SGD pass (64 envs: 32k env steps, TRPO's update size; flexjax train
