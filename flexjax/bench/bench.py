@@ -598,8 +598,8 @@ def bench_mujoco(cfg: BenchConfig, log: Callable[[str], None], deadline: float |
             ref = mj_rollout.rollout(m, mujoco.MjData(m), x0, ctrl[:1], nstep=substeps)[0]
             assert ref.shape == (1, substeps, nstate), ref.shape
             # under the device lock too: these runs use every CPU core, so another bench process's
-            # compile beside them would slow C MuJoCo and flatter the ratio (BENCHMARKS.md, the H100's
-            # C MuJoCo row)
+            # compile beside them would slow C MuJoCo and flatter the ratio (BENCHMARKS.md, the C MuJoCo
+            # rows)
             with exclusive_device(log):
                 final = run()  # warm-up (thread pool, caches)
                 times = []
