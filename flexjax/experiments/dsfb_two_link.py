@@ -77,6 +77,7 @@ from flexjax.model import analysis, params as P
 from flexjax.viz import plots
 from flexjax._util import io
 from flexjax.control.base import compose
+from flexjax.control.closed_loop import closed_loop
 from flexjax.control.dsfb import DSFBConfig, DSFBParams, dsfb
 from flexjax.control.servo import ServoConfig, pid_servo, servo_params
 from flexjax.cli.experiments_registry import format_table
@@ -101,21 +102,30 @@ HOLD_BACK_S = {True: (3.0, 2.0), False: (4.0, 4.0)}  # quick / full: hold the mo
 
 
 class _Sensors:
-    """Plant wrapper: adds encoder rates ``qd_motor`` and the strain fed back.
+    """The MJX arm with the channels its servo and strain feedback read added to ``observe``: encoder
+    rates ``qd_motor`` and the strain fed back, ``strain_fb`` [2] = sign * pitch-plane root strain
+    of links 1 and 2 as root moment ε·Z·E [N m], with a sensor offset in µε (``offset``, traced)
+    and the feedback sign ``sign`` [2] (traced, so the sign test shares the compile). A plant for
+    :func:`flexjax.control.closed_loop.closed_loop`; ``prm`` gives Z·E."""
 
-    ``strain_fb`` [2] = sign * pitch-plane root strain of links 1 and 2 as root
-    moment ε·Z·E [N m], with a sensor offset in µε (``offset``, traced) and
-    the feedback sign ``sign`` [2] (traced, so the sign test shares the compile).
-    """
+    def __init__(self, plant, prm, offset, sign):
+        self.plant, self.offset, self.sign = plant, offset, sign
+        self.control_dt, self.action_size = plant.control_dt, plant.action_size
+        self.ze = prm.youngs_modulus * section_moduli(plant.spec, prm)[:, 0]  # [2] N m per unit strain
 
-    def __init__(self, plant):
-        self.plant = plant
+    def bind(self, params):
+        return self.plant.bind(params)
 
-    def observe(self, prm, state, offset, sign):
-        y = self.plant.observe(prm, state)
+    def init(self, params, key=None):
+        return self.plant.init(params, key)
+
+    def step(self, params, state, action):
+        return self.plant.step(params, state, action)
+
+    def observe(self, params, state):
+        y = self.plant.observe(params, state)
         y["qd_motor"] = state.data.qvel[jnp.array(self.plant.layout.motor_dofs())]
-        ze = prm.youngs_modulus * section_moduli(self.plant.spec, prm)[:, 0]  # [2] N m per unit strain
-        y["strain_fb"] = sign * (y["strain"][:, 0] + offset * 1e-6) * ze
+        y["strain_fb"] = self.sign * (y["strain"][:, 0] + self.offset * 1e-6) * self.ze
         return y
 
 
@@ -128,7 +138,6 @@ def _servo_params(plant, prm):
 
 def _closed_loop(plant, highpass_hz):
     """The pure closed loop (prm, dsfb_params, offset [µε], sign [2], targets [T, 3]) -> time series."""
-    sensors = _Sensors(plant)
     servo = pid_servo(ServoConfig(dt=plant.control_dt, n_joints=3, antiwindup="backcalc",
                                   q_key="q_motor", qd_key="qd_motor"))
     strain_fb = dsfb(DSFBConfig(dt=plant.control_dt, law="leaky", strain_index=(-1, 0, 1),
@@ -137,19 +146,10 @@ def _closed_loop(plant, highpass_hz):
 
     def go(prm, dp, offset, sign, targets):
         cp = (_servo_params(plant, plant.params), dp)
-        carry = (plant.init(prm), ctrl.init(cp))
-
-        def body(c, ref):
-            ps, cs = c
-            y = sensors.observe(prm, ps, offset, sign)
-            u, cs_next = ctrl.apply(cp, cs, y, ref)
-            ps = plant.step(prm, ps, u)
-            k = cs[1].k if highpass_hz is not None else cs[1]
-            out = dict(q=y["q"], strain=y["strain"][:, 0], k=k[1:], u=u, time=y["time"])
-            return (ps, cs_next), out
-
-        _, ys = jax.lax.scan(body, carry, targets)
-        return ys
+        ys, us, cs = closed_loop(_Sensors(plant, prm, offset, sign), prm, ctrl, cp, plant.init(prm), targets,
+                                 controller_states=True)
+        k = cs[1].k if highpass_hz is not None else cs[1]
+        return dict(q=ys["q"], strain=ys["strain"][:, :, 0], k=k[:, 1:], u=us, time=ys["time"])
 
     return go
 
