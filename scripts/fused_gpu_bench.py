@@ -146,8 +146,8 @@ def _variants(names, spec, prm, block, warps):
             out[n] = _plant(spec, prm, "chain", chain_sums="unrolled")
         elif n == "fused":
             out[n] = _plant(spec, prm, "fused", fused_backend=_KERNEL)
-        elif n == "fused_looped":
-            out[n] = _plant(spec, prm, "fused", fused_backend=_KERNEL, fused_program="looped")
+        elif n in ("fused_looped", "fused_unrolled"):
+            out[n] = _plant(spec, prm, "fused", fused_backend=_KERNEL, fused_program=n.split("_")[1])
         elif n == "fused_xla":
             out[n] = _plant(spec, prm, "fused", fused_backend="xla")
         else:
@@ -269,7 +269,7 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--configs", type=lambda s: tuple(int(x) for x in s.split(",")), nargs="+",
                     default=[(128, 4)], help="probe: block,num_warps pairs")
-    ap.add_argument("--program", default="unrolled", help="probe: the fused kernel's program shape (unrolled, looped)")
+    ap.add_argument("--program", default="looped", help="probe: the fused kernel's program shape (unrolled, looped)")
     ap.add_argument("--block", type=int, default=0)
     ap.add_argument("--warps", type=int, default=0)
     ap.add_argument("--hlo", action="store_true")

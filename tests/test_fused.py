@@ -67,7 +67,8 @@ def test_fused_equals_the_chain_step_in_float32_with_per_env_params(backend, pro
 def test_fused_plant_servo_loop_matches_c_mujoco_over_2000_physics_steps():
     # as test_chain_dynamics' servo-loop test, with the kernel (interpret mode) in float64
     spec, prm = P.sasaki_two_link(segments=1)
-    plant = ArmPlant(spec, prm, action_mode="target", dynamics="fused", fused_backend="interpret")
+    plant = ArmPlant(spec, prm, action_mode="target", dynamics="fused", fused_backend="interpret",
+                     fused_program="unrolled")
     final = servo_run_against_c_mujoco(plant, prm)
     assert final.data.qpos.dtype == jnp.float64
 
@@ -77,7 +78,8 @@ def test_general_frames_in_torque_mode_equal_c_mujoco():
     # anchors off the body origin, a welded body): the kernel's constants take every frame path
     m = mujoco.MjModel.from_xml_string(GENERAL_CHAIN)
     chain = chain_dynamics.chain_structure(m)
-    fs = fused_dynamics.fused_structure(m, chain, substeps=3, action_mode="torque", motor_qpos=(0,), motor_dofs=(0,))
+    fs = fused_dynamics.fused_structure(m, chain, substeps=3, action_mode="torque", motor_qpos=(0,), motor_dofs=(0,),
+                                        program="unrolled")
     model = import_mjx().put_model(m)
     one = jnp.ones(1)
     p = fused_dynamics.pack_params(fs, model, one, one, one, 10 * one)
@@ -99,7 +101,8 @@ def test_general_frames_in_torque_mode_equal_c_mujoco():
 
 def test_tangents_equal_central_differences_and_batch_over_envs_and_directions():
     spec, prm = P.sasaki_two_link(segments=1)
-    plant = ArmPlant(spec, prm, action_mode="target", dynamics="fused", fused_backend="interpret")
+    plant = ArmPlant(spec, prm, action_mode="target", dynamics="fused", fused_backend="interpret",
+                     fused_program="unrolled")
     actions = jnp.tile(jnp.array([0.01, -0.015, 0.005]), (4, 1))  # small: the servo does not saturate
 
     def final(theta, actions):

@@ -29,8 +29,10 @@ Options (``flexjax experiment rl_rewards --set KEY=VALUE``): ``budget_s``
 ``action_mode`` (the reach env's, default ``target_position``), ``ppo_preset``
 (:data:`flexjax.rl.agents.ppo.PRESETS`, default ``reach_episode``; both the best on a
 CPU, docs/train.md),
-``ppo_envs`` (1024), ``trpo_envs`` (512), ``episodes`` / ``held_out`` (eval,
-64 / 8), ``jobs`` (the names of the jobs to train and evaluate in this run,
+``ppo_envs`` (1024), ``trpo_envs`` (512), ``ppo_evals`` (brax evaluations per PPO
+run, the learning curve's points, default 101; each is a whole episode of its
+eval envs, so a budget-limited GPU run at thousands of envs wants about 11),
+``episodes`` / ``held_out`` (eval, 64 / 8), ``jobs`` (the names of the jobs to train and evaluate in this run,
 comma-separated, e.g. ``jobs=ppo_r14_b5e+04,ppo_r14_b3.5e+05``; default all:
 the table and plots always show every job whose outputs are in the folder, so
 a sweep too long for one GPU call is run a few jobs at a time into one folder). Quick: two PPO jobs (R12, R14) and TRPO R14 on the 1-segment arm with
@@ -87,8 +89,11 @@ def defaults(quick: bool) -> dict:
     shared = dict(parallel=1, spring_layout="fitted", dynamics="auto", action_mode="target_position",
                   ppo_preset="reach_episode", jobs="all")
     if quick:
-        return dict(shared, budget_s=60.0, segments=1, ppo_envs=16, trpo_envs=4, episodes=4, held_out=2)
-    return dict(shared, budget_s=900.0, segments=4, ppo_envs=1024, trpo_envs=512, episodes=64, held_out=8)
+        return dict(shared, budget_s=60.0, segments=1, ppo_envs=16, trpo_envs=4, episodes=4, held_out=2, ppo_evals=3)
+    # ppo_evals: brax evaluations per PPO run (its learning curve's points); each is a full episode of
+    # its eval envs, so at thousands of envs on a GPU a budget-limited run wants few (e.g. 11)
+    return dict(shared, budget_s=900.0, segments=4, ppo_envs=1024, trpo_envs=512, episodes=64, held_out=8,
+                ppo_evals=101)
 
 
 def select_jobs(jobs: dict[str, Job], selection) -> list[str]:
@@ -111,8 +116,9 @@ def train_command(job: Job, out: pathlib.Path, s: dict, quick: bool) -> list[str
         n = int(s["ppo_envs"])
         # many short epochs (one progress row each) so that a budget-limited run has a learning curve;
         # the batch is the preset's, fitted to num_envs by flexjax.rl.train
-        agent = ({"num_envs": n, "num_evals": 101}
-                 if not quick else {"num_envs": n, "batch_size": n // 2, "num_minibatches": 4, "num_evals": 3,
+        agent = ({"num_envs": n, "num_evals": int(s["ppo_evals"])}
+                 if not quick else {"num_envs": n, "batch_size": n // 2, "num_minibatches": 4,
+                                    "num_evals": int(s["ppo_evals"]),
                                     "num_eval_envs": 4, "unroll_length": 5, "policy_hidden": [16, 16],
                                     "value_hidden": [16, 16]})
         steps = 150_000_000 if not quick else 2 * n * 5 * 2 * 2
@@ -285,6 +291,8 @@ def run(out_dir: pathlib.Path, quick: bool = False, **options) -> dict:
         raise ValueError(f"budget_s: must be > 0 seconds, got {s['budget_s']!r}")
     if int(s["parallel"]) < 1:
         raise ValueError(f"parallel: must be >= 1, got {s['parallel']!r}")
+    if int(s["ppo_evals"]) < 1:
+        raise ValueError(f"ppo_evals: must be >= 1, got {s['ppo_evals']!r}")
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     jobs = {j.name: j for j in job_list(quick)}

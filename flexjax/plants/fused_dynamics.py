@@ -26,10 +26,12 @@ traced (:func:`_mul`, :func:`_add`). The same scalar program runs three ways
     step's: off a GPU the chain step stays the one to use; this backend is the
     tests' second reference and the route to try where Pallas does not lower.
 
-Triton's compile of the 22-hinge kernel does not finish in minutes, where the
-chain step compiles in seconds (docs/design.md, "The fused kernel is not the
-default"): the kernel is exact but not usable at that size, so
-``dynamics="fused"`` is asked for explicitly and never chosen by ``"auto"``.
+Two program shapes (:data:`PROGRAMS`): ``"looped"`` (default) loops over the
+chain's elements and hinges, reading per-hinge constants from tables, so the
+Triton module is the same size for any chain and compiles in seconds;
+``"unrolled"`` is one straight-line program per substep, which Triton does not
+compile in minutes at 22 hinges. ``dynamics="fused"`` is asked for explicitly
+and never chosen by ``"auto"`` (docs/design.md, "The fused kernel").
 
 What a kernel call computes is the plant's chain-step control period exactly
 (``ArmPlant.step`` with ``dynamics="chain"``): the servo (``"target"``: PI on
@@ -92,7 +94,7 @@ class FusedStructure:
     action_mode: str
     motor_qpos: tuple[int, ...]
     motor_dofs: tuple[int, ...]
-    program: str = "unrolled"
+    program: str = "looped"
 
     def __post_init__(self):
         validate.choice("program", self.program, PROGRAMS)
@@ -130,7 +132,7 @@ def _floats(a) -> tuple:
 
 
 def fused_structure(mj_model, chain: ChainStructure, substeps: int, action_mode: str,
-                    motor_qpos, motor_dofs, program: str = "unrolled") -> FusedStructure:
+                    motor_qpos, motor_dofs, program: str = "looped") -> FusedStructure:
     """:class:`FusedStructure` of a model the chain step supports (``chain``: its structure);
     ``program``: the kernel's program shape (:data:`PROGRAMS`)."""
     if action_mode not in ACTION_MODES:

@@ -130,8 +130,9 @@ class ArmPlant:
       fused_backend: how ``dynamics="fused"`` runs its kernel
         (:data:`flexjax.plants.fused_dynamics.BACKENDS`; ``"auto"``: Pallas on a GPU, XLA elsewhere).
       fused_program: the shape of that kernel's program
-        (:data:`flexjax.plants.fused_dynamics.PROGRAMS`): ``"unrolled"`` (straight-line per substep) or
-        ``"looped"`` (loops over the hinges; the same size for any chain).
+        (:data:`flexjax.plants.fused_dynamics.PROGRAMS`): ``"looped"`` (default: loops over the hinges,
+        the same size for any chain, compiles in seconds on a GPU) or ``"unrolled"`` (straight-line per
+        substep: too large for Triton at a 22-hinge arm; docs/design.md, "The fused kernel").
     """
 
     spec: ArmSpec
@@ -141,7 +142,7 @@ class ArmPlant:
     dynamics: str = "auto"
     chain_sums: str = "reduce"
     fused_backend: str = "auto"
-    fused_program: str = "unrolled"
+    fused_program: str = "looped"
     matmul_precision: str | None = PHYSICS_MATMUL_PRECISION  # static: flexjax._util.precision
 
     def __post_init__(self):
