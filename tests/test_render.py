@@ -267,7 +267,12 @@ def test_render_from_eval_draws_the_episodes_with_target_and_trace(eval_dir, tmp
     assert np.abs(frames[-1] - frames[0]).mean() > 0.5  # the arm moves
     assert np.abs(frames[2] - frames[1]).mean() > 0.05  # and consecutive frames differ
     orange = lambda f: (f[..., 0] > 200) & (f[..., 1] > 100) & (f[..., 1] < 180) & (f[..., 2] < 80)  # noqa: E731
-    assert orange(frames[-1]).sum() >= orange(frames[1]).sum() + 4  # the tip's trace grows
+    # the tip's trace: orange pixels that the same frame drawn without it lacks, more at the end than
+    # at the start (how many depends on how far this episode's tip moves, a few pixels at this size)
+    bare = render.render_frames(ep["model"], ep["qpos"], times=ep["t"], fps=25, height=120, width=160,
+                                targets=ep["target"], trace=False).astype(int)
+    trace_px = [int((orange(frames[i]) & ~orange(bare[i])).sum()) for i in (1, -1)]
+    assert trace_px[1] > 0 and trace_px[1] >= trace_px[0], trace_px
     green = (frames[0, ..., 1] > frames[0, ..., 0] + 40) & (frames[0, ..., 1] > frames[0, ..., 2] + 40)
     assert green.sum() > 5  # the target marker
     # the command: two episodes side by side, written where asked
