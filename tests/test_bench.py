@@ -51,12 +51,23 @@ def test_bench_tiny_cpu_run_writes_expected_json(tmp_path):
 
 @pytest.mark.slow
 def test_bench_physics_comparisons_per_env_params_and_observe(tmp_path):
-    cfg = bench.BenchConfig(sections=("physics",), arm=ArmConfig(segments=1), batch_sizes=(2,), steps=5, repeats=1, compare_batch=2)
+    # also_dynamics: the same sweep with another dynamics in the same run (here the chain step again, the
+    # cheap one on a CPU: its ratio to itself is about 1), with its rows in the table
+    cfg = bench.BenchConfig(sections=("physics",), arm=ArmConfig(segments=1, dynamics="chain"), batch_sizes=(2,),
+                            steps=5, repeats=1, compare_batch=2, also_dynamics=("chain",))
     result = bench.run_bench(cfg, out=tmp_path / "b.json", log=lambda s: None)
     assert result["errors"] == {}, result["errors"]
-    comps = result["sections"]["physics"]["comparisons"]
+    phys = result["sections"]["physics"]
+    comps = phys["comparisons"]
     assert {(c["observe"], c["per_env_params"]) for c in comps} == {(False, False), (False, True), (True, False)}
     assert all(c["control_steps_per_s"] > 0 for c in comps)
+    (row,) = phys["dynamics_rows"]
+    assert row["dynamics"] == "chain" and row["batch"] == 2 and row["finite"]
+    assert row["ratio_to_main"] == pytest.approx(row["control_steps_per_s"] / phys["rows"][0]["control_steps_per_s"])
+    assert 0.2 < row["ratio_to_main"] < 5
+    assert f"{row['ratio_to_main']:.2f}x" in bench.format_table(result)
+    with pytest.raises(ValueError, match="also_dynamics"):
+        bench.BenchConfig(also_dynamics=("warp",))
 
 
 def test_bench_config_rejects_bad_input():

@@ -9,6 +9,7 @@ from flexjax.fit.autodiff import AD_MODES as GRAD_MODES
 from flexjax.model.spring_layout import SPRING_LAYOUTS
 from flexjax.model.stability import MAX_FORCED_FRACTION
 from flexjax.plants import SMALL_SUMS as CHAIN_SUMS
+from flexjax.plants import DYNAMICS
 from flexjax.plants.arm_config import ArmConfig
 
 __all__ = ["SECTIONS", "GRAD_WRT", "GRAD_MODES", "MUJOCO_CONTROLS", "CHAIN_SUMS", "BenchConfig", "default_config"]
@@ -59,6 +60,8 @@ class BenchConfig:
       steps: control steps (2 ms each) per timed rollout.
       repeats: timed runs after the warm-up (the median is reported).
       per_env_params: the physics sweep vmaps params too (else one shared params).
+      also_dynamics: further dynamics the physics sweep times at every batch beside
+        ``arm.dynamics`` (same arm, inputs and per-env setting), with their ratio.
       compare_batch: batch of the extra physics runs (per-env params vs shared,
         observations on vs off); clipped to the largest batch that fit; 0: none.
       mujoco_batch_sizes: C MuJoCo sweep (None: ``batch_sizes``).
@@ -98,6 +101,8 @@ class BenchConfig:
     repeats: int = _field(3, "timed runs after a warm-up; median reported")
     per_env_params: bool = _field(False, "vmap params in the physics sweep (default shared)", negatable=False)
     compare_batch: int = _field(4096, "batch of the per-env-params and with-observations comparison runs (0: none)")
+    also_dynamics: tuple[str, ...] = _field((), "physics sweep: also time these dynamics (e.g. fused) at every batch, "
+                                               "in the same process, with the ratio to --dynamics", parse=_strs)
     mujoco_batch_sizes: tuple[int, ...] | None = _field(None, "C MuJoCo sweep (default: --batch-sizes)", parse=_ints)
     mujoco_threads: int | None = _field(None, "C MuJoCo threads (default: all cores)")
     mujoco_max_seconds: float = _field(5.0, "skip C MuJoCo batches predicted to take longer than this per run")
@@ -147,6 +152,8 @@ class BenchConfig:
         validate.integer("steps", self.steps, 1)
         validate.integer("repeats", self.repeats, 1)
         validate.integer("compare_batch", self.compare_batch, 0)
+        for d in self.also_dynamics:
+            validate.choice("also_dynamics", d, DYNAMICS)
         if self.mujoco_threads is not None:
             validate.integer("mujoco_threads", self.mujoco_threads, 1)
         validate.positive("mujoco_max_seconds", self.mujoco_max_seconds)

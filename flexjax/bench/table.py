@@ -25,6 +25,13 @@ def format_table(result: dict) -> str:
                          f"{r['physics_steps_per_s']:>13.4g} {r['sim_s_per_wall_s']:>9.4g} {str(r['finite']):>6}")
         if p.get("oom"):
             lines.append(f"  out of memory at batch {p['oom']['batch']}; largest that fit: {p['largest_batch']}")
+        for r in p.get("dynamics_rows", []):
+            if "control_steps_per_s" in r:
+                lines.append(f"{r['batch']:>7} {r['dynamics']:>11} {r['compile_s']:>9.1f} {r['median_s'] * 1e3:>9.1f} "
+                             f"{r['control_steps_per_s']:>13.4g} {r['physics_steps_per_s']:>13.4g} "
+                             f"{r['ratio_to_main']:>8.2f}x {str(r['finite']):>6}")
+            else:
+                lines.append(f"{r['batch']:>7} {r['dynamics']:>11} out of memory")
     if "mujoco" in sec:
         c = sec["mujoco"]
         lines.append(f"\nC MuJoCo ({c['nthread']} threads, {c['control']}): one env one thread "

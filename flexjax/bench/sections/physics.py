@@ -134,6 +134,7 @@ def bench_physics(cfg: BenchConfig, log: Callable[[str], None], deadline: float 
             f"{row['control_steps_per_s']:.3g} control steps/s, {row['physics_steps_per_s']:.3g} physics steps/s"
             + ("" if row["finite"] else "  NON-FINITE STATE: this throughput is of a diverged simulation"))
     res["largest_batch"] = largest
+    res["dynamics_rows"] = _other_dynamics(cfg, spec, prm, res["rows"], log, deadline, res["skipped"])
     res["comparisons"] = []
     if cfg.compare_batch and largest is not None:
         b = min(cfg.compare_batch, largest)
@@ -157,3 +158,32 @@ def bench_physics(cfg: BenchConfig, log: Callable[[str], None], deadline: float 
                 log(f"  physics batch {b} observe={v['observe']} per_env_params={v['per_env']}: "
                     f"{row['control_steps_per_s']:.3g} control steps/s")
     return res
+
+
+def _other_dynamics(cfg: BenchConfig, spec, prm, base_rows: list, log, deadline, skipped: list) -> list:
+    """The physics sweep's batches once more with each of ``cfg.also_dynamics``: rows with the
+    dynamics, and the throughput ratio to the main sweep's row at the same batch."""
+    from flexjax.plants.mjx_arm import ArmPlant
+
+    rows = []
+    base = {r["batch"]: r for r in base_rows}
+    for dynamics in cfg.also_dynamics:
+        plant = ArmPlant(spec, prm, action_mode="target", dynamics=dynamics, chain_sums=cfg.arm.chain_sums,
+                         margin=cfg.arm.margin)
+        for b in sorted(base):
+            if past_deadline(deadline):
+                skipped.append({"batch": b, "dynamics": dynamics, "why": "time budget"})
+                continue
+            try:
+                row = _physics_case(plant, prm, b, cfg.steps, cfg.repeats, observe=False, per_env=cfg.per_env_params)
+            except Exception as exc:  # noqa: BLE001
+                if not is_oom(exc):
+                    raise
+                rows.append({"batch": b, "dynamics": plant.dynamics, "oom": short_error(exc)})
+                break
+            row.update(dynamics=plant.dynamics,
+                       ratio_to_main=row["control_steps_per_s"] / base[b]["control_steps_per_s"])
+            rows.append(row)
+            log(f"  physics batch {b:>6} {plant.dynamics}: compile {row['compile_s']:.1f} s, "
+                f"{row['control_steps_per_s']:.3g} control steps/s, {row['ratio_to_main']:.2f}x")
+    return rows
