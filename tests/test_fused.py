@@ -99,18 +99,23 @@ def test_general_frames_in_torque_mode_equal_c_mujoco():
     assert ctrl[0] == pytest.approx(0.7) and integral[0] == 0 and float(t) == pytest.approx(d.time)
 
 
+def _final_state_fn(plant, prm):
+    """(theta, actions) -> the state after the actions, theta: servo kp scale, tip mass, stiffness scale."""
+    def final(theta, actions):
+        p = prm.replace(servo_kp=prm.servo_kp * theta[0], tip_mass=theta[1],
+                        youngs_modulus=prm.youngs_modulus * theta[2])
+        s = jax.lax.scan(lambda s, a: (plant.step(p, s, a), None), plant.init(p), actions)[0]
+        return jnp.concatenate([s.data.qpos, s.data.qvel, s.servo_integral])
+    return final
+
+
 def test_tangents_equal_central_differences_and_batch_over_envs_and_directions():
     spec, prm = P.sasaki_two_link(segments=1)
     plant = ArmPlant(spec, prm, action_mode="target", dynamics="fused", fused_backend="interpret",
                      fused_program="unrolled")
     actions = jnp.tile(jnp.array([0.01, -0.015, 0.005]), (4, 1))  # small: the servo does not saturate
 
-    def final(theta, actions):
-        # theta: servo kp scale, tip mass, stiffness scale
-        p = prm.replace(servo_kp=prm.servo_kp * theta[0], tip_mass=theta[1],
-                        youngs_modulus=prm.youngs_modulus * theta[2])
-        s = jax.lax.scan(lambda s, a: (plant.step(p, s, a), None), plant.init(p), actions)[0]
-        return jnp.concatenate([s.data.qpos, s.data.qvel, s.servo_integral])
+    final = _final_state_fn(plant, prm)
 
     theta = jnp.array([1.0, float(prm.tip_mass), 1.0])
     jac = jax.jit(jax.jacfwd(final, argnums=(0, 1)))  # jacfwd: a vmap over tangent directions
@@ -191,11 +196,7 @@ def test_looped_program_tangents_equal_central_differences_with_per_env_params()
                      fused_program="looped")
     actions = jnp.tile(jnp.array([0.01, -0.015, 0.005]), (3, 1))
 
-    def final(theta, actions):
-        p = prm.replace(servo_kp=prm.servo_kp * theta[0], tip_mass=theta[1],
-                        youngs_modulus=prm.youngs_modulus * theta[2])
-        s = jax.lax.scan(lambda s, a: (plant.step(p, s, a), None), plant.init(p), actions)[0]
-        return jnp.concatenate([s.data.qpos, s.data.qvel, s.servo_integral])
+    final = _final_state_fn(plant, prm)
 
     theta = jnp.array([1.0, float(prm.tip_mass), 1.0])
     thetas = jnp.stack([theta, theta * jnp.array([1.2, 0.8, 1.1])])

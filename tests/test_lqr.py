@@ -47,34 +47,20 @@ def _close(a, b, tol):
     return np.linalg.norm(a - b) <= tol * np.linalg.norm(b)
 
 
+@pytest.mark.parametrize("discrete", [False, True], ids=["lqr", "dlqr"])
 @pytest.mark.parametrize("cross", [False, True])
-def test_lqr_matches_python_control(cross):
+def test_lqr_and_dlqr_match_python_control(cross, discrete):
+    ours, theirs = (dlqr, control.dlqr) if discrete else (lqr, control.lqr)
     for seed in range(3):
         A, B, Q, R, N = _system(seed)
-        if cross:
-            K, S, E = lqr(A, B, Q, R, N)
-            Kc, Sc, Ec = control.lqr(A, B, Q, R, N)
-        else:
-            K, S, E = lqr(A, B, Q, R)
-            Kc, Sc, Ec = control.lqr(A, B, Q, R)
+        A = 0.5 * A if discrete else A
+        args = (A, B, Q, R, N) if cross else (A, B, Q, R)
+        K, S, E = ours(*args)
+        Kc, Sc, Ec = theirs(*args)
         assert _close(K, Kc, 1e-8) and _close(S, Sc, 1e-8)
         _assert_same_eigs(E, Ec)
-
-
-@pytest.mark.parametrize("cross", [False, True])
-def test_dlqr_matches_python_control(cross):
-    for seed in range(3):
-        A, B, Q, R, N = _system(seed)
-        A = 0.5 * A
-        if cross:
-            K, S, E = dlqr(A, B, Q, R, N)
-            Kc, Sc, Ec = control.dlqr(A, B, Q, R, N)
-        else:
-            K, S, E = dlqr(A, B, Q, R)
-            Kc, Sc, Ec = control.dlqr(A, B, Q, R)
-        assert _close(K, Kc, 1e-8) and _close(S, Sc, 1e-8)
-        _assert_same_eigs(E, Ec)
-        assert np.max(np.abs(np.asarray(E))) < 1.0
+        if discrete:
+            assert np.max(np.abs(np.asarray(E))) < 1.0
 
 
 def test_lqr_scalar_r_and_gradient():

@@ -300,14 +300,20 @@ def test_residual_vibration_cost_gradients_match_fd():
     p0 = np.array([0.3137, 0.4221, 1.1 * W3, 0.03])
     for sampled in (True, False):
         f = jax.jit(lambda p: cost(p, sampled))
-        g = np.asarray(jax.grad(f)(jnp.asarray(p0)))
-        for k in range(4):
-            h = 1e-6 * abs(p0[k])
-            e = np.zeros(4)
-            e[k] = h
-            fd = (float(f(p0 + e)) - float(f(p0 - e))) / (2 * h)
-            rel = abs(g[k] - fd) / abs(fd)
-            assert rel < 1e-4, (sampled, k, g[k], fd, rel)
+        g, fd = _gradient_and_fd(f, p0)
+        rel = np.abs(g - fd) / np.abs(fd)
+        assert np.all(rel < 1e-4), (sampled, g, fd, rel)
+
+
+def _gradient_and_fd(f, p0):
+    """``jax.grad(f)`` at ``p0`` and central differences with a step of 1e-6 of each entry."""
+    g = np.asarray(jax.grad(f)(jnp.asarray(p0)))
+    fd = np.empty(len(p0))
+    for k in range(len(p0)):
+        e = np.zeros(len(p0))
+        e[k] = h = 1e-6 * abs(p0[k])
+        fd[k] = (float(f(p0 + e)) - float(f(p0 - e))) / (2 * h)
+    return g, fd
 
 
 def test_residual_vibration_gradients_match_fd():
@@ -318,13 +324,8 @@ def test_residual_vibration_gradients_match_fd():
         )
 
     p0 = np.array([W3, 0.04, 1.13 * W3, 0.06])
-    g = np.asarray(jax.grad(v)(jnp.asarray(p0)))
-    for k in range(4):
-        h = 1e-6 * abs(p0[k])
-        e = np.zeros(4)
-        e[k] = h
-        fd = (float(v(p0 + e)) - float(v(p0 - e))) / (2 * h)
-        assert abs(g[k] - fd) <= 1e-6 * abs(fd), (k, g[k], fd)
+    g, fd = _gradient_and_fd(v, p0)
+    assert np.all(np.abs(g - fd) <= 1e-6 * np.abs(fd)), (g, fd)
     # At an exact zero of V the gradient is defined (0), not NaN.
     g0 = jax.grad(lambda w: S.residual_vibration(S.zv(W3, 0.0), w, 0.0))(W3)
     assert np.isfinite(float(g0))

@@ -53,14 +53,20 @@ def test_tune_quadratic_converges_and_logs():
 SMALL = tn.DSFBTuneConfig(tip_masses=(0.03, 0.08), moves=(0.3,), T=300)
 
 
-def test_modal_dsfb_gradient_matches_finite_differences_and_sign_damps():
-    loss, per = tn.make_dsfb_problem(SMALL)
-    m, mv = SMALL.scenarios()
-    f = jax.jit(lambda z: loss(dict(alpha=jnp.exp(z[0]), beta=jnp.exp(z[1]), k0=5.0), m, mv))
-    z0 = jnp.log(jnp.array([3e8, 1.0]))
+def _dsfb_gradient_and_fd(cfg, k0, alpha_beta, h):
+    """The DSFB loss of ``cfg`` over z = log(alpha, beta) at fixed ``k0``: (loss, its gradient at
+    ``alpha_beta``, central differences with step ``h`` in z)."""
+    loss, _ = tn.make_dsfb_problem(cfg)
+    m, mv = cfg.scenarios()
+    f = jax.jit(lambda z: loss(dict(alpha=jnp.exp(z[0]), beta=jnp.exp(z[1]), k0=k0), m, mv))
+    z0 = jnp.log(jnp.array(alpha_beta))
     g = np.asarray(jax.jit(jax.grad(f))(z0))
-    h = 1e-5
     fd = np.array([(f(z0.at[i].add(h)) - f(z0.at[i].add(-h))) / (2 * h) for i in range(2)])
+    return f, g, fd
+
+
+def test_modal_dsfb_gradient_matches_finite_differences_and_sign_damps():
+    f, g, fd = _dsfb_gradient_and_fd(SMALL, 5.0, [3e8, 1.0], 1e-5)
     err = np.abs(g - fd) / np.abs(fd)
     print(f"modal DSFB grad {g}, FD {fd}, rel err {err}")
     assert np.all(np.abs(fd) > 1e-6) and np.all(err < 1e-4)
@@ -123,13 +129,7 @@ def test_lqr_tuning_gradient_beats_reference_and_matches_nelder_mead_and_grid():
 def test_mjx_dsfb_gradient_matches_finite_differences():
     # the DSFB gradient through the MuJoCo arm (the chain step) against finite differences; ~36 s on 2 CPU cores
     cfg = tn.DSFBTuneConfig(plant="mjx", tip_masses=(0.02453,), moves=(0.3,), T=5, segments=2)
-    loss, _ = tn.make_dsfb_problem(cfg)
-    m, mv = cfg.scenarios()
-    f = jax.jit(lambda z: loss(dict(alpha=jnp.exp(z[0]), beta=jnp.exp(z[1]), k0=50.0), m, mv))
-    z0 = jnp.log(jnp.array([1e10, 20.0]))
-    g = np.asarray(jax.jit(jax.grad(f))(z0))
-    h = 1e-4
-    fd = np.array([(f(z0.at[i].add(h)) - f(z0.at[i].add(-h))) / (2 * h) for i in range(2)])
+    _, g, fd = _dsfb_gradient_and_fd(cfg, 50.0, [1e10, 20.0], 1e-4)
     err = np.abs(g - fd) / np.abs(fd)
     print(f"MJX DSFB grad {g}, FD {fd}, rel err {err}")
     assert np.all(np.abs(fd) > 0) and np.all(err < 1e-4)

@@ -82,6 +82,7 @@ from flexjax.control.dsfb import DSFBConfig, DSFBParams, dsfb
 from flexjax.control.servo import ServoConfig, pid_servo, servo_params
 from flexjax.cli.experiments_registry import format_table
 from flexjax.model.params import section_moduli
+from flexjax.plants.base import ObservationWrapper
 from flexjax.plants.mjx_arm import ArmPlant
 
 # the spring layout these results were measured with (the presets default to 4 fitted segments)
@@ -101,29 +102,19 @@ EXTRA_TIP = 0.1  # kg
 HOLD_BACK_S = {True: (3.0, 2.0), False: (4.0, 4.0)}  # quick / full: hold the move, then back to vertical [s]
 
 
-class _Sensors:
+class _Sensors(ObservationWrapper):
     """The MJX arm with the channels its servo and strain feedback read added to ``observe``: encoder
     rates ``qd_motor`` and the strain fed back, ``strain_fb`` [2] = sign * pitch-plane root strain
     of links 1 and 2 as root moment ε·Z·E [N m], with a sensor offset in µε (``offset``, traced)
-    and the feedback sign ``sign`` [2] (traced, so the sign test shares the compile). A plant for
-    :func:`flexjax.control.closed_loop.closed_loop`; ``prm`` gives Z·E."""
+    and the feedback sign ``sign`` [2] (traced, so the sign test shares the compile); ``prm``
+    gives Z·E."""
 
     def __init__(self, plant, prm, offset, sign):
-        self.plant, self.offset, self.sign = plant, offset, sign
-        self.control_dt, self.action_size = plant.control_dt, plant.action_size
+        super().__init__(plant)
+        self.offset, self.sign = offset, sign
         self.ze = prm.youngs_modulus * section_moduli(plant.spec, prm)[:, 0]  # [2] N m per unit strain
 
-    def bind(self, params):
-        return self.plant.bind(params)
-
-    def init(self, params, key=None):
-        return self.plant.init(params, key)
-
-    def step(self, params, state, action):
-        return self.plant.step(params, state, action)
-
-    def observe(self, params, state):
-        y = self.plant.observe(params, state)
+    def extra(self, y, state):
         y["qd_motor"] = state.data.qvel[jnp.array(self.plant.layout.motor_dofs())]
         y["strain_fb"] = self.sign * (y["strain"][:, 0] + self.offset * 1e-6) * self.ze
         return y

@@ -69,6 +69,7 @@ from flexjax.model import params as P
 from flexjax._util import io
 from flexjax.control.base import compose
 from flexjax.control.closed_loop import closed_loop
+from flexjax.plants.base import ObservationWrapper
 from flexjax.control.dsfb import DSFBConfig, DSFBParams, dsfb
 from flexjax.control.servo import ServoConfig, pid_servo, servo_params
 from flexjax.cli.experiments_registry import format_table
@@ -340,27 +341,16 @@ def mjx_design_mode(plant, prm):
     raise ValueError("mjx_design_mode: no pitch-plane mode found")
 
 
-class _MotorChannels:
+class _MotorChannels(ObservationWrapper):
     """The MJX arm with the channels its servo and strain feedback read added to ``observe``:
     ``qd_motor`` [nj] encoder rates (rad/s) and ``strain_moment`` [nl] the pitch-plane root
-    moment eps·Z·E (N m; ``ze`` [nl] = Z·E, N m per unit strain). A plant for
-    :func:`flexjax.control.closed_loop.closed_loop`."""
+    moment eps·Z·E (N m; ``ze`` [nl] = Z·E, N m per unit strain)."""
 
     def __init__(self, plant, ze):
-        self.plant, self.ze = plant, ze
-        self.control_dt, self.action_size = plant.control_dt, plant.action_size
+        super().__init__(plant)
+        self.ze = ze
 
-    def bind(self, params):
-        return self.plant.bind(params)
-
-    def init(self, params, key=None):
-        return self.plant.init(params, key)
-
-    def step(self, params, state, action):
-        return self.plant.step(params, state, action)
-
-    def observe(self, params, state):
-        y = self.plant.observe(params, state)
+    def extra(self, y, state):
         y["qd_motor"] = state.data.qvel[jnp.array(self.plant.layout.motor_dofs())]
         y["strain_moment"] = y["strain"][:, 0] * self.ze  # root moment [N m]
         return y

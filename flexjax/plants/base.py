@@ -44,6 +44,32 @@ class Plant(Protocol):
         """Sensor readings as a dict of arrays (SI units, radians)."""
 
 
+class ObservationWrapper:
+    """A plant that is ``plant`` with more channels in ``observe``: subclasses override
+    :meth:`extra`, which gets the wrapped plant's observation and the state; ``init``, ``step``,
+    ``bind``, ``control_dt`` and ``action_size`` are the wrapped plant's."""
+
+    def __init__(self, plant):
+        self.plant = plant
+        self.control_dt, self.action_size = plant.control_dt, plant.action_size
+
+    def bind(self, params):
+        return bind(self.plant, params)
+
+    def init(self, params, key=None):
+        return self.plant.init(params, key)
+
+    def step(self, params, state, action):
+        return self.plant.step(params, state, action)
+
+    def observe(self, params, state):
+        return self.extra(dict(self.plant.observe(params, state)), state)
+
+    def extra(self, y: dict, state) -> dict:
+        """``y`` with the added channels (default: as it is)."""
+        return y
+
+
 def bind(plant: Any, params: Any) -> Any:
     """``plant.bind(params)`` where the plant has ``bind``, else ``params`` as they are: the params a
     rollout hands to every ``step`` and ``observe`` (module docstring)."""
@@ -51,4 +77,4 @@ def bind(plant: Any, params: Any) -> Any:
     return params if fn is None else fn(params)
 
 
-__all__ = ["Plant", "bind"]
+__all__ = ["Plant", "ObservationWrapper", "bind"]
