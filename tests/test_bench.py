@@ -2,6 +2,7 @@
 
 import json
 
+import jax
 import pytest
 
 from flexjax.plants.arm_config import ArmConfig
@@ -77,6 +78,13 @@ def test_bench_config_rejects_bad_input():
         ArmConfig(dynamics="nope")
     with pytest.raises(ValueError, match="batch_sizes"):
         bench.BenchConfig(batch_sizes=(0,))
+    # the physics sweep's default is the device's: a few small batches on a CPU, up to 65536 on a GPU
+    from flexjax.bench import config as bc
+
+    assert bench.BenchConfig().physics_batch_sizes() == (bc.GPU_BATCH_SIZES if jax.default_backend() == "gpu"
+                                                         else bc.CPU_BATCH_SIZES)
+    assert max(bc.CPU_BATCH_SIZES) <= 64 and max(bc.GPU_BATCH_SIZES) == 65536
+    assert bench.BenchConfig(batch_sizes=(3, 2)).physics_batch_sizes() == (3, 2)
 
 
 def test_exclusive_device_waits_for_a_lock_held_elsewhere(tmp_path, monkeypatch):

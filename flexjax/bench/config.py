@@ -56,7 +56,8 @@ class BenchConfig:
         ratio compares the same step.
       step_margins: the steps section's margins: each one's substeps and its closed-loop
         deviation from a fine step in C MuJoCo (:mod:`flexjax.model.step_accuracy`).
-      batch_sizes: MJX physics sweep, ascending; stops at the first OOM.
+      batch_sizes: MJX physics sweep, ascending; stops at the first OOM (None: :data:`GPU_BATCH_SIZES`
+        on a GPU, :data:`CPU_BATCH_SIZES` elsewhere; :meth:`physics_batch_sizes`).
       steps: control steps (2 ms each) per timed rollout.
       repeats: timed runs after the warm-up (the median is reported).
       per_env_params: the physics sweep vmaps params too (else one shared params).
@@ -95,8 +96,8 @@ class BenchConfig:
     arm: ArmConfig = dataclasses.field(default_factory=ArmConfig)
     step_margins: tuple[float, ...] = _field((0.5, 0.7, 0.85), "steps section: margins whose closed-loop error vs a "
                                              "fine step is measured in C MuJoCo", parse=_floats)
-    batch_sizes: tuple[int, ...] = _field((1, 64, 1024, 4096, 16384, 65536), "MJX physics sweep; stops at the first OOM",
-                                          parse=_ints)
+    batch_sizes: tuple[int, ...] | None = _field(None, "MJX physics sweep; stops at the first OOM", parse=_ints,
+                                                 default_text="1,64,1024,4096,16384,65536 on a GPU, 1,16,64 on a CPU")
     steps: int = _field(100, "control steps (2 ms) per timed rollout")
     repeats: int = _field(3, "timed runs after a warm-up; median reported")
     per_env_params: bool = _field(False, "vmap params in the physics sweep (default shared)", negatable=False)
@@ -142,6 +143,8 @@ class BenchConfig:
             validate.choice("modal_spring_layouts", layout, SPRING_LAYOUTS)
         for name in ("batch_sizes", "grad_batch_sizes", "modal_segments"):
             values = getattr(self, name)
+            if values is None and name == "batch_sizes":
+                continue
             if not values:
                 raise ValueError(f"{name}: need at least one value")
             for v in values:
@@ -174,6 +177,20 @@ class BenchConfig:
             validate.integer("compile_segments", self.compile_segments, 1, 64)
         if self.time_budget_s is not None:
             validate.positive("time_budget_s", self.time_budget_s)
+
+
+    def physics_batch_sizes(self) -> tuple[int, ...]:
+        """``batch_sizes``, or for None the default sweep of the device JAX runs on: up to 65536 on a
+        GPU, a few small batches on a CPU (where one run at 1024 envs takes tens of seconds)."""
+        if self.batch_sizes is not None:
+            return tuple(self.batch_sizes)
+        import jax
+
+        return GPU_BATCH_SIZES if jax.default_backend() == "gpu" else CPU_BATCH_SIZES
+
+
+GPU_BATCH_SIZES = (1, 64, 1024, 4096, 16384, 65536)
+CPU_BATCH_SIZES = (1, 16, 64)
 
 
 def default_config() -> BenchConfig:

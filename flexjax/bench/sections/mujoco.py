@@ -80,7 +80,7 @@ def bench_mujoco(cfg: BenchConfig, log: Callable[[str], None], deadline: float |
         "single_thread_physics_steps_per_s": 1.0 / single,
         "rows": [], "skipped": [],
     }
-    sizes = sorted(cfg.mujoco_batch_sizes or cfg.batch_sizes)
+    sizes = sorted(cfg.mujoco_batch_sizes or cfg.physics_batch_sizes())
     per_step_estimate = None  # s per (env x physics step) of the last batch
     with mj_rollout.Rollout(nthread=nthread) as roller:
         datas = [mujoco.MjData(m) for _ in range(nthread)]

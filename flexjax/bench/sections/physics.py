@@ -116,10 +116,10 @@ def bench_physics(cfg: BenchConfig, log: Callable[[str], None], deadline: float 
         "action_mode": "target",
         "substeps": plant.substeps, "physics_dt": plant.physics_dt, "control_dt": plant.control_dt,
         "nq": int(plant.mj_model.nq), "nv": int(plant.mj_model.nv), "per_env_params": cfg.per_env_params,
-        "rows": [], "oom": None, "skipped": [],
+        "batch_sizes": list(cfg.physics_batch_sizes()), "rows": [], "oom": None, "skipped": [],
     }
     largest = None
-    for b in sorted(cfg.batch_sizes):
+    for b in sorted(cfg.physics_batch_sizes()):
         if past_deadline(deadline):
             res["skipped"].append({"batch": b, "why": "time budget"})
             continue
