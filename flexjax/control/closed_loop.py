@@ -12,7 +12,8 @@ from flexjax.plants.base import bind
 
 
 def closed_loop(plant, params, controller, cparams, pstate, refs, adjoint: Adjoint | str = "full",
-                window: int | None = None, T: int | None = None, controller_states: bool = False):
+                window: int | None = None, T: int | None = None, controller_states: bool = False,
+                final_state: bool = False):
     """Closed-loop rollout of ``T = len(refs)`` control steps (or ``T`` steps with ``refs=None``:
     a regulator, whose controller is given ``ref=None``).
 
@@ -24,10 +25,12 @@ def closed_loop(plant, params, controller, cparams, pstate, refs, adjoint: Adjoi
         ``"truncated"``, ``"forward"``); ``window``: the window of ``"truncated"`` (divides T).
       controller_states: also return the controller's state before each step (e.g. an
         adaptive gain), stacked ``[T, ...]``.
+      final_state: also return the plant's state after the last step (first in the tuple).
 
     Returns:
       ``(ys, us)``: observations before each step ``[T, ...]``, actions ``[T, nu]``; with
-      ``controller_states``, ``(ys, us, cs)``.
+      ``controller_states``, ``(ys, us, cs)``; with ``final_state``, the final plant state
+      before these, ``(final, ys, us[, cs])``.
     """
     adjoint = as_adjoint(adjoint, window)
     params = bind(plant, params)  # what step and observe derive from the params, traced once
@@ -41,7 +44,7 @@ def closed_loop(plant, params, controller, cparams, pstate, refs, adjoint: Adjoi
     if refs is None:
         if T is None:
             raise ValueError("T: required when refs is None")
-        _, out = adjoint.scan(plant, params, lambda c, _: body(c, None), carry, None, length=T, state_index=0)
+        last, out = adjoint.scan(plant, params, lambda c, _: body(c, None), carry, None, length=T, state_index=0)
     else:
-        _, out = adjoint.scan(plant, params, body, carry, refs, state_index=0)
-    return out
+        last, out = adjoint.scan(plant, params, body, carry, refs, state_index=0)
+    return (last[0], *out) if final_state else out

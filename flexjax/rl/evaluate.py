@@ -297,6 +297,27 @@ def has_servo_baseline(env) -> bool:
 SAMPLING_STREAM = 0x5A11  # fold_in tag of an episode's action-noise key (rollout(sample=True))
 
 
+class _EpisodeView:
+    """An env as a plant of the rollout engine (:func:`flexjax.control.closed_loop.closed_loop`): its
+    step is the env's, its observation the env state itself (for the policy) and what an episode
+    records of it (``record(state)``, reward, done, truncation)."""
+
+    def __init__(self, env, record):
+        self.env, self.record = env, record
+        self.action_size = int(env.action_size)
+
+    def step(self, params, state, action):
+        return self.env.step(state, action)
+
+    def observe(self, params, state):
+        import jax.numpy as jnp
+
+        out = self.record(state)
+        out.update(state=state, reward=state.reward, done=state.done,
+                   truncation=jnp.asarray(state.info.get("truncation", 0.0)))
+        return out
+
+
 def rollout(env, snapshot, keys, params=None, noise=None, action_repeat: int = 1,
             controller=None, sample: bool = False, keep_qpos: int = 0) -> dict[str, np.ndarray]:
     """Deterministic-policy episodes, batched over ``keys`` [B] (and ``params`` [B], reach only).
@@ -320,6 +341,8 @@ def rollout(env, snapshot, keys, params=None, noise=None, action_repeat: int = 1
     import jax
     import jax.numpy as jnp
 
+    from flexjax.control.base import Controller
+    from flexjax.control.closed_loop import closed_loop
     from flexjax.rl.agents import networks as nets
 
     steps = int(env.config.episode_length)
@@ -354,17 +377,19 @@ def rollout(env, snapshot, keys, params=None, noise=None, action_repeat: int = 1
                 return nets.sampled_action(snapshot, s.obs, jax.random.fold_in(noise_key, t))
             return nets.deterministic_action(snapshot, s.obs)
 
-        def body(carry, t):
-            s, held = carry
-            act = (lambda: controller(env, s)) if controller else (lambda: policy(s, t))
-            a = jax.lax.cond(t % action_repeat == 0, act, lambda: held)
-            s = env.step(s, a)
-            out = record(s)
-            out.update(reward=s.reward, done=s.done, truncation=jnp.asarray(s.info.get("truncation", 0.0)))
-            return (s, a), out
+        def act(_, held, y, t):  # the policy's (or controller's) action every action_repeat steps, else held
+            s = y["state"]
+            a = jax.lax.cond(t % action_repeat == 0,
+                             (lambda: controller(env, s)) if controller else (lambda: policy(s, t)), lambda: held)
+            return a, a
 
         no_action = jnp.zeros(int(env.action_size), state.obs.dtype)
-        _, traj = jax.lax.scan(body, (state, no_action), jnp.arange(steps))
+        view = _EpisodeView(env, record)
+        # the rollout engine observes before each step; a trajectory row is the state after it
+        final, ys, _ = closed_loop(view, None, Controller(lambda _: no_action, act), None, state, jnp.arange(steps),
+                                   final_state=True)
+        last = view.observe(None, final)
+        traj = {k: jnp.concatenate([ys[k][1:], last[k][None]]) for k in last if k != "state"}
         ps = state.pipeline_state
         traj["target"] = ps.target
         if reach:
