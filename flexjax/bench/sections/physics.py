@@ -104,35 +104,47 @@ def _physics_case(plant, params, batch: int, steps: int, repeats: int, observe: 
     return out
 
 
-def bench_physics(cfg: BenchConfig, log: Callable[[str], None], deadline: float | None) -> dict:
+def _arm_plant(cfg: BenchConfig, spec, prm, dynamics: str):
     from flexjax.plants.mjx_arm import ArmPlant
 
+    return ArmPlant(spec, prm, action_mode="target", dynamics=dynamics, chain_sums=cfg.arm.chain_sums,
+                    margin=cfg.arm.margin)
+
+
+def _sweep(cfg: BenchConfig, plant, prm, batches, log, deadline, skipped: list, label: str = "") -> tuple[list, dict | None]:
+    """``plant``'s physics rows over ``batches`` (each batch's time-budget skip into ``skipped``),
+    stopping at the first out-of-memory batch: ``(rows, oom)``, ``oom`` None when none ran out."""
+    rows, res = [], {"oom": None}
+    tag = f" {label}" if label else ""
+    for b in batches:
+        if past_deadline(deadline):
+            skipped.append({"batch": b, **({"dynamics": label} if label else {}), "why": "time budget"})
+            continue
+        try:
+            row = _physics_case(plant, prm, b, cfg.steps, cfg.repeats, observe=False, per_env=cfg.per_env_params)
+        except Exception as exc:  # noqa: BLE001
+            stop_sweep_on_oom(exc, res, b, "physics" + tag, log)
+            break
+        rows.append(row)
+        log(f"  physics batch {b:>6}{tag}: compile {row['compile_s']:.1f} s, {row['median_s'] * 1e3:.1f} ms, "
+            f"{row['control_steps_per_s']:.3g} control steps/s, {row['physics_steps_per_s']:.3g} physics steps/s"
+            + ("" if row["finite"] else "  NON-FINITE STATE: this throughput is of a diverged simulation"))
+    return rows, res["oom"]
+
+
+def bench_physics(cfg: BenchConfig, log: Callable[[str], None], deadline: float | None) -> dict:
     spec, prm = sasaki_arm(cfg.arm.segments, cfg.arm.joint_type, cfg.arm.spring_layout)
-    plant = ArmPlant(spec, prm, action_mode="target", dynamics=cfg.arm.dynamics, chain_sums=cfg.arm.chain_sums,
-                     margin=cfg.arm.margin)
+    plant = _arm_plant(cfg, spec, prm, cfg.arm.dynamics)
     res: dict[str, Any] = {
         "segments": cfg.arm.segments, "joint_type": cfg.arm.joint_type, "spring_layout": cfg.arm.spring_layout,
         "dynamics": plant.dynamics, "chain_sums": plant.chain_sums, "margin": plant.margin,
         "action_mode": "target",
         "substeps": plant.substeps, "physics_dt": plant.physics_dt, "control_dt": plant.control_dt,
         "nq": int(plant.mj_model.nq), "nv": int(plant.mj_model.nv), "per_env_params": cfg.per_env_params,
-        "batch_sizes": list(cfg.physics_batch_sizes()), "rows": [], "oom": None, "skipped": [],
+        "batch_sizes": list(cfg.physics_batch_sizes()), "skipped": [],
     }
-    largest = None
-    for b in sorted(cfg.physics_batch_sizes()):
-        if past_deadline(deadline):
-            res["skipped"].append({"batch": b, "why": "time budget"})
-            continue
-        try:
-            row = _physics_case(plant, prm, b, cfg.steps, cfg.repeats, observe=False, per_env=cfg.per_env_params)
-        except Exception as exc:  # noqa: BLE001
-            stop_sweep_on_oom(exc, res, b, "physics", log)
-            break
-        res["rows"].append(row)
-        largest = b
-        log(f"  physics batch {b:>6}: compile {row['compile_s']:.1f} s, {row['median_s'] * 1e3:.1f} ms, "
-            f"{row['control_steps_per_s']:.3g} control steps/s, {row['physics_steps_per_s']:.3g} physics steps/s"
-            + ("" if row["finite"] else "  NON-FINITE STATE: this throughput is of a diverged simulation"))
+    res["rows"], res["oom"] = _sweep(cfg, plant, prm, sorted(cfg.physics_batch_sizes()), log, deadline, res["skipped"])
+    largest = res["rows"][-1]["batch"] if res["rows"] else None
     res["largest_batch"] = largest
     res["dynamics_rows"] = _other_dynamics(cfg, spec, prm, res["rows"], log, deadline, res["skipped"])
     res["comparisons"] = []
@@ -163,27 +175,15 @@ def bench_physics(cfg: BenchConfig, log: Callable[[str], None], deadline: float 
 def _other_dynamics(cfg: BenchConfig, spec, prm, base_rows: list, log, deadline, skipped: list) -> list:
     """The physics sweep's batches once more with each of ``cfg.also_dynamics``: rows with the
     dynamics, and the throughput ratio to the main sweep's row at the same batch."""
-    from flexjax.plants.mjx_arm import ArmPlant
-
     rows = []
     base = {r["batch"]: r for r in base_rows}
     for dynamics in cfg.also_dynamics:
-        plant = ArmPlant(spec, prm, action_mode="target", dynamics=dynamics, chain_sums=cfg.arm.chain_sums,
-                         margin=cfg.arm.margin)
-        for b in sorted(base):
-            if past_deadline(deadline):
-                skipped.append({"batch": b, "dynamics": dynamics, "why": "time budget"})
-                continue
-            try:
-                row = _physics_case(plant, prm, b, cfg.steps, cfg.repeats, observe=False, per_env=cfg.per_env_params)
-            except Exception as exc:  # noqa: BLE001
-                if not is_oom(exc):
-                    raise
-                rows.append({"batch": b, "dynamics": plant.dynamics, "oom": short_error(exc)})
-                break
+        plant = _arm_plant(cfg, spec, prm, dynamics)
+        got, oom = _sweep(cfg, plant, prm, sorted(base), log, deadline, skipped, label=plant.dynamics)
+        for row in got:
             row.update(dynamics=plant.dynamics,
-                       ratio_to_main=row["control_steps_per_s"] / base[b]["control_steps_per_s"])
-            rows.append(row)
-            log(f"  physics batch {b:>6} {plant.dynamics}: compile {row['compile_s']:.1f} s, "
-                f"{row['control_steps_per_s']:.3g} control steps/s, {row['ratio_to_main']:.2f}x")
+                       ratio_to_main=row["control_steps_per_s"] / base[row["batch"]]["control_steps_per_s"])
+        rows += got
+        if oom is not None:
+            rows.append({"batch": oom["batch"], "dynamics": plant.dynamics, "oom": oom["error"]})
     return rows
