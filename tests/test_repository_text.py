@@ -1,7 +1,8 @@
 """The repository's text says what the product is, not how it was built.
 
-Every tracked text file (raw benchmark output under benchmarks/results excepted) is scanned for
-words of the project's development history and for paths outside the repository.
+Every tracked text file (raw benchmark output under benchmarks/results excepted; the READMEs
+there are scanned) is scanned for words of the project's development history and for paths outside
+the repository.
 """
 
 import pathlib
@@ -40,7 +41,7 @@ def _tracked_text_files():
     if out.returncode != 0:
         pytest.skip("not a git checkout")
     for name in out.stdout.split("\0"):
-        if not name or name == THIS or name.startswith(SKIP_DIRS):
+        if not name or name == THIS or (name.startswith(SKIP_DIRS) and not name.endswith(".md")):
             continue
         path = ROOT / name
         if not path.is_file():
