@@ -79,13 +79,16 @@ def test_eval_bar_counts_the_sets_and_quiet_is_silent(tmp_path, monkeypatch, cap
     snap, _ = ev.load_policy(export_policy(tmp_path / "policy.npz", {"layers": layers}, meta={"env": "toy"}))
     calls = []
 
-    def rollout(env, snapshot, keys, **kw):  # the bar, not the rollout (tests/test_train_cli.py runs that)
-        calls.append(len(keys))
-        T = env.config.episode_length
-        return {"tip": np.ones((len(keys), T, 2)), "target": np.zeros((len(keys), 2)), "reward": np.zeros((len(keys), T)),
-                "done": np.zeros((len(keys), T)), "truncation": np.zeros((len(keys), T))}
+    def episodes(env, snapshot, keys, *args):  # the bar, not the rollout (tests/test_train_cli.py runs that)
+        def run(snap, keys, params, noise, scripted):
+            calls.append(len(keys))
+            T = env.config.episode_length
+            return {"tip": np.ones((len(keys), T, 2)), "target": np.zeros((len(keys), 2)),
+                    "reward": np.zeros((len(keys), T)), "done": np.zeros((len(keys), T)),
+                    "truncation": np.zeros((len(keys), T))}
+        return run
 
-    monkeypatch.setattr(ev, "rollout", rollout)
+    monkeypatch.setattr(ev, "_episodes", episodes)
     cfg = ev.EvalConfig(episodes=2, held_out=0)
     monkeypatch.setenv("FLEXJAX_PROGRESS", "1")
     res = ev.evaluate_policy(snap, env, cfg)

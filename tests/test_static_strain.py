@@ -200,3 +200,4 @@ def test_eval_reports_the_strain_deviation_for_the_policy_and_the_baseline(env):
         dev = tr["strain"][:, 10:] - tr["strain_pose"][:, None]
         np.testing.assert_allclose(r["per_episode"]["strain_dev_rms"], np.sqrt(np.mean(dev**2, axis=1)), rtol=1e-12)
         assert r["strain_dev_band"] >= r["strain_dev_rms"]
+    assert not np.allclose(res["trajectories"]["baseline"]["tip"], res["trajectories"]["nominal"]["tip"])

@@ -273,6 +273,30 @@ def test_eval_holds_each_action_for_the_policys_action_repeat(toy_run):
         ev.EvalConfig(action_repeat=0)
 
 
+def test_policy_and_scripted_controller_share_one_program_and_each_runs_as_alone(toy_run):
+    # evaluate_policy runs a policy and its scripted baseline through one compiled program
+    # (evaluate._episodes, `scripted` picks the branch); each must equal its own rollout
+    from flexjax.rl import evaluate as ev
+
+    snap, _ = ev.load_policy(toy_run)
+    env = PointMassReach()
+    keys = jax.random.split(jax.random.PRNGKey(7), 3)
+
+    def push(env, state):  # a scripted controller, acting every step: state feedback, so holding it differs
+        return jnp.clip(-3.0 * state.obs[: env.action_size] + 0.5, -1.0, 1.0)
+
+    both = ev._episodes(env, snap, keys, None, 3, push, False, 0)
+    policy_alone = ev.rollout(env, snap, keys, action_repeat=3)
+    scripted_alone = ev.rollout(env, None, keys, controller=push)
+    for got, want in ((both(snap, keys, None, None, scripted=False), policy_alone),
+                      (both(snap, keys, None, None, scripted=True), scripted_alone)):
+        for k in ("tip", "reward", "done"):
+            np.testing.assert_allclose(got[k], want[k], rtol=1e-6, atol=1e-7)
+    assert np.abs(policy_alone["tip"] - scripted_alone["tip"]).max() > 1e-3
+    with pytest.raises(ValueError, match="snapshot or a controller"):
+        ev.rollout(env, None, keys)
+
+
 def test_calibrated_flag_reaches_the_env_and_the_eval_env():
     # --calibrated -> TrainJobConfig -> ReachEnv's arm -> policy meta -> flexjax eval's env (nothing compiles)
     from flexjax.cli.commands import train as train_cmd

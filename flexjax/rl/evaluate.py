@@ -338,6 +338,16 @@ def rollout(env, snapshot, keys, params=None, noise=None, action_repeat: int = 1
     K episodes (what :mod:`flexjax.viz.render` draws; row t is the state whose
     tip is ``tip[:, t]``).
     """
+    run = _episodes(env, None if controller else snapshot, keys, params, action_repeat, controller, sample,
+                    keep_qpos)
+    return run(snapshot, keys, params, noise, scripted=controller is not None)
+
+
+def _episodes(env, snapshot, keys, params, action_repeat: int, controller, sample: bool, keep_qpos: int):
+    """One compiled batch of episodes for :func:`rollout`'s arguments, as ``run(snapshot, keys, params,
+    noise, scripted)``. With both a ``snapshot`` and a ``controller`` the program holds both and
+    ``scripted`` picks one when it runs: a policy and its scripted baseline on the same episodes share
+    one trace and one compile. The controller acts every step, the policy every ``action_repeat``."""
     import jax
     import jax.numpy as jnp
 
@@ -346,7 +356,9 @@ def rollout(env, snapshot, keys, params=None, noise=None, action_repeat: int = 1
     from flexjax.rl.agents import networks as nets
 
     steps = int(env.config.episode_length)
-    if controller is None and int(env.observation_size) != snapshot.obs_size:
+    if snapshot is None and controller is None:
+        raise ValueError("rollout: needs a policy snapshot or a controller")
+    if snapshot is not None and int(env.observation_size) != snapshot.obs_size:
         raise ValueError(f"policy: expects observations of size {snapshot.obs_size}, the env gives "
                          f"{int(env.observation_size)} (different env or arm?)")
     reach = hasattr(env, "reset_with_params")
@@ -368,19 +380,28 @@ def rollout(env, snapshot, keys, params=None, noise=None, action_repeat: int = 1
             return out
         return {"tip": state.pipeline_state.pos}
 
-    def episode(key, prm, nz):
+    def episode(snap, scripted, key, prm, nz):
         state = env.reset(key) if prm is None else env.reset_with_params(key, prm, nz)
         noise_key = jax.random.fold_in(key, SAMPLING_STREAM)  # sample=True: the action noise, apart from the reset's
 
         def policy(s, t):
             if sample:
-                return nets.sampled_action(snapshot, s.obs, jax.random.fold_in(noise_key, t))
-            return nets.deterministic_action(snapshot, s.obs)
+                return nets.sampled_action(snap, s.obs, jax.random.fold_in(noise_key, t))
+            return nets.deterministic_action(snap, s.obs)
 
-        def act(_, held, y, t):  # the policy's (or controller's) action every action_repeat steps, else held
+        if controller is None:
+            choose, repeat = policy, action_repeat
+        elif snap is None:
+            choose, repeat = (lambda s, t: controller(env, s)), 1
+        else:  # both: `scripted` (not batched, so a real branch) picks one for the whole batch
+            def choose(s, t):
+                return jax.lax.cond(scripted, lambda: controller(env, s), lambda: policy(s, t))
+
+            repeat = jnp.where(scripted, 1, action_repeat)
+
+        def act(_, held, y, t):  # the policy's (or controller's) action every `repeat` steps, else held
             s = y["state"]
-            a = jax.lax.cond(t % action_repeat == 0,
-                             (lambda: controller(env, s)) if controller else (lambda: policy(s, t)), lambda: held)
+            a = jax.lax.cond(t % repeat == 0, lambda: choose(s, t), lambda: held)
             return a, a
 
         no_action = jnp.zeros(int(env.action_size), state.obs.dtype)
@@ -402,18 +423,26 @@ def rollout(env, snapshot, keys, params=None, noise=None, action_repeat: int = 1
 
     # XLA:CPU fusion for the chain step and the toy env (flexjax._util.xla_flags; None keeps it off for mjx.step)
     opts = compiler_options(getattr(env, "plant", None))
+
     def kept(out):  # only the first keep_qpos episodes' joint trajectories leave the device
         if keep_qpos:
             out = dict(out, qpos=out["qpos"][:keep_qpos])
         return out
 
     if params is None:
-        fn = jax.jit(lambda k: kept(jax.vmap(lambda ki: episode(ki, None, None))(k)), compiler_options=opts)
-        out = fn(keys)
+        fn = jax.jit(lambda snap, scripted, k: kept(jax.vmap(lambda ki: episode(snap, scripted, ki, None, None))(k)),
+                     compiler_options=opts)
     else:
-        fn = jax.jit(lambda k, p, nz: kept(jax.vmap(episode, in_axes=(0, 0, None))(k, p, nz)), compiler_options=opts)
-        out = fn(keys, params, noise)
-    return {k: np.asarray(v) for k, v in jax.device_get(out).items()}
+        fn = jax.jit(lambda snap, scripted, k, p, nz: kept(jax.vmap(lambda ki, pi: episode(snap, scripted, ki, pi, nz))(
+            k, p)), compiler_options=opts)
+
+    def run(snap, keys, params, noise, scripted: bool):
+        snap = snap if snapshot is not None else None
+        flag = jnp.asarray(bool(scripted))
+        out = fn(snap, flag, keys) if params is None else fn(snap, flag, keys, params, noise)
+        return {k: np.asarray(v) for k, v in jax.device_get(out).items()}
+
+    return run
 
 
 def summarize(traj: dict, config: EvalConfig, eps_st: float = 0.0) -> dict:
@@ -546,8 +575,10 @@ def evaluate_policy(snapshot, env, config: EvalConfig | None = None, quiet: bool
     nominal_keys = jax.random.split(k_nom, config.episodes)
     with progress(total=len(sets), desc="eval", unit="set", quiet=quiet) as bar:
         bar.set_postfix_str(f"nominal: {config.episodes} episodes (compiling)")
-        traj = rollout(env, snapshot, nominal_keys, action_repeat=config.action_repeat, sample=sample,
-                       keep_qpos=keep(config.episodes))
+        # the policy and the scripted baseline on the nominal episodes: one program, one compile
+        nominal = _episodes(env, snapshot, nominal_keys, None, config.action_repeat,
+                            servo_baseline_action if has_servo_baseline(env) else None, sample, keep(config.episodes))
+        traj = nominal(snapshot, nominal_keys, None, None, scripted=False)
         if keep(config.episodes):
             traj["mjcf"] = np.array([nominal_xml])  # one arm for every nominal episode
         bar.update()
@@ -556,7 +587,7 @@ def evaluate_policy(snapshot, env, config: EvalConfig | None = None, quiet: bool
                    "config": dataclasses.asdict(config)}
         if has_servo_baseline(env):  # the scripted reference on the nominal episodes' targets
             bar.set_postfix_str(f"servo baseline: {config.episodes} episodes")
-            base = rollout(env, None, nominal_keys, controller=servo_baseline_action, keep_qpos=keep(config.episodes))
+            base = nominal(snapshot, nominal_keys, None, None, scripted=True)
             if keep(config.episodes):
                 base["mjcf"] = np.array([nominal_xml])
             bar.update()
