@@ -79,6 +79,29 @@ def test_static_strain_equals_the_settled_strain_of_a_long_hold(plant):
     assert paper[0] > 0 > paper[1]
 
 
+def test_newton_converges_to_rounding_within_its_iterations(plant):
+    """static.NEWTON_ITERATIONS: from straight links, 4 Newton steps reach the rest state to < 1e-12
+    relative in float64 (held motors and tip on a target); the elastic dofs' dV/dq vanishes there."""
+    m = jnp.array(POSES[0])
+    target = rigid_forward_kinematics(SPEC, jnp.asarray(PARAMS.link_length), m)
+    motor = np.asarray(plant.layout.motor_qpos())
+    free = np.setdiff1d(np.arange(plant.layout.nv), motor)
+    model = plant.model(PARAMS)
+    grad = jax.grad(lambda q: static.potential_energy(model, static._structure(plant), q))
+
+    def solve(n):
+        return (static.rest_qpos(plant, PARAMS, m, iterations=n)[0],
+                static.rest_qpos(plant, PARAMS, m, target, iterations=n)[0])
+
+    q4, q8 = _jit(lambda: (solve(4), solve(8)))()
+    for a, b in zip(q4, q8):
+        assert np.max(np.abs(np.asarray(a) - np.asarray(b))) <= 1e-12 * np.max(np.abs(np.asarray(b)))
+        g = np.asarray(_jit(grad)(b))[free]
+        k = np.asarray(model.jnt_stiffness)[free]
+        assert np.max(np.abs(g)) < 1e-12 * np.max(k * np.abs(np.asarray(b)[free])), g
+    assert static.NEWTON_ITERATIONS >= 4
+
+
 def test_strain_signs_follow_the_face_in_tension(plant):
     """``strain_paper`` > 0: link 1's +y face in tension; ``strain[:, 0]`` > 0: its -y face;
     ``strain[:, 1]`` > 0: its +x face. A face is in tension when the first segment spring opens

@@ -33,7 +33,7 @@ import numpy as np
 from flexjax.model.params import ArmParams
 from flexjax.plants import chain_dynamics
 
-NEWTON_ITERATIONS = 6  # from straight links: < 1e-12 relative in float64 after 4 (tests/test_static.py)
+NEWTON_ITERATIONS = 6  # from straight links: < 1e-12 relative in float64 after 4 (tests/test_static_strain.py)
 YAW_DAMPING = 1e-6  # m^2: damped least squares on the tip, for a tip on (or near) the yaw axis
 
 
@@ -92,12 +92,17 @@ def rest_qpos(plant, params: ArmParams, motor_angles: jax.Array, tip_target: jax
         free = np.setdiff1d(np.arange(structure.nv), motor)
         dtype = model.body_mass.dtype
         energy = lambda q: potential_energy(model, structure, q)  # noqa: E731
-        grad, hess = jax.grad(energy), jax.hessian(energy)
+        grad = jax.grad(energy)
         tip_site = plant._site_ids["tip"]
         tip = lambda q: _site_position(model, structure, q, tip_site)  # noqa: E731
 
+        def with_jacobian(f, q):
+            # (f(q), df/dq) from one trace of f: the chain's kinematics is most of the trace's cost
+            jac, value = jax.jacfwd(lambda x: (lambda v: (v, v))(f(x)), has_aux=True)(q)
+            return value, jac
+
         def newton(_, q):
-            g, h = grad(q), hess(q)
+            g, h = with_jacobian(grad, q)
             h_ff = h[free][:, free]
             if tip_target is None:
                 return q.at[free].add(-jnp.linalg.solve(h_ff, g[free]))
@@ -105,10 +110,10 @@ def rest_qpos(plant, params: ArmParams, motor_angles: jax.Array, tip_target: jax
             # equation J_f ds + J_m dm = target - tip in the motor steps dm alone
             a = jnp.linalg.solve(h_ff, jnp.concatenate([g[free][:, None], h[free][:, motor]], axis=1))
             s0, s_m = a[:, 0], a[:, 1:]
-            jac = jax.jacfwd(tip)(q)
+            tip_q, jac = with_jacobian(tip, q)
             j_f, j_m = jac[:, free], jac[:, motor]
             compliant = j_m - j_f @ s_m  # [3, nj]: the tip's motion per motor step, the links following
-            rhs = jnp.asarray(tip_target, dtype) - tip(q) + j_f @ s0
+            rhs = jnp.asarray(tip_target, dtype) - tip_q + j_f @ s0
             gram = compliant @ compliant.T + YAW_DAMPING * jnp.eye(3, dtype=dtype)
             dm = compliant.T @ jnp.linalg.solve(gram, rhs)
             return q.at[free].add(-s0 - s_m @ dm).at[motor].add(dm)
