@@ -153,10 +153,10 @@ def test_reward_is_maximal_for_the_arm_at_rest_on_its_target_on_both_sides(env):
         target = env.forward_kinematics(params, angles)
         arm = env.rest_state(params, angles, target if on_target else None)
         command = arm.data.qpos[motor]
-        ps = env.reset(jax.random.PRNGKey(0)).pipeline_state.replace(
-            arm=arm, target=target, target_angles=angles, command=command,
-            strain_target=env.strain_target(params, angles, target))
-        state = env.reset(jax.random.PRNGKey(0)).replace(pipeline_state=ps)
+        state = env.reset(jax.random.PRNGKey(0))
+        ps = state.pipeline_state.replace(arm=arm, target=target, target_angles=angles, command=command,
+                                          strain_target=env.strain_target(params, angles, target))
+        state = state.replace(pipeline_state=ps)
         state = env.step(state, command / env.config.command_limit)
         y = env.plant.observe(params, state.pipeline_state.arm)
         return state.reward, state.metrics, rw.strain_channel(env.config.reward, y)
@@ -179,9 +179,9 @@ def test_reward_is_maximal_for_the_arm_at_rest_on_its_target_on_both_sides(env):
     target = env.forward_kinematics(params, angles[0])
     others = {kind: ReachEnv(dataclasses.replace(env.config, reward=rw.RewardConfig(strain_target=kind)))
               for kind in ("constant", "joints")}
-    got = _jit(lambda: {kind: e.strain_target(params, angles[0], target) for kind, e in others.items()})()
+    got, held = _jit(lambda: ({kind: e.strain_target(params, angles[0], target) for kind, e in others.items()},
+                              static.rest_sensors(env.plant, params, angles[0])["strain_paper"][0]))()
     np.testing.assert_allclose(got["constant"], rw.EPS_ST, rtol=1e-12)
-    held = _jit(lambda: static.rest_sensors(env.plant, params, angles[0])["strain_paper"][0])()
     np.testing.assert_allclose(got["joints"], held, rtol=1e-12)
     with pytest.raises(ValueError, match="strain_target"):
         rw.RewardConfig(strain_target="straight")
