@@ -23,7 +23,7 @@ def _jit(f):
 
 def test_target_position_action_sets_the_servo_target_and_the_observation_carries_it():
     env = _env("target_position")
-    state = env.reset(jax.random.PRNGKey(0))
+    state = _jit(env.reset)(jax.random.PRNGKey(0))  # reset traced once: eager, its static solve runs op by op
     a = jnp.array([0.5, -0.25, 2.0])  # the last one is clipped to 1
     state = _jit(env.step)(state, a)
     limit = env.config.command_limit
@@ -38,7 +38,8 @@ def test_servo_baseline_equals_the_hand_stepped_servo_move_and_reaches(mode):
     keys = jax.random.split(jax.random.PRNGKey(3), 2)
     traj = ev.rollout(env, None, keys, controller=ev.servo_baseline_action)
     # reference: episode 1 stepped here, the servo target moved to the target angles by hand
-    state, step = env.reset(keys[1]), _jit(env.step)
+    reset, step = _jit(env.reset), _jit(env.step)
+    state = reset(keys[1])
     angles = np.asarray(state.pipeline_state.target_angles)
     c = env.config
     command = np.zeros(3)
@@ -56,7 +57,7 @@ def test_servo_baseline_equals_the_hand_stepped_servo_move_and_reaches(mode):
                                                                                state.pipeline_state.arm)["tip"]),
                                atol=1e-9)
     err = np.linalg.norm(traj["tip"] - traj["target"][:, None, :], axis=-1)
-    start = np.linalg.norm(np.asarray(env.reset(keys[0]).pipeline_state.target) - traj["tip"][0, 0])
+    start = np.linalg.norm(np.asarray(reset(keys[0]).pipeline_state.target) - traj["tip"][0, 0])
     assert err[0, -1] < 0.8 * start  # 0.2 s in: on the way
 
 
@@ -64,7 +65,7 @@ def test_no_baseline_for_torque_actions():
     env = _env("torque")
     assert not ev.has_servo_baseline(env)
     with pytest.raises(ValueError, match="action_mode"):
-        ev.servo_baseline_action(env, env.reset(jax.random.PRNGKey(0)))
+        ev.servo_baseline_action(env, _jit(env.reset)(jax.random.PRNGKey(0)))
     assert ev.has_servo_baseline(_env("target_position"))
     assert math.isclose(_env("target_position").config.command_limit, math.pi / 2)
 
@@ -91,9 +92,9 @@ def test_start_box_sets_the_start_posture_and_the_default_start_is_unchanged():
 
     env = _env("target_position")
     key = jax.random.PRNGKey(4)
-    upright = env.reset(key)
+    upright = _jit(env.reset)(key)
     box = ReachEnv(dataclasses.replace(env.config, start_low=(0.3, -0.2, 0.1), start_high=(0.3, -0.2, 0.1)))
-    s = box.reset(key)
+    s = _jit(box.reset)(key)
     np.testing.assert_allclose(s.pipeline_state.command, [0.3, -0.2, 0.1], rtol=1e-12)
     y = box.plant.observe(s.info["params"], s.pipeline_state.arm)
     np.testing.assert_allclose(y["q"], [0.3, -0.2, 0.1], atol=1e-12)  # links straight at the start

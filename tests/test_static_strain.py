@@ -212,7 +212,7 @@ def test_eval_reports_the_strain_deviation_for_the_policy_and_the_baseline(env):
     cfg = ev.EvalConfig(episodes=2, held_out=0)
     res = ev.evaluate_policy(snap, env, cfg)
     keys = jax.random.split(jax.random.split(jax.random.PRNGKey(cfg.seed))[0], cfg.episodes)
-    first = env.reset(keys[0]).pipeline_state
+    first = _jit(env.reset)(keys[0]).pipeline_state
     for name in ("nominal", "baseline"):
         r, tr = res[name], res["trajectories"][name]
         for k in ("strain_dev_rms", "strain_dev_band", "strain_dev_rms_median", "strain_dev_band_max"):
