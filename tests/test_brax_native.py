@@ -84,6 +84,7 @@ def brax_run():
     return env, rows, make_policy, params
 
 
+@pytest.mark.xdist_group("brax_run")  # one worker trains the module fixture once
 def test_brax_ppo_train_flags_truncation_at_the_limit(brax_run):
     _, rows, make_policy, params = brax_run
     assert len(rows) == EPOCHS * EPISODE  # the training steps, one row per step of all envs
@@ -97,6 +98,7 @@ def test_brax_ppo_train_flags_truncation_at_the_limit(brax_run):
     assert act.shape == (1, 3) and bool(jnp.all(jnp.isfinite(act)))
 
 
+@pytest.mark.xdist_group("brax_run")  # one worker trains the module fixture once
 def test_brax_autoresets_draw_new_targets_and_arms(brax_run):
     _, rows, _, _ = brax_run
     # each episode's target and arm, read at its first step (a replayed start is redrawn by that step)

@@ -61,6 +61,7 @@ def test_config_is_a_configdict_with_overrides():
     assert env.mjx_model.nq == env.mj_model.nq
 
 
+@pytest.mark.xdist_group("playground_run")  # one worker builds the module fixture once
 def test_playground_wrappers_truncate_and_redraw(run):
     _, states = run
     done = [np.asarray(s.done) for s in states]
@@ -82,6 +83,7 @@ def test_playground_wrappers_truncate_and_redraw(run):
     assert len(set(masses.ravel().tolist())) == masses.size
 
 
+@pytest.mark.xdist_group("playground_run")  # one worker builds the module fixture once
 def test_playground_render_array_draws_the_episode(run):
     env, states = run
     try:

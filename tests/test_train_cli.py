@@ -191,6 +191,7 @@ def test_eval_toy_matches_an_independent_numpy_rollout(toy_run, tmp_path, capsys
     assert "--held-out" in capsys.readouterr().err
 
 
+@pytest.mark.xdist_group("trpo_toy_learn")
 def test_eval_action_rule_expected_runs_the_mean_sampled_action(toy_run, tmp_path, capsys):
     from flexjax.rl import evaluate as ev
 
@@ -221,6 +222,7 @@ def test_eval_action_rule_expected_runs_the_mean_sampled_action(toy_run, tmp_pat
     assert abs(res["expected"]["nominal"]["per_episode"]["final_tip_error"][0] - err) < 1e-5
 
 
+@pytest.mark.xdist_group("trpo_toy_learn")
 def test_eval_action_rule_sampled_replays_the_training_time_action(toy_run, tmp_path):
     # reference: episode 0 stepped here with a numpy forward pass of the exported layers and the noise the rule
     # draws (fold_in of the episode key, then of the step)
@@ -250,6 +252,7 @@ def test_eval_action_rule_sampled_replays_the_training_time_action(toy_run, tmp_
     assert abs(first[0] - err) < 1e-4
 
 
+@pytest.mark.xdist_group("trpo_toy_learn")
 def test_eval_holds_each_action_for_the_policys_action_repeat(toy_run):
     # a policy trained with action_repeat 3 acts every 3rd step in eval, as in training;
     # reference: the same episode stepped here with the numpy policy, action held by hand
@@ -273,6 +276,7 @@ def test_eval_holds_each_action_for_the_policys_action_repeat(toy_run):
         ev.EvalConfig(action_repeat=0)
 
 
+@pytest.mark.xdist_group("trpo_toy_learn")
 def test_policy_and_scripted_controller_share_one_program_and_each_runs_as_alone(toy_run):
     # evaluate_policy runs a policy and its scripted baseline through one compiled program
     # (evaluate._episodes, `scripted` picks the branch); each must equal its own rollout
