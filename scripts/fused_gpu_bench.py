@@ -216,16 +216,24 @@ def cmd_probe(a):
         rec = dict(probe="jvp", block=block, num_warps=warps, batch=B)
         try:
             c, out = _timed_compile_and_calls(g, rec, B, st, act)
-            gx = jax.jit(jax.vmap(lambda s, u: jax.jvp(lambda p, s: F.control_step(fs, p, s, u, backend="xla"), (p, s),
-                                                       (dp, jnp.ones_like(s)))))
-            ox = gx(st, act)
-            rec["tangent_max_rel_err_vs_xla_jvp"] = float(np.max(np.abs(np.asarray(out[1]) - np.asarray(ox[1])))
-                                                          / np.max(np.abs(np.asarray(ox[1]))))
         except Exception as e:  # noqa: BLE001
             rec["error"] = f"{type(e).__name__}: {str(e)[:4000]}"
-        _emit(a.out, rec)
-
-
+            _emit(a.out, rec)
+            return
+        _emit(a.out, rec)  # the tangent kernel's figures before the reference compiles (its own row)
+        # reference: the same program's JVP under XLA, a straight-line program that compiles slowly
+        ref = dict(probe="jvp_reference", backend="xla", batch=B)
+        try:
+            gx = jax.jit(jax.vmap(lambda s, u: jax.jvp(lambda p, s: F.control_step(fs, p, s, u, backend="xla"), (p, s),
+                                                       (dp, jnp.ones_like(s)))))
+            t0 = time.perf_counter()
+            ox = jax.block_until_ready(gx(st, act))
+            ref["compile_and_first_call_s"] = time.perf_counter() - t0
+            ref["tangent_max_rel_err_vs_xla_jvp"] = float(np.max(np.abs(np.asarray(out[1]) - np.asarray(ox[1])))
+                                                          / np.max(np.abs(np.asarray(ox[1]))))
+        except Exception as e:  # noqa: BLE001
+            ref["error"] = f"{type(e).__name__}: {str(e)[:4000]}"
+        _emit(a.out, ref)
 
     for n, (block, warps) in enumerate(a.configs):
         f = jax.jit(jax.vmap(lambda s, u: F.control_step(fs, p, s, u, backend=_KERNEL, block=block,
