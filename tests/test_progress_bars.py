@@ -79,8 +79,8 @@ def test_eval_bar_counts_the_sets_and_quiet_is_silent(tmp_path, monkeypatch, cap
     snap, _ = ev.load_policy(export_policy(tmp_path / "policy.npz", {"layers": layers}, meta={"env": "toy"}))
     calls = []
 
-    def episodes(env, snapshot, keys, *args):  # the bar, not the rollout (tests/test_train_cli.py runs that)
-        def run(snap, keys, params, noise, scripted):
+    def episodes(env, snapshot, *args):  # the bar, not the rollout (tests/test_train_cli.py runs that)
+        def run(keys, params=None, noise=None, scripted=False):
             calls.append(len(keys))
             T = env.config.episode_length
             return {"tip": np.ones((len(keys), T, 2)), "target": np.zeros((len(keys), 2)),

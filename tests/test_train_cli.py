@@ -289,11 +289,10 @@ def test_policy_and_scripted_controller_share_one_program_and_each_runs_as_alone
     def push(env, state):  # a scripted controller, acting every step: state feedback, so holding it differs
         return jnp.clip(-3.0 * state.obs[: env.action_size] + 0.5, -1.0, 1.0)
 
-    both = ev._episodes(env, snap, keys, None, 3, push, False, 0)
+    both = ev._episodes(env, snap, 3, push, False, 0)
     policy_alone = ev.rollout(env, snap, keys, action_repeat=3)
     scripted_alone = ev.rollout(env, None, keys, controller=push)
-    for got, want in ((both(snap, keys, None, None, scripted=False), policy_alone),
-                      (both(snap, keys, None, None, scripted=True), scripted_alone)):
+    for got, want in ((both(keys), policy_alone), (both(keys, scripted=True), scripted_alone)):
         for k in ("tip", "reward", "done"):
             np.testing.assert_allclose(got[k], want[k], rtol=1e-6, atol=1e-7)
     assert np.abs(policy_alone["tip"] - scripted_alone["tip"]).max() > 1e-3

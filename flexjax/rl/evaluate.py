@@ -338,14 +338,13 @@ def rollout(env, snapshot, keys, params=None, noise=None, action_repeat: int = 1
     K episodes (what :mod:`flexjax.viz.render` draws; row t is the state whose
     tip is ``tip[:, t]``).
     """
-    run = _episodes(env, None if controller else snapshot, keys, params, action_repeat, controller, sample,
-                    keep_qpos)
-    return run(snapshot, keys, params, noise, scripted=controller is not None)
+    run = _episodes(env, None if controller else snapshot, action_repeat, controller, sample, keep_qpos)
+    return run(keys, params, noise, scripted=controller is not None)
 
 
-def _episodes(env, snapshot, keys, params, action_repeat: int, controller, sample: bool, keep_qpos: int):
-    """One compiled batch of episodes for :func:`rollout`'s arguments, as ``run(snapshot, keys, params,
-    noise, scripted)``. With both a ``snapshot`` and a ``controller`` the program holds both and
+def _episodes(env, snapshot, action_repeat: int, controller, sample: bool, keep_qpos: int):
+    """:func:`rollout`'s episodes as one jitted program, ``run(keys, params=None, noise=None,
+    scripted=False)``. With both a ``snapshot`` and a ``controller`` the program holds both and
     ``scripted`` picks one when it runs: a policy and its scripted baseline on the same episodes share
     one trace and one compile. The controller acts every step, the policy every ``action_repeat``."""
     import jax
@@ -362,9 +361,7 @@ def _episodes(env, snapshot, keys, params, action_repeat: int, controller, sampl
         raise ValueError(f"policy: expects observations of size {snapshot.obs_size}, the env gives "
                          f"{int(env.observation_size)} (different env or arm?)")
     reach = hasattr(env, "reset_with_params")
-    if params is not None and not reach:
-        raise ValueError("held_out: perturbed arms need the reach env")
-    validate.integer("keep_qpos", keep_qpos, 0, len(keys))
+    validate.integer("keep_qpos", keep_qpos, 0)
     if keep_qpos and not reach:
         raise ValueError("keep_qpos: joint trajectories need the reach env (the toy env has no arm)")
 
@@ -429,17 +426,15 @@ def _episodes(env, snapshot, keys, params, action_repeat: int, controller, sampl
             out = dict(out, qpos=out["qpos"][:keep_qpos])
         return out
 
-    if params is None:
-        fn = jax.jit(lambda snap, scripted, k: kept(jax.vmap(lambda ki: episode(snap, scripted, ki, None, None))(k)),
-                     compiler_options=opts)
-    else:
-        fn = jax.jit(lambda snap, scripted, k, p, nz: kept(jax.vmap(lambda ki, pi: episode(snap, scripted, ki, pi, nz))(
-            k, p)), compiler_options=opts)
+    # params None (the env's own arms) or [B]; noise shared by the batch
+    fn = jax.jit(lambda snap, scripted, k, p, nz: kept(jax.vmap(lambda ki, pi: episode(snap, scripted, ki, pi, nz))(
+        k, p)), compiler_options=opts)
 
-    def run(snap, keys, params, noise, scripted: bool):
-        snap = snap if snapshot is not None else None
-        flag = jnp.asarray(bool(scripted))
-        out = fn(snap, flag, keys) if params is None else fn(snap, flag, keys, params, noise)
+    def run(keys, params=None, noise=None, scripted: bool = False):
+        if params is not None and not reach:
+            raise ValueError("held_out: perturbed arms need the reach env")
+        validate.integer("keep_qpos", keep_qpos, 0, len(keys))
+        out = fn(snapshot, jnp.asarray(bool(scripted)), keys, params, noise)
         return {k: np.asarray(v) for k, v in jax.device_get(out).items()}
 
     return run
@@ -576,9 +571,9 @@ def evaluate_policy(snapshot, env, config: EvalConfig | None = None, quiet: bool
     with progress(total=len(sets), desc="eval", unit="set", quiet=quiet) as bar:
         bar.set_postfix_str(f"nominal: {config.episodes} episodes (compiling)")
         # the policy and the scripted baseline on the nominal episodes: one program, one compile
-        nominal = _episodes(env, snapshot, nominal_keys, None, config.action_repeat,
+        nominal = _episodes(env, snapshot, config.action_repeat,
                             servo_baseline_action if has_servo_baseline(env) else None, sample, keep(config.episodes))
-        traj = nominal(snapshot, nominal_keys, None, None, scripted=False)
+        traj = nominal(nominal_keys)
         if keep(config.episodes):
             traj["mjcf"] = np.array([nominal_xml])  # one arm for every nominal episode
         bar.update()
@@ -587,7 +582,7 @@ def evaluate_policy(snapshot, env, config: EvalConfig | None = None, quiet: bool
                    "config": dataclasses.asdict(config)}
         if has_servo_baseline(env):  # the scripted reference on the nominal episodes' targets
             bar.set_postfix_str(f"servo baseline: {config.episodes} episodes")
-            base = nominal(snapshot, nominal_keys, None, None, scripted=True)
+            base = nominal(nominal_keys, scripted=True)
             if keep(config.episodes):
                 base["mjcf"] = np.array([nominal_xml])
             bar.update()
