@@ -135,15 +135,16 @@ def _sweep(cfg: BenchConfig, plant, prm, batches, log, deadline, skipped: list, 
 def bench_physics(cfg: BenchConfig, log: Callable[[str], None], deadline: float | None) -> dict:
     spec, prm = sasaki_arm(cfg.arm.segments, cfg.arm.joint_type, cfg.arm.spring_layout)
     plant = _arm_plant(cfg, spec, prm, cfg.arm.dynamics)
+    requested = list(cfg.physics_batch_sizes())
     res: dict[str, Any] = {
         "segments": cfg.arm.segments, "joint_type": cfg.arm.joint_type, "spring_layout": cfg.arm.spring_layout,
         "dynamics": plant.dynamics, "chain_sums": plant.chain_sums, "margin": plant.margin,
         "action_mode": "target",
         "substeps": plant.substeps, "physics_dt": plant.physics_dt, "control_dt": plant.control_dt,
         "nq": int(plant.mj_model.nq), "nv": int(plant.mj_model.nv), "per_env_params": cfg.per_env_params,
-        "batch_sizes": list(cfg.physics_batch_sizes()), "skipped": [],
+        "batch_sizes": requested, "skipped": [],
     }
-    res["rows"], res["oom"] = _sweep(cfg, plant, prm, sorted(cfg.physics_batch_sizes()), log, deadline, res["skipped"])
+    res["rows"], res["oom"] = _sweep(cfg, plant, prm, sorted(requested), log, deadline, res["skipped"])
     largest = res["rows"][-1]["batch"] if res["rows"] else None
     res["largest_batch"] = largest
     res["dynamics_rows"] = _other_dynamics(cfg, spec, prm, res["rows"], log, deadline, res["skipped"])
