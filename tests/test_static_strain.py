@@ -87,7 +87,7 @@ def test_newton_converges_to_rounding_within_its_iterations(plant):
     motor = np.asarray(plant.layout.motor_qpos())
     free = np.setdiff1d(np.arange(plant.layout.nv), motor)
     model = plant.model(PARAMS)
-    grad = jax.grad(lambda q: static.potential_energy(model, static._structure(plant), q))
+    grad = _jit(jax.grad(lambda q: static.potential_energy(model, static._structure(plant), q)))
 
     def solve(n):
         return (static.rest_qpos(plant, PARAMS, m, iterations=n)[0],
@@ -96,7 +96,7 @@ def test_newton_converges_to_rounding_within_its_iterations(plant):
     q4, q8 = _jit(lambda: (solve(4), solve(8)))()
     for a, b in zip(q4, q8):
         assert np.max(np.abs(np.asarray(a) - np.asarray(b))) <= 1e-12 * np.max(np.abs(np.asarray(b)))
-        g = np.asarray(_jit(grad)(b))[free]
+        g = np.asarray(grad(b))[free]
         k = np.asarray(model.jnt_stiffness)[free]
         assert np.max(np.abs(g)) < 1e-12 * np.max(k * np.abs(np.asarray(b)[free])), g
     assert static.NEWTON_ITERATIONS >= 4
