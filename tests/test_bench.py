@@ -169,3 +169,20 @@ def test_grad_section_forward_mode_equals_reverse_mode():
         assert rows["forward"]["grad"][key] == pytest.approx(g, rel=1e-4, abs=1e-6 * max(abs(x) for x in g))
     with pytest.raises(ValueError, match="grad_mode"):
         bench.BenchConfig(grad_mode="sideways")
+
+
+def test_bench_mjwarp_steps_the_arm_and_matches_c_mujoco():
+    """Where MuJoCo Warp is installed (optional; CPU here): its rows and its one-world check."""
+    pytest.importorskip("mujoco_warp")
+    from flexjax.bench.sections.mjwarp import bench_mjwarp
+
+    cfg = bench.BenchConfig(sections=("mjwarp",), arm=ArmConfig(segments=1), batch_sizes=(2, 4), steps=2, repeats=1)
+    res = bench_mjwarp(cfg, lambda s: None, None)
+    assert res["benchmarked"] and [r["batch"] for r in res["rows"]] == [2, 4]
+    assert all(r["finite"] and r["control_steps_per_s"] > 0 for r in res["rows"])
+    check = res["check_vs_c_mujoco"]
+    # float32 MuJoCo Warp against float64 C MuJoCo over 20 control steps of a 0.1 rad motion
+    assert check["max_abs_qpos_change"] > 1e-2 and check["max_abs_qpos"] < 1e-4 * check["max_abs_qpos_change"]
+    result = {"meta": {"device_kind": "cpu", "platform": "cpu", "versions": {"jax": "x", "mujoco": "y"}},
+              "sections": {"mjwarp": res}}
+    assert "MuJoCo Warp" in bench.format_table(result)

@@ -11,7 +11,9 @@ import tomllib
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 
 # imported only to report whether it is installed (never needed to run flexjax)
-PROBES = {"mujoco_warp": "flexjax bench's availability probe of MuJoCo Warp, inside try/except"}
+# (the optional extra ``mjwarp`` declares them; CI does not install it)
+PROBES = {"mujoco_warp": "flexjax bench's mjwarp section, inside try/except: skipped when not installed",
+          "warp": "the same section's import of warp-lang, in the same try block"}
 
 
 def _norm(name: str) -> str:

@@ -62,6 +62,15 @@ def summarize(result: dict) -> dict:
         else:
             s["mjx_over_c_at_batch_ge_4096"] = None
             s["mjx_over_c_best"] = best["physics_steps_per_s"] / c_best
+    warp = result["sections"].get("mjwarp") or {}
+    if rows and warp.get("rows"):
+        # the same batch in both, the flexjax step's rows (and --also-dynamics rows) over MuJoCo Warp's
+        ours = {(r.get("dynamics", phys.get("dynamics")), r["batch"]): r["control_steps_per_s"]
+                for r in rows + [r for r in phys.get("dynamics_rows", []) if "control_steps_per_s" in r]}
+        s["over_mujoco_warp"] = [
+            {"dynamics": dyn, "batch": b, "ratio": v / w["control_steps_per_s"]}
+            for (dyn, b), v in sorted(ours.items(), key=lambda kv: (str(kv[0][0]), kv[0][1]))
+            for w in warp["rows"] if w["batch"] == b]
     return s
 
 

@@ -39,6 +39,13 @@ def format_table(result: dict) -> str:
         for r in c["rows"]:
             lines.append(f"{r['batch']:>7} {r['median_s'] * 1e3:>9.1f} ms {r['control_steps_per_s']:>13.4g} ctrl/s "
                          f"{r['physics_steps_per_s']:>13.4g} phys/s")
+    if sec.get("mjwarp", {}).get("rows"):
+        w = sec["mjwarp"]
+        lines.append(f"\nMuJoCo Warp {w['versions']['mujoco_warp']} on {w['device_name']} (position servos, "
+                     f"{w['substeps']} steps per control step):")
+        for r in w["rows"]:
+            lines.append(f"{r['batch']:>7} {r['median_s'] * 1e3:>9.1f} ms {r['control_steps_per_s']:>13.4g} ctrl/s "
+                         f"{r['physics_steps_per_s']:>13.4g} phys/s {str(r['finite']):>6}")
     if "grad" in sec:
         g = sec["grad"]
         lines.append(f"\ngrad ({g['steps']} control steps, {g.get('mode', 'reverse')} mode, adjoint={g.get('adjoint', g.get('remat'))}, "
