@@ -20,7 +20,7 @@ from flexjax.plants.mjx_arm import ArmPlant
 from flexjax.rl import evaluate as ev
 from flexjax.rl.envs import rewards as rw
 from flexjax.plants.arm_config import ArmConfig
-from flexjax.rl.envs.reach import ReachConfig, ReachEnv, rigid_forward_kinematics
+from flexjax.rl.envs.reach import STATIC_ITERATIONS, ReachConfig, ReachEnv, rigid_forward_kinematics
 from flexjax._util.xla_flags import FUSION_ON
 
 SPEC, PARAMS = sasaki_two_link(segments=1)
@@ -93,7 +93,11 @@ def test_newton_converges_to_rounding_within_its_iterations(plant):
         return (static.rest_qpos(plant, PARAMS, m, iterations=n)[0],
                 static.rest_qpos(plant, PARAMS, m, target, iterations=n)[0])
 
-    q4, q8 = _jit(lambda: (solve(4), solve(8)))()
+    q4, q8, eps = _jit(lambda: (solve(4), solve(8), [
+        static.rest_sensors(plant, PARAMS, m, target, iterations=n)["strain_paper"][0]
+        for n in (STATIC_ITERATIONS, 8)]))()
+    # the reach env's reset solves with fewer steps: its strain target to < 1e-6 relative
+    assert abs(float(eps[0]) - float(eps[1])) < 1e-6 * abs(float(eps[1])), eps
     for a, b in zip(q4, q8):
         assert np.max(np.abs(np.asarray(a) - np.asarray(b))) <= 1e-12 * np.max(np.abs(np.asarray(b)))
         g = np.asarray(grad(b))[free]

@@ -128,6 +128,10 @@ EPISODE_LIMITS = ("auto", "env", "wrapper")
 # info keys by which the auto-reset wrappers that replay a stored first state are known: brax's
 # AutoResetWrapper and Playground's BraxAutoResetWrapper (module docstring, "Auto-resets")
 _REPLAY_KEYS = ("first_pipeline_state", "AutoResetWrapper_first_data")
+# Newton steps of the static solve behind each reset's strain target (and rest_state): from
+# straight links 3 bring the static strain within about 2e-8 relative of the converged one
+# (tests/test_static_strain.py), half the cost per reset of static.NEWTON_ITERATIONS
+STATIC_ITERATIONS = 3
 
 
 @struct.dataclass
@@ -418,7 +422,7 @@ class ReachEnv(_EnvBase):
         motors at ``target_angles`` when ``target`` is None."""
         from flexjax.plants import static
 
-        return static.rest_state(self.plant, params, target_angles, target)
+        return static.rest_state(self.plant, params, target_angles, target, iterations=STATIC_ITERATIONS)
 
     def static_strain(self, params: ArmParams, target_angles: jax.Array, target: jax.Array,
                       at: str = "pose") -> jax.Array:
