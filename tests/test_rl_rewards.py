@@ -125,9 +125,11 @@ def test_a_job_subset_is_trained_and_the_table_shows_every_job_in_the_folder(tmp
 
     monkeypatch.setattr(rl.subprocess, "Popen", FinishedAtOnce)
     monkeypatch.setattr(rl.time, "sleep", lambda s: None)
-    metrics = rl.run(tmp_path, quick=False, jobs="ppo_r14_b5e+04, ppo_r14_b3.5e+05", parallel=2, ppo_evals=11)
+    metrics = rl.run(tmp_path, quick=False, jobs="ppo_r14_b5e+04, ppo_r14_b3.5e+05", parallel=2, ppo_evals=11,
+                     ppo_steps=61_440_000)
     trained = {cmd[cmd.index("--out") + 1] for cmd in started if "train" in cmd}
     assert all(json.loads(cmd[cmd.index("--agent") + 1])["num_evals"] == 11 for cmd in started if "train" in cmd)
+    assert all(cmd[cmd.index("--timesteps") + 1] == "61440000" for cmd in started if "train" in cmd)
     assert trained == {str(tmp_path / "ppo_r14_b5e+04"), str(tmp_path / "ppo_r14_b3.5e+05")}
     assert metrics["jobs"]["ppo_r12"]["nominal_final_tip_error"] == 0.01  # trained in an earlier call
     assert math.isnan(metrics["jobs"]["trpo_r12"]["steps"]) and len(metrics["jobs"]) == 8
@@ -151,6 +153,8 @@ def test_options_are_checked(tmp_path):
         rl.run(tmp_path, quick=True, parallel=0)
     with pytest.raises(ValueError, match="ppo_evals: must be >= 1"):
         rl.run(tmp_path, quick=True, ppo_evals=0)
+    with pytest.raises(ValueError, match="ppo_steps: must be >= 1"):
+        rl.run(tmp_path, quick=True, ppo_steps=0)
     with pytest.raises(ValueError, match="takes no options"):
         registry.run("modal_lqr", tmp_path, quick=True, budget_s=5)
 

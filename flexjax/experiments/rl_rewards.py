@@ -31,7 +31,9 @@ Options (``flexjax experiment rl_rewards --set KEY=VALUE``): ``budget_s``
 CPU, docs/train.md),
 ``ppo_envs`` (1024), ``trpo_envs`` (512), ``ppo_evals`` (brax evaluations per PPO
 run, the learning curve's points, default 101; each is a whole episode of its
-eval envs, so a budget-limited GPU run at thousands of envs wants about 11),
+eval envs, so a budget-limited GPU run at thousands of envs wants about 11), ``ppo_steps`` (each
+PPO run's env-step budget, default 1.5e8: the run ends at it or at ``budget_s``, whichever comes
+first; e.g. ``ppo_steps=61440000`` with a generous ``budget_s`` matches runs by steps, not time),
 ``episodes`` / ``held_out`` (eval, 64 / 8), ``jobs`` (the names of the jobs to train and evaluate in this run,
 comma-separated, e.g. ``jobs=ppo_r14_b5e+04,ppo_r14_b3.5e+05``; default all:
 the table and plots always show every job whose outputs are in the folder, so
@@ -89,11 +91,13 @@ def defaults(quick: bool) -> dict:
     shared = dict(parallel=1, spring_layout="fitted", dynamics="auto", action_mode="target_position",
                   ppo_preset="reach_episode", jobs="all")
     if quick:
-        return dict(shared, budget_s=60.0, segments=1, ppo_envs=16, trpo_envs=4, episodes=4, held_out=2, ppo_evals=3)
+        return dict(shared, budget_s=60.0, segments=1, ppo_envs=16, trpo_envs=4, episodes=4, held_out=2, ppo_evals=3,
+                    ppo_steps=640)  # two iterations of 16 envs x 5 steps x 2 x 2 (the quick agent below)
     # ppo_evals: brax evaluations per PPO run (its learning curve's points); each is a full episode of
     # its eval envs, so at thousands of envs on a GPU a budget-limited run wants few (e.g. 11)
+    # ppo_steps: the PPO runs' step budget beside budget_s (whichever ends first ends the run)
     return dict(shared, budget_s=900.0, segments=4, ppo_envs=1024, trpo_envs=512, episodes=64, held_out=8,
-                ppo_evals=101)
+                ppo_evals=101, ppo_steps=150_000_000)
 
 
 def select_jobs(jobs: dict[str, Job], selection) -> list[str]:
@@ -121,7 +125,7 @@ def train_command(job: Job, out: pathlib.Path, s: dict, quick: bool) -> list[str
                                     "num_evals": int(s["ppo_evals"]),
                                     "num_eval_envs": 4, "unroll_length": 5, "policy_hidden": [16, 16],
                                     "value_hidden": [16, 16]})
-        steps = 150_000_000 if not quick else 2 * n * 5 * 2 * 2
+        steps = int(s["ppo_steps"])
         cmd += ["--num-envs", str(n), "--timesteps", str(steps), "--ppo-preset", s["ppo_preset"],
                 "--agent", json.dumps(agent)]
     else:
@@ -293,6 +297,8 @@ def run(out_dir: pathlib.Path, quick: bool = False, **options) -> dict:
         raise ValueError(f"parallel: must be >= 1, got {s['parallel']!r}")
     if int(s["ppo_evals"]) < 1:
         raise ValueError(f"ppo_evals: must be >= 1, got {s['ppo_evals']!r}")
+    if int(s["ppo_steps"]) < 1:
+        raise ValueError(f"ppo_steps: must be >= 1 env step, got {s['ppo_steps']!r}")
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     jobs = {j.name: j for j in job_list(quick)}
