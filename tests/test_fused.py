@@ -207,3 +207,37 @@ def test_looped_program_tangents_equal_central_differences_with_per_env_params()
     fd = (many(thetas + h * dtheta, actions + h * dactions) - many(thetas - h * dtheta, actions - h * dactions)) / (2 * h)
     assert np.abs(fd).max() > 1e-3 and np.abs(fd[0] - fd[1]).max() > 1e-4
     np.testing.assert_allclose(np.asarray(jv), np.asarray(fd), rtol=1e-5, atol=1e-7 * np.abs(fd).max())
+
+
+def test_forward_gradients_with_params_shared_by_the_envs_equal_central_differences():
+    # the bench's forward-mode gradient (flexjax.fit.autodiff): a vmap over tangent directions of a jvp
+    # of a vmap over envs that share one set of params, so the params' tangent is batched over the
+    # directions but not over the envs; then envs with their own params (theta plus an offset each)
+    # and the same tangent. Three envs with their own actions, two control steps.
+    spec, prm = P.sasaki_two_link(segments=1)
+    plant = ArmPlant(spec, prm, action_mode="target", dynamics="fused", fused_backend="interpret",
+                     fused_program="looped")
+    B, T = 3, 2
+    actions = jnp.array([0.01, -0.015, 0.005]) * jnp.array([1.0, -0.7, 1.3])[:, None, None] * jnp.ones((B, T, 1))
+    theta = jnp.array([1.0, float(prm.tip_mass), 1.0])
+    offsets = theta * jnp.array([[0.0, 0.0, 0.0], [0.2, -0.2, 0.1], [-0.1, 0.1, -0.2]])
+    final = _final_state_fn(plant, prm)
+    shared = jax.vmap(final, in_axes=(None, 0))  # theta [3] shared, actions [B, T, nu] -> [B, n]
+    own = jax.vmap(lambda th, o, a: final(th + o, a), in_axes=(None, 0, 0))  # theta + offsets [B, 3]
+
+    @jax.jit
+    def jacobians_and_differences(h):
+        jac = [jax.jacfwd(lambda th: f(th, actions))(theta) for f in (shared, lambda th, a: own(th, offsets, a))]
+        # central differences of the primal kernel: env b of the 2 B is theta + offsets[b - B] for b >= B
+        th = theta + h * jnp.concatenate([jnp.eye(3), -jnp.eye(3)])
+        o = jnp.concatenate([jnp.zeros_like(offsets), offsets])
+        out = jax.vmap(lambda t: own(t, o, jnp.concatenate([actions, actions])))(th)  # [6, 2 B, n]
+        fd = jnp.moveaxis((out[:3] - out[3:]) / (2 * h), 0, -1)  # [2 B, n, 3]
+        return jac, (fd[:B], fd[B:])
+
+    jac, fd = jacobians_and_differences(1e-6)
+    for j, d in zip(jac, fd):  # [B, n, 3]
+        j, d = np.asarray(j), np.asarray(d)
+        assert j.shape == d.shape and j.shape[::2] == (B, 3)
+        assert np.abs(d).max() > 1e-3 and np.abs(d[0] - d[1]).max() > 1e-4  # the envs differ
+        np.testing.assert_allclose(j, d, rtol=1e-5, atol=1e-7 * np.abs(d).max())

@@ -49,8 +49,11 @@ fused step. Reverse mode cannot transpose a kernel: ``jax.grad`` through a
 
 Batching: the kernel functions are ``custom_vmap``'d, so the ``vmap`` over
 environments (and any further ``vmap``, e.g. over tangent directions) lands on
-the kernel's lanes, not on a grid of one-env programs; params that are not
-batched (one shared arm) are read by every program from one block.
+the kernel's lanes, not on a grid of one-env programs; params (or their tangent)
+that no vmap batched (one shared arm) are read by every program from one block,
+and ones that only an outer vmap batched (e.g. ``jacfwd`` of a batch that shares
+one arm: a params tangent per direction, the same for every env) are spread over
+the lanes of the envs inside it.
 """
 
 from __future__ import annotations
@@ -831,6 +834,18 @@ def _lanes(x, lead):
     return jnp.reshape(x, (n, x.shape[-1])).T
 
 
+def _param_lanes(p, lead):
+    """A params input [*lead[:k], R] -> [R, prod(lead)]: the lanes of every env. Its leading dims are
+    the outer ``k`` of the state's ``lead``: the vmaps under which it is the same for every env of the
+    inner ones (e.g. a tangent per direction of a ``jacfwd`` that every env of the batch shares) left
+    it without their axes (:func:`_fused_fn`'s batching rule)."""
+    k = p.ndim - 1
+    if tuple(p.shape[:-1]) != tuple(lead[:k]):
+        raise ValueError(f"fused step: params of shape {p.shape} do not fit a batch of shape {lead}")
+    p = jnp.reshape(p, p.shape[:-1] + (1,) * (len(lead) - k) + p.shape[-1:])
+    return _lanes(jnp.broadcast_to(p, tuple(lead) + p.shape[-1:]), lead)
+
+
 @functools.lru_cache(maxsize=None)
 def _fused_fn(fs: FusedStructure, interpret: bool, block: int, num_warps: int):
     """``f(params, state, action) -> state``: the kernel, with its tangent kernel and batching."""
@@ -838,10 +853,13 @@ def _fused_fn(fs: FusedStructure, interpret: bool, block: int, num_warps: int):
 
     def run(param_args, batched_args, rows_fn, n_out):
         lead = batched_args[0].shape[:-1]
-        shared_p = all(p.ndim == 1 for p in param_args)
         dtype = batched_args[0].dtype
-        ins = [p if shared_p else _lanes(p, lead) for p in param_args] + [_lanes(x, lead) for x in batched_args]
-        flags = [shared_p] * len(param_args) + [False] * len(batched_args)
+        # each params input on its own: [R] is one block that every program reads (shared by all envs,
+        # e.g. the params when only their tangent is batched), else one lane per env
+        shared = [p.ndim == 1 for p in param_args]
+        ins = [p if sh else _param_lanes(p, lead) for p, sh in zip(param_args, shared)]
+        ins += [_lanes(x, lead) for x in batched_args]
+        flags = shared + [False] * len(batched_args)
         if fs.program == "looped":
             out = _looped_call(fs, ins, flags, n_out, dtype, interpret, block, num_warps)
         else:
@@ -853,10 +871,12 @@ def _fused_fn(fs: FusedStructure, interpret: bool, block: int, num_warps: int):
         them is batched (a vmap over tangent directions only, as in ``jacfwd``) the primal output is
         not batched either."""
         def rule(axis_size, in_batched, *args):
-            params_unbatched = all(not b and x.ndim == 1 for b, x in zip(in_batched[:n_params_args], args))
+            # a params input that no vmap so far batched ([R]) stays one shared block, whatever the
+            # others; the rest get this axis. So a params input's leading axes are always the outer
+            # ones of the state's (the state and action always get it): :func:`_param_lanes`
             out = []
             for i, (b, x) in enumerate(zip(in_batched, args)):
-                if not b and not (i < n_params_args and params_unbatched):
+                if not b and not (i < n_params_args and x.ndim == 1):
                     x = jnp.broadcast_to(x, (axis_size,) + x.shape)
                 out.append(x)
             result = fn(*out)
