@@ -20,7 +20,7 @@ from flexjax.plants.mjx_arm import ArmPlant
 from flexjax.rl import evaluate as ev
 from flexjax.rl.envs import rewards as rw
 from flexjax.plants.arm_config import ArmConfig
-from flexjax.rl.envs.reach import STATIC_ITERATIONS, ReachConfig, ReachEnv, rigid_forward_kinematics
+from flexjax.rl.envs.reach import STATIC_HESSIAN, STATIC_ITERATIONS, ReachConfig, ReachEnv, rigid_forward_kinematics
 from flexjax._util.xla_flags import FUSION_ON
 
 SPEC, PARAMS = sasaki_two_link(segments=1)
@@ -94,10 +94,14 @@ def test_newton_converges_to_rounding_within_its_iterations(plant):
                 static.rest_qpos(plant, PARAMS, m, target, iterations=n)[0])
 
     q4, q8, eps = _jit(lambda: (solve(4), solve(8), [
-        static.rest_sensors(plant, PARAMS, m, target, iterations=n)["strain_paper"][0]
-        for n in (STATIC_ITERATIONS, 8)]))()
-    # the reach env's reset solves with fewer steps: its strain target to < 1e-6 relative
-    assert abs(float(eps[0]) - float(eps[1])) < 1e-6 * abs(float(eps[1])), eps
+        static.rest_sensors(plant, PARAMS, m, target, iterations=n, hessian=h)["strain_paper"][0]
+        for n, h in ((STATIC_ITERATIONS, STATIC_HESSIAN), (STATIC_ITERATIONS // 2, STATIC_HESSIAN), (8, "exact"))]))()
+    # the reach env's reset solves on the spring stiffness alone: its strain target to < 1e-6
+    # relative with its steps, not with half of them
+    assert abs(float(eps[0]) - float(eps[2])) < 1e-6 * abs(float(eps[2])), eps
+    assert abs(float(eps[1]) - float(eps[2])) > 1e-6 * abs(float(eps[2])), eps
+    with pytest.raises(ValueError, match="hessian: must be one of"):
+        static.rest_qpos(plant, PARAMS, m, hessian="diagonal")
     for a, b in zip(q4, q8):
         assert np.max(np.abs(np.asarray(a) - np.asarray(b))) <= 1e-12 * np.max(np.abs(np.asarray(b)))
         g = np.asarray(grad(b))[free]
@@ -186,7 +190,7 @@ def test_reward_is_maximal_for_the_arm_at_rest_on_its_target_on_both_sides(env):
     got, held = _jit(lambda: ({kind: e.strain_target(params, angles[0], target) for kind, e in others.items()},
                               static.rest_sensors(env.plant, params, angles[0])["strain_paper"][0]))()
     np.testing.assert_allclose(got["constant"], rw.EPS_ST, rtol=1e-12)
-    np.testing.assert_allclose(got["joints"], held, rtol=1e-12)
+    np.testing.assert_allclose(got["joints"], held, rtol=1e-6)  # the env's solve against the exact one
     with pytest.raises(ValueError, match="strain_target"):
         rw.RewardConfig(strain_target="straight")
 

@@ -12,8 +12,10 @@ potential energy
 chain's forward kinematics, :func:`flexjax.plants.chain_dynamics.kinematics`):
 ``dV/dq = 0`` over the elastic dofs, with the motor angles either held at the
 given ones or, given a tip target, solved for too so that the tip sits on it
-(the sag a reach policy must make up for). Every step uses the exact Hessian
-(gravity's geometric stiffness included), so a few iterations reach rounding.
+(the sag a reach policy must make up for). By default every step uses the exact
+Hessian (gravity's geometric stiffness included), so a few iterations reach
+rounding; ``hessian="springs"`` steps on the spring stiffness alone, cheaper per
+step and to trace, and needs more steps (:func:`rest_qpos`).
 
 The state returned is a true rest state of the closed-loop plant: zero
 velocities, the holding torques in ``ctrl`` (what the plant's ``observe``
@@ -34,6 +36,7 @@ from flexjax.model.params import ArmParams
 from flexjax.plants import chain_dynamics
 
 NEWTON_ITERATIONS = 6  # from straight links: < 1e-12 relative in float64 after 4 (tests/test_static_strain.py)
+HESSIANS = ("exact", "springs")  # rest_qpos's step (its docstring)
 YAW_DAMPING = 1e-6  # m^2: damped least squares on the tip, for a tip on (or near) the yaw axis
 
 
@@ -70,7 +73,7 @@ def _site_position(model, structure, qpos, site: int) -> jax.Array:
 
 
 def rest_qpos(plant, params: ArmParams, motor_angles: jax.Array, tip_target: jax.Array | None = None,
-              iterations: int = NEWTON_ITERATIONS) -> tuple[jax.Array, jax.Array]:
+              iterations: int = NEWTON_ITERATIONS, hessian: str = "exact") -> tuple[jax.Array, jax.Array]:
     """Joint positions [nq] and motor holding torques [nj] (N m) of the arm at rest.
 
     Args:
@@ -84,7 +87,17 @@ def rest_qpos(plant, params: ArmParams, motor_angles: jax.Array, tip_target: jax
         yaw) that joint keeps its given angle (damped least squares,
         :data:`YAW_DAMPING`).
       iterations: Newton steps from straight, unloaded links.
+      hessian: ``"exact"`` (Newton: the full Hessian, gravity's geometric stiffness and the
+        links following a motor step included; converges to rounding in a few steps) or
+        ``"springs"`` (each step divides the elastic dofs' dV/dq by their spring stiffness and
+        moves the motors by the tip's Jacobian in the motor angles alone: no Hessian, so a step
+        costs a gradient and three tangents instead of a Hessian's nq, and the trace is a
+        fraction of the exact one's; it converges linearly, as fast as the springs are stiff
+        against gravity: 8 steps bring the 4-segment arm's root strain within 4e-8 relative of
+        the exact solve's, 6 within 1e-4, 4 within 2e-2).
     """
+    if hessian not in HESSIANS:
+        raise ValueError(f"hessian: must be one of {HESSIANS}, got {hessian!r}")
     with jax.default_matmul_precision(plant.matmul_precision):
         model = plant.model(params)
         structure = _structure(plant)
@@ -118,16 +131,24 @@ def rest_qpos(plant, params: ArmParams, motor_angles: jax.Array, tip_target: jax
             dm = compliant.T @ jnp.linalg.solve(gram, rhs)
             return q.at[free].add(-s0 - s_m @ dm).at[motor].add(dm)
 
+        def springs(_, q):
+            q = q.at[free].add(-grad(q)[free] / model.jnt_stiffness[free])
+            if tip_target is None:
+                return q
+            tip_q, jac_m = with_jacobian(lambda dm: tip(q.at[motor].add(dm)), jnp.zeros(len(motor), dtype))
+            gram = jac_m @ jac_m.T + YAW_DAMPING * jnp.eye(3, dtype=dtype)
+            return q.at[motor].add(jac_m.T @ jnp.linalg.solve(gram, jnp.asarray(tip_target, dtype) - tip_q))
+
         q0 = jnp.zeros(structure.nv, dtype).at[motor].set(jnp.asarray(motor_angles, dtype))
-        q = jax.lax.fori_loop(0, iterations, newton, q0)
+        q = jax.lax.fori_loop(0, iterations, newton if hessian == "exact" else springs, q0)
         return q, grad(q)[motor]
 
 
 def rest_state(plant, params: ArmParams, motor_angles: jax.Array, tip_target: jax.Array | None = None,
-               iterations: int = NEWTON_ITERATIONS):
+               iterations: int = NEWTON_ITERATIONS, hessian: str = "exact"):
     """The :class:`~flexjax.plants.mjx_arm.ArmState` of the arm at rest (see :func:`rest_qpos`):
     zero velocities, holding torques in ``ctrl``, servo integrator = torque / ``servo_ki``."""
-    q, torque = rest_qpos(plant, params, motor_angles, tip_target, iterations)
+    q, torque = rest_qpos(plant, params, motor_angles, tip_target, iterations, hessian)
     state = plant.init(params)
     d = state.data
     data = d.replace(qpos=q.astype(d.qpos.dtype), qvel=jnp.zeros_like(d.qvel), ctrl=torque.astype(d.ctrl.dtype))
@@ -137,9 +158,9 @@ def rest_state(plant, params: ArmParams, motor_angles: jax.Array, tip_target: ja
 
 
 def rest_sensors(plant, params: ArmParams, motor_angles: jax.Array, tip_target: jax.Array | None = None,
-                 iterations: int = NEWTON_ITERATIONS) -> dict[str, jax.Array]:
+                 iterations: int = NEWTON_ITERATIONS, hessian: str = "exact") -> dict[str, jax.Array]:
     """``plant.observe`` of the arm at rest (:func:`rest_state`): its static strains, tip, ..."""
-    return plant.observe(params, rest_state(plant, params, motor_angles, tip_target, iterations))
+    return plant.observe(params, rest_state(plant, params, motor_angles, tip_target, iterations, hessian))
 
 
-__all__ = ["potential_energy", "rest_qpos", "rest_state", "rest_sensors", "NEWTON_ITERATIONS"]
+__all__ = ["potential_energy", "rest_qpos", "rest_state", "rest_sensors", "NEWTON_ITERATIONS", "HESSIANS"]

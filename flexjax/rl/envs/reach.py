@@ -128,10 +128,12 @@ EPISODE_LIMITS = ("auto", "env", "wrapper")
 # info keys by which the auto-reset wrappers that replay a stored first state are known: brax's
 # AutoResetWrapper and Playground's BraxAutoResetWrapper (module docstring, "Auto-resets")
 _REPLAY_KEYS = ("first_pipeline_state", "AutoResetWrapper_first_data")
-# Newton steps of the static solve behind each reset's strain target (and rest_state): from
-# straight links 3 bring the static strain within about 2e-8 relative of the converged one
-# (tests/test_static_strain.py), half the cost per reset of static.NEWTON_ITERATIONS
-STATIC_ITERATIONS = 3
+# The static solve behind each reset's strain target (and rest_state): steps on the spring
+# stiffness alone (static.rest_qpos, hessian="springs"), no Hessian to trace or run. From straight
+# links 8 bring the 4-segment arm's strain target within 4e-8 relative of the converged one
+# (tests/test_static_strain.py); a reset with them runs 3.5x faster than with 3 exact Newton steps.
+STATIC_ITERATIONS = 8
+STATIC_HESSIAN = "springs"
 
 
 @struct.dataclass
@@ -422,7 +424,8 @@ class ReachEnv(_EnvBase):
         motors at ``target_angles`` when ``target`` is None."""
         from flexjax.plants import static
 
-        return static.rest_state(self.plant, params, target_angles, target, iterations=STATIC_ITERATIONS)
+        return static.rest_state(self.plant, params, target_angles, target, iterations=STATIC_ITERATIONS,
+                                 hessian=STATIC_HESSIAN)
 
     def static_strain(self, params: ArmParams, target_angles: jax.Array, target: jax.Array,
                       at: str = "pose") -> jax.Array:
