@@ -15,7 +15,7 @@ given ones or, given a tip target, solved for too so that the tip sits on it
 (the sag a reach policy must make up for). By default every step uses the exact
 Hessian (gravity's geometric stiffness included), so a few iterations reach
 rounding; ``hessian="springs"`` steps on the spring stiffness alone, cheaper per
-step and to trace, and needs more steps (:func:`rest_qpos`).
+step, and needs more steps (:func:`rest_qpos`).
 
 The state returned is a true rest state of the closed-loop plant: zero
 velocities, the holding torques in ``ctrl`` (what the plant's ``observe``
@@ -86,13 +86,14 @@ def rest_qpos(plant, params: ArmParams, motor_angles: jax.Array, tip_target: jax
         up); where the tip cannot move off a joint's axis (e.g. the upright arm's
         yaw) that joint keeps its given angle (damped least squares,
         :data:`YAW_DAMPING`).
-      iterations: Newton steps from straight, unloaded links.
+      iterations: steps from straight, unloaded links.
       hessian: ``"exact"`` (Newton: the full Hessian, gravity's geometric stiffness and the
         links following a motor step included; converges to rounding in a few steps) or
         ``"springs"`` (each step divides the elastic dofs' dV/dq by their spring stiffness and
         moves the motors by the tip's Jacobian in the motor angles alone: no Hessian, so a step
-        costs a gradient and three tangents instead of a Hessian's nq, and the trace is a
-        fraction of the exact one's; it converges linearly, as fast as the springs are stiff
+        costs a gradient and three tangents instead of a Hessian's nq (a reset of the reach env
+        runs 3.4x faster than with 3 exact steps; its trace, mostly the kinematics under
+        autodiff, is about as long); it converges linearly, as fast as the springs are stiff
         against gravity: 8 steps bring the 4-segment arm's root strain within 4e-8 relative of
         the exact solve's, 6 within 1e-4, 4 within 2e-2).
     """
