@@ -110,6 +110,27 @@ def test_newton_converges_to_rounding_within_its_iterations(plant):
     assert static.NEWTON_ITERATIONS >= 4
 
 
+def test_gradient_and_tip_jacobian_without_autodiff_equal_autodiffs(plant):
+    """static.gradient_and_site_jacobian (the spring-stiffness steps' one kinematics pass) against
+    jax.grad of the potential energy and jax.jacfwd of the tip, at a bent random posture."""
+    model = plant.model(PARAMS)
+    structure = static._structure(plant)
+    tip, motor = plant._site_ids["tip"], list(plant.layout.motor_qpos())
+    q = 0.3 * jax.random.normal(jax.random.PRNGKey(3), (plant.layout.nv,))
+
+    def both(q):
+        ours = static.gradient_and_site_jacobian(model, structure, q, tip, motor)
+        ref = (jax.grad(lambda x: static.potential_energy(model, structure, x))(q),
+               static._site_position(model, structure, q, tip),
+               jax.jacfwd(lambda x: static._site_position(model, structure, x, tip))(q)[:, motor])
+        return ours, ref
+
+    ours, ref = _jit(both)(q)
+    for a, b in zip(ours, ref):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * float(np.max(np.abs(b))))
+    assert float(np.max(np.abs(ref[0]))) > 1e-2  # gravity and the springs load this posture
+
+
 def test_strain_signs_follow_the_face_in_tension(plant):
     """``strain_paper`` > 0: link 1's +y face in tension; ``strain[:, 0]`` > 0: its -y face;
     ``strain[:, 1]`` > 0: its +x face. A face is in tension when the first segment spring opens

@@ -66,6 +66,38 @@ def potential_energy(model, structure: chain_dynamics.ChainStructure, qpos: jax.
     return energy
 
 
+def gradient_and_site_jacobian(model, structure: chain_dynamics.ChainStructure, qpos: jax.Array, site: int,
+                               dofs) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """``(dV/dq [nv], site position [3], its Jacobian in ``dofs`` [3, len(dofs)])`` from one
+    kinematics pass, without autodiff (a fraction of the trace of ``jax.grad`` through it).
+
+    In the serial chain hinge ``j`` (world motion axis ``[w, v]``, ``v = anchor x w``) moves every
+    body from its own on: a point ``p`` of them at ``w x p + v`` per unit rate. So gravity's part
+    of ``dV/dq_j`` is ``-(w . M + v . F)`` with ``F`` the weight of those bodies and ``M`` its
+    moment about the origin, and the site's Jacobian column ``w x p + v`` (zero for a hinge past
+    the site's body)."""
+    axes, frames, _ = chain_dynamics.kinematics(model, structure, qpos)
+    body_of = {j: b for b in range(structure.nbody) for j in structure.joints_of_body[b]}
+    moment = jnp.zeros(3, qpos.dtype)
+    force = jnp.zeros(3, qpos.dtype)
+    outboard = [None] * structure.nbody  # (M, F) of the bodies from b on
+    for b in reversed(range(1, structure.nbody)):
+        rot, pos = frames[b]
+        weight = model.body_mass[b] * model.opt.gravity
+        moment = moment + jnp.cross(pos + rot @ model.body_ipos[b], weight)
+        force = force + weight
+        outboard[b] = (moment, force)
+    gravity = jnp.stack([-(axes[j][:3] @ outboard[body_of[j]][0] + axes[j][3:] @ outboard[body_of[j]][1])
+                         for j in range(structure.nv)])
+    grad = model.jnt_stiffness * (qpos - model.qpos_spring) + gravity
+    site_body = structure.site_body[site]
+    rot, pos = frames[site_body]
+    point = pos + rot @ model.site_pos[site]
+    columns = [jnp.cross(axes[j][:3], point) + axes[j][3:] if body_of[j] <= site_body else jnp.zeros(3, qpos.dtype)
+               for j in dofs]
+    return grad, point, jnp.stack(columns, axis=1)
+
+
 def _site_position(model, structure, qpos, site: int) -> jax.Array:
     _, frames, _ = chain_dynamics.kinematics(model, structure, qpos)
     rot, pos = frames[structure.site_body[site]]
@@ -89,13 +121,13 @@ def rest_qpos(plant, params: ArmParams, motor_angles: jax.Array, tip_target: jax
       iterations: steps from straight, unloaded links.
       hessian: ``"exact"`` (Newton: the full Hessian, gravity's geometric stiffness and the
         links following a motor step included; converges to rounding in a few steps) or
-        ``"springs"`` (each step divides the elastic dofs' dV/dq by their spring stiffness and
-        moves the motors by the tip's Jacobian in the motor angles alone: no Hessian, so a step
-        costs a gradient and three tangents instead of a Hessian's nq (a reset of the reach env
-        runs 3.4x faster than with 3 exact steps; its trace, mostly the kinematics under
-        autodiff, is about as long); it converges linearly, as fast as the springs are stiff
-        against gravity: 8 steps bring the 4-segment arm's root strain within 4e-8 relative of
-        the exact solve's, 6 within 1e-4, 4 within 2e-2).
+        ``"springs"`` (each step divides the elastic dofs' dV/dq by their spring stiffness, then
+        moves the motors by the tip's Jacobian in the motor angles alone; both from
+        :func:`gradient_and_site_jacobian`, two kinematics passes and no autodiff, where an exact
+        step differentiates the kinematics twice: a reach-env reset runs 14x faster than with 3
+        exact steps and traces in half the time); it converges linearly, as fast as the springs
+        are stiff against gravity: 8 steps bring the 4-segment arm's root strain within 4e-8
+        relative of the exact solve's, 6 within 1e-4, 4 within 2e-2).
     """
     if hessian not in HESSIANS:
         raise ValueError(f"hessian: must be one of {HESSIANS}, got {hessian!r}")
@@ -132,17 +164,25 @@ def rest_qpos(plant, params: ArmParams, motor_angles: jax.Array, tip_target: jax
             dm = compliant.T @ jnp.linalg.solve(gram, rhs)
             return q.at[free].add(-s0 - s_m @ dm).at[motor].add(dm)
 
+        def terms(q):
+            return gradient_and_site_jacobian(model, structure, q, tip_site, motor)
+
         def springs(_, q):
-            q = q.at[free].add(-grad(q)[free] / model.jnt_stiffness[free])
+            # the motors move from the tip of the updated elastic state: from the same state as the
+            # elastic step (one pass fewer) the 4-segment arm's strain is 3e-4 off after 8 steps
+            q = q.at[free].add(-terms(q)[0][free] / model.jnt_stiffness[free])
             if tip_target is None:
                 return q
-            tip_q, jac_m = with_jacobian(lambda dm: tip(q.at[motor].add(dm)), jnp.zeros(len(motor), dtype))
+            _, tip_q, jac_m = terms(q)
             gram = jac_m @ jac_m.T + YAW_DAMPING * jnp.eye(3, dtype=dtype)
             return q.at[motor].add(jac_m.T @ jnp.linalg.solve(gram, jnp.asarray(tip_target, dtype) - tip_q))
 
         q0 = jnp.zeros(structure.nv, dtype).at[motor].set(jnp.asarray(motor_angles, dtype))
-        q = jax.lax.fori_loop(0, iterations, newton if hessian == "exact" else springs, q0)
-        return q, grad(q)[motor]
+        if hessian == "exact":
+            q = jax.lax.fori_loop(0, iterations, newton, q0)
+            return q, grad(q)[motor]
+        q = jax.lax.fori_loop(0, iterations, springs, q0)
+        return q, terms(q)[0][motor]
 
 
 def rest_state(plant, params: ArmParams, motor_angles: jax.Array, tip_target: jax.Array | None = None,
@@ -164,4 +204,4 @@ def rest_sensors(plant, params: ArmParams, motor_angles: jax.Array, tip_target: 
     return plant.observe(params, rest_state(plant, params, motor_angles, tip_target, iterations, hessian))
 
 
-__all__ = ["potential_energy", "rest_qpos", "rest_state", "rest_sensors", "NEWTON_ITERATIONS", "HESSIANS"]
+__all__ = ["potential_energy", "gradient_and_site_jacobian", "rest_qpos", "rest_state", "rest_sensors", "NEWTON_ITERATIONS", "HESSIANS"]
