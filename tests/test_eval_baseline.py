@@ -32,7 +32,8 @@ def test_target_position_action_sets_the_servo_target_and_the_observation_carrie
     assert env.observation_size == _env("target_increment").observation_size
 
 
-@pytest.mark.parametrize("mode", ["target_position", "target_increment"])
+# target_increment's run is the slow set's: the same baseline through the other command mapping
+@pytest.mark.parametrize("mode", ["target_position", pytest.param("target_increment", marks=pytest.mark.slow)])
 def test_servo_baseline_equals_the_hand_stepped_servo_move_and_reaches(mode):
     env = _env(mode)
     keys = jax.random.split(jax.random.PRNGKey(3), 2)

@@ -109,10 +109,13 @@ def _final_state_fn(plant, prm):
     return final
 
 
-def test_tangents_equal_central_differences_and_batch_over_envs_and_directions():
+# the unrolled program's run is the slow set's (its interpret-mode trace is long); the looped
+# program is the default one
+@pytest.mark.parametrize("program", ["looped", pytest.param("unrolled", marks=pytest.mark.slow)])
+def test_tangents_equal_central_differences_and_batch_over_envs_and_directions(program):
     spec, prm = P.sasaki_two_link(segments=1)
     plant = ArmPlant(spec, prm, action_mode="target", dynamics="fused", fused_backend="interpret",
-                     fused_program="unrolled")
+                     fused_program=program)
     actions = jnp.tile(jnp.array([0.01, -0.015, 0.005]), (4, 1))  # small: the servo does not saturate
 
     final = _final_state_fn(plant, prm)

@@ -124,10 +124,9 @@ def rest_qpos(plant, params: ArmParams, motor_angles: jax.Array, tip_target: jax
         ``"springs"`` (each step divides the elastic dofs' dV/dq by their spring stiffness, then
         moves the motors by the tip's Jacobian in the motor angles alone; both from
         :func:`gradient_and_site_jacobian`, two kinematics passes and no autodiff, where an exact
-        step differentiates the kinematics twice: a reach-env reset runs 14x faster than with 3
-        exact steps and traces in half the time); it converges linearly, as fast as the springs
-        are stiff against gravity: 8 steps bring the 4-segment arm's root strain within 4e-8
-        relative of the exact solve's, 6 within 1e-4, 4 within 2e-2).
+        step differentiates the kinematics twice). It converges linearly, as fast as the springs
+        are stiff against gravity, so it needs more steps; cost and convergence: docs/design.md,
+        "The static solve at reset".
     """
     if hessian not in HESSIANS:
         raise ValueError(f"hessian: must be one of {HESSIANS}, got {hessian!r}")

@@ -129,9 +129,9 @@ EPISODE_LIMITS = ("auto", "env", "wrapper")
 # AutoResetWrapper and Playground's BraxAutoResetWrapper (module docstring, "Auto-resets")
 _REPLAY_KEYS = ("first_pipeline_state", "AutoResetWrapper_first_data")
 # The static solve behind each reset's strain target (and rest_state): steps on the spring
-# stiffness alone (static.rest_qpos, hessian="springs"), no Hessian and no autodiff. From straight
-# links 8 bring the 4-segment arm's strain target within 4e-8 relative of the converged one
-# (tests/test_static_strain.py); a reset with them runs 14x faster than with 3 exact Newton steps.
+# stiffness alone (static.rest_qpos, hessian="springs"), no Hessian and no autodiff; the step count
+# that brings the strain target to within 1e-6 of the converged one (tests/test_static_strain.py;
+# docs/design.md, "The static solve at reset")
 STATIC_ITERATIONS = 8
 STATIC_HESSIAN = "springs"
 
