@@ -7,6 +7,12 @@ import json
 __all__ = ["format_table"]
 
 
+def _peer_row(r: dict) -> str:
+    """One batch of a peer simulator (C MuJoCo, MuJoCo Warp): time per run and throughput."""
+    return (f"{r['batch']:>7} {r['median_s'] * 1e3:>9.1f} ms {r['control_steps_per_s']:>13.4g} ctrl/s "
+            f"{r['physics_steps_per_s']:>13.4g} phys/s")
+
+
 def format_table(result: dict) -> str:
     """Plain-text tables of the main numbers."""
     lines = [f"device: {result['meta']['device_kind']} ({result['meta']['platform']}), "
@@ -36,16 +42,12 @@ def format_table(result: dict) -> str:
         c = sec["mujoco"]
         lines.append(f"\nC MuJoCo ({c['nthread']} threads, {c['control']}): one env one thread "
                      f"{c['single_thread_physics_steps_per_s']:.4g} physics steps/s")
-        for r in c["rows"]:
-            lines.append(f"{r['batch']:>7} {r['median_s'] * 1e3:>9.1f} ms {r['control_steps_per_s']:>13.4g} ctrl/s "
-                         f"{r['physics_steps_per_s']:>13.4g} phys/s")
+        lines += [_peer_row(r) for r in c["rows"]]
     if sec.get("mjwarp", {}).get("rows"):
         w = sec["mjwarp"]
         lines.append(f"\nMuJoCo Warp {w['versions']['mujoco_warp']} on {w['device_name']} (position servos, "
                      f"{w['substeps']} steps per control step):")
-        for r in w["rows"]:
-            lines.append(f"{r['batch']:>7} {r['median_s'] * 1e3:>9.1f} ms {r['control_steps_per_s']:>13.4g} ctrl/s "
-                         f"{r['physics_steps_per_s']:>13.4g} phys/s {str(r['finite']):>6}")
+        lines += [f"{_peer_row(r)} {str(r['finite']):>6}" for r in w["rows"]]
     if "grad" in sec:
         g = sec["grad"]
         lines.append(f"\ngrad ({g['steps']} control steps, {g.get('mode', 'reverse')} mode, adjoint={g.get('adjoint', g.get('remat'))}, "
